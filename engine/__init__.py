@@ -1,0 +1,52 @@
+"""jamsweep's DEM engine: frictionless monodisperse spheres with the piecewise-linear cohesive
+force of Otsuki, Yoshii & Mizuno (seed Eq. 1), SLLOD dynamics under Lees–Edwards boundaries, the
+phi- and pressure-controlled protocols and the measurements of p, G, Z, Psi, the Hessian, the
+vibrational spectra and g(r). Units k = m = ell_c = 1. Imports nothing from workflow or catalog.
+"""
+
+from .errors import EngineError
+from .forces import from_koeze, pair_energy, pair_force, stiffness_sign, to_koeze
+from .packing import Packing, lattice_packing, random_packing
+from .observables import contacts, potential_energy, pressure, shear_stress, stress_tensor
+from .spec import RunSpec
+from .hessian import hessian
+from .elasticity import bulk_modulus, shear_modulus
+
+
+def relax(packing, force_tol=1e-12, *, eta=1.0, dt=0.05, time_max=1e5, ke_tol=None):
+    """Damped-dynamics relaxation to mechanical equilibrium (max |F_i| < force_tol).
+
+    Returns the relaxed Packing (velocities zeroed). Raises EngineError if not converged within
+    ``time_max``.
+    """
+    from .simulation import Simulation
+    sim = Simulation(packing, eta=eta, dt=dt)
+    ke = (force_tol**2) if ke_tol is None else ke_tol
+    r = sim.relax(time_max, mode="converged", force_tol=force_tol, ke_tol=ke, time_max=time_max)
+    if not r.converged:
+        raise EngineError(f"relax: not converged after {time_max} tau (max force "
+                          f"{r.max_force:.3g} > {force_tol:g})", phi=round(packing.phi, 6))
+    pk = sim.packing()
+    return pk.with_(velocities=None)
+
+
+def run(spec, **options):
+    """One protocol run -> xarray.Dataset (see ``engine.run_protocol.run``)."""
+    from .run import run as _run
+    return _run(spec, **options)
+
+
+def vdos(packing, **options):
+    from .spectra import vdos as _vdos
+    return _vdos(packing, **options)
+
+
+def pair_distribution(packing, **options):
+    from .structure import pair_distribution as _pd
+    return _pd(packing, **options)
+
+
+__all__ = ["EngineError", "Packing", "RunSpec", "bulk_modulus", "contacts", "from_koeze",
+           "hessian", "lattice_packing", "pair_distribution", "pair_energy", "pair_force",
+           "potential_energy", "pressure", "random_packing", "relax", "run", "shear_modulus",
+           "shear_stress", "stiffness_sign", "stress_tensor", "to_koeze", "vdos"]

@@ -1,0 +1,16 @@
+"""The one exception the engine raises for numerical failure."""
+
+
+class EngineError(RuntimeError):
+    """A numerical failure inside the engine (non-finite force, blow-up, singular solve).
+
+    Raised instead of ever returning NaN or inf. Carries where it happened so that a sweep can
+    record it: the MD step within the current relaxation, the packing fraction and the run id.
+    """
+
+    def __init__(self, message, *, step=None, phi=None, run_id=None):
+        self.step, self.phi, self.run_id = step, phi, run_id
+        where = ", ".join(
+            f"{k}={v}" for k, v in (("run", run_id), ("step", step), ("phi", phi)) if v is not None
+        )
+        super().__init__(f"{message} ({where})" if where else message)

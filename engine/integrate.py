@@ -1,0 +1,266 @@
+"""Leapfrog integration of the SLLOD equations (seed Eqs. S1–S2) with Lees–Edwards boundaries.
+
+Velocities v are peculiar and live at half steps. One step, with F = F(x_n, v_{n-1/2}):
+
+    v_{n+1/2} = v_{n-1/2} + dt [F/m - gdot v_y e_x - edot v]
+    x_{n+1}   = x_n + dt [v_{n+1/2} + gdot y e_x + edot x]
+    gamma    += gdot dt,   L *= 1 + edot dt
+
+F_ij = [f(r) - eta v_n Theta(d - r)] n_ij (seed Eq. S5), with v_n the normal component of the
+lab-frame relative velocity v_i - v_j + gdot y_ij e_x + edot r_ij. The shear rate is
+gdot(t) = gdot0 cos(omega t) (constant when omega = 0); with ``barostat`` the box rate follows the
+pressure error, edot = clip((p - p_target)/A, +-edot_max): the box shrinks while p < p_target
+(the stable sign; the seed prints the opposite, which runs away).
+
+``kernel(cohesive, damped, sheared, rated)`` returns a Numba function specialised to the effects a
+run uses: the attractive branch, damping, the Lees–Edwards/SLLOD shear terms and the box-rate
+terms are compiled out when not requested (closure constants are compile-time constants in Numba).
+The general kernel, ``kernel(True, True, True, True)``, computes the same physics for any run.
+"""
+
+import numpy as np
+from numba import njit
+
+from .box import le_offset, min_image, wrap
+
+# status codes returned by a kernel call
+DONE, REBUILD, CONVERGED, FREE, NONFINITE = 0, 1, 2, 3, 4
+
+# layout of the float64 ``box`` array shared with the kernels (mutated in place)
+B_L, B_GAMMA, B_T, B_L0, B_GAMMA0 = 0, 1, 2, 3, 4
+# layout of the float64 ``par`` array (read only)
+(P_ALPHA, P_ETA, P_DT, P_GDOT, P_OMEGA, P_PTARGET, P_A, P_EDOTMAX, P_FTOL, P_KETOL, P_SKIN,
+ P_RLIST, P_PTOL) = range(13)
+NPAR = 13
+# layout of the float64 ``out`` array (written by the kernel)
+O_MAXF2, O_KE, O_VIRIAL, O_PRESSURE, O_NINTER, O_EDOT, O_DRIFT, O_MAXV2 = range(8)
+NOUT = 8
+
+_cache = {}
+
+
+def kernel(cohesive, damped, sheared, rated):
+    """The step kernel specialised to the given effects (see module docstring)."""
+    key = (bool(cohesive), bool(damped), bool(sheared), bool(rated))
+    if key not in _cache:
+        _cache[key] = _make(*key)
+    return _cache[key]
+
+
+def _make(cohesive, damped, sheared, rated):
+    @njit(cache=True, fastmath=False)
+    def run_steps(x, v, F, disp, start, nbr, box, par, nsteps, check_every, out):
+        N = x.shape[0]
+        alpha = par[P_ALPHA]
+        eta = par[P_ETA]
+        dt = par[P_DT]
+        d = 1.0 - alpha
+        sig = 1.0 - 2.0 * alpha
+        skin = par[P_SKIN]
+        r_list = par[P_RLIST]
+        ftol2 = par[P_FTOL] * par[P_FTOL]
+        maxd2 = 0.0
+        for i in range(N):
+            u2 = disp[i, 0] ** 2 + disp[i, 1] ** 2 + disp[i, 2] ** 2
+            if u2 > maxd2:
+                maxd2 = u2
+        for n in range(nsteps):
+            L = box[B_L]
+            off = le_offset(L, box[B_GAMMA]) if sheared else 0.0
+            gdot = 0.0
+            if sheared:
+                gdot = par[P_GDOT]
+                if par[P_OMEGA] != 0.0:
+                    gdot *= np.cos(par[P_OMEGA] * box[B_T])
+            F[:, :] = 0.0
+            virial = 0.0
+            ninter = 0
+            # the barostat needs edot before the damping forces: use the last step's value
+            edot = out[O_EDOT] if rated else 0.0
+            for i in range(N):
+                xi0 = x[i, 0]
+                xi1 = x[i, 1]
+                xi2 = x[i, 2]
+                fx = 0.0
+                fy = 0.0
+                fz = 0.0
+                for k in range(start[i], start[i + 1]):
+                    j = nbr[k]
+                    if sheared:
+                        dx, dy, dz = min_image(xi0 - x[j, 0], xi1 - x[j, 1], xi2 - x[j, 2], L, off)
+                    else:
+                        dx = xi0 - x[j, 0]
+                        dy = xi1 - x[j, 1]
+                        dz = xi2 - x[j, 2]
+                        dx -= np.floor(dx / L + 0.5) * L
+                        dy -= np.floor(dy / L + 0.5) * L
+                        dz -= np.floor(dz / L + 0.5) * L
+                    r2 = dx * dx + dy * dy + dz * dz
+                    if cohesive:
+                        if r2 >= 1.0:
+                            continue
+                    else:
+                        if r2 >= d * d:
+                            continue
+                    r = np.sqrt(r2)
+                    ninter += 1
+                    if cohesive:
+                        f = sig - r if r < d else r - 1.0
+                    else:
+                        f = sig - r
+                    virial += f * r
+                    if damped:
+                        if r < d:
+                            rvx = v[i, 0] - v[j, 0]
+                            rvy = v[i, 1] - v[j, 1]
+                            rvz = v[i, 2] - v[j, 2]
+                            if sheared:
+                                rvx += gdot * dy
+                            if rated:
+                                rvx += edot * dx
+                                rvy += edot * dy
+                                rvz += edot * dz
+                            fd = -eta * (rvx * dx + rvy * dy + rvz * dz) / r
+                            virial += fd * r
+                            f += fd
+                    f /= r
+                    fx += f * dx
+                    fy += f * dy
+                    fz += f * dz
+                    F[j, 0] -= f * dx
+                    F[j, 1] -= f * dy
+                    F[j, 2] -= f * dz
+                F[i, 0] += fx
+                F[i, 1] += fy
+                F[i, 2] += fz
+            out[O_NINTER] = ninter
+            out[O_VIRIAL] = virial
+            check = check_every > 0 and n % check_every == 0
+            if check or rated or ninter == 0:
+                ke2 = 0.0
+                maxf2 = 0.0
+                maxv2 = 0.0
+                for i in range(N):
+                    v2 = v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2
+                    ke2 += v2
+                    if v2 > maxv2:
+                        maxv2 = v2
+                    f2 = F[i, 0] ** 2 + F[i, 1] ** 2 + F[i, 2] ** 2
+                    if f2 > maxf2:
+                        maxf2 = f2
+                if not (np.isfinite(ke2) and np.isfinite(maxf2)):
+                    return n, NONFINITE
+                out[O_KE] = 0.5 * ke2
+                out[O_MAXF2] = maxf2
+                out[O_MAXV2] = maxv2
+                out[O_PRESSURE] = (ke2 + virial) / (3.0 * L * L * L)
+                if check and maxf2 < ftol2 and 0.5 * ke2 < par[P_KETOL] * N:
+                    if not rated or abs(out[O_PRESSURE] - par[P_PTARGET]) < par[P_PTOL]:
+                        return n, CONVERGED
+                if ninter == 0 and not sheared and not rated:
+                    return n, FREE
+            if rated:
+                edot = (out[O_PRESSURE] - par[P_PTARGET]) / par[P_A]
+                em = par[P_EDOTMAX]
+                if edot > em:
+                    edot = em
+                elif edot < -em:
+                    edot = -em
+                out[O_EDOT] = edot
+            for i in range(N):
+                vx = v[i, 0] + dt * F[i, 0]
+                vy = v[i, 1] + dt * F[i, 1]
+                vz = v[i, 2] + dt * F[i, 2]
+                if sheared:
+                    vx -= dt * gdot * v[i, 1]
+                if rated:
+                    vx -= dt * edot * v[i, 0]
+                    vy -= dt * edot * v[i, 1]
+                    vz -= dt * edot * v[i, 2]
+                v[i, 0] = vx
+                v[i, 1] = vy
+                v[i, 2] = vz
+                ux = dt * vx
+                uy = dt * vy
+                uz = dt * vz
+                disp[i, 0] += ux
+                disp[i, 1] += uy
+                disp[i, 2] += uz
+                u2 = disp[i, 0] ** 2 + disp[i, 1] ** 2 + disp[i, 2] ** 2
+                if u2 > maxd2:
+                    maxd2 = u2
+                if sheared:
+                    ux += dt * gdot * x[i, 1]
+                if rated:
+                    ux += dt * edot * x[i, 0]
+                    uy += dt * edot * x[i, 1]
+                    uz += dt * edot * x[i, 2]
+                x[i, 0] += ux
+                x[i, 1] += uy
+                x[i, 2] += uz
+            if rated:
+                box[B_L] = L * (1.0 + edot * dt)
+            if sheared:
+                box[B_GAMMA] += gdot * dt
+            box[B_T] += dt
+            wrap(x, box[B_L], le_offset(box[B_L], box[B_GAMMA]) if sheared else 0.0)
+            lam = box[B_L] / box[B_L0]
+            drift = 2.0 * np.sqrt(maxd2) + (abs(lam - 1.0) + lam * abs(box[B_GAMMA] - box[B_GAMMA0])) * r_list
+            out[O_DRIFT] = drift
+            if drift >= skin:
+                return n + 1, REBUILD
+        return nsteps, DONE
+
+    return run_steps
+
+
+@njit(cache=True)
+def free_flight_steps(x, v, start, nbr, L, dt, budget, kmax):
+    """Whole steps that can be skipped exactly: no listed pair reaches r = ell_c at any of them.
+
+    With no interacting pair, F = 0 and leapfrog moves every particle by dt v per step, so k steps
+    are x += k dt v. k is the largest number of steps for which every listed pair stays at
+    r >= 1 at each step boundary and no particle moves more than ``budget`` (what is left of half
+    the skin), capped at kmax. Returns k >= 0.
+    """
+    N = x.shape[0]
+    tmin = kmax * dt
+    vmax2 = 0.0
+    for i in range(N):
+        v2 = v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2
+        if v2 > vmax2:
+            vmax2 = v2
+    if vmax2 == 0.0:
+        return kmax
+    t_skin = budget / np.sqrt(vmax2)
+    if t_skin < tmin:
+        tmin = t_skin
+    for i in range(N):
+        for kk in range(start[i], start[i + 1]):
+            j = nbr[kk]
+            dx = x[i, 0] - x[j, 0]
+            dy = x[i, 1] - x[j, 1]
+            dz = x[i, 2] - x[j, 2]
+            dx -= np.floor(dx / L + 0.5) * L
+            dy -= np.floor(dy / L + 0.5) * L
+            dz -= np.floor(dz / L + 0.5) * L
+            wx = v[i, 0] - v[j, 0]
+            wy = v[i, 1] - v[j, 1]
+            wz = v[i, 2] - v[j, 2]
+            a = wx * wx + wy * wy + wz * wz
+            b = dx * wx + dy * wy + dz * wz
+            c = dx * dx + dy * dy + dz * dz - 1.0
+            if a == 0.0 or b >= 0.0:
+                continue  # not approaching
+            disc = b * b - a * c
+            if disc < 0.0:
+                continue  # misses
+            t = (-b - np.sqrt(disc)) / a
+            if t < tmin:
+                tmin = t
+    if tmin <= 0.0:
+        return 0
+    k = int(np.floor(tmin / dt * (1.0 - 1e-9)))
+    if k > kmax:
+        k = kmax
+    return max(k, 0)

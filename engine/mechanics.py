@@ -1,0 +1,112 @@
+"""Which mechanical measurements a run makes at which state, and how they enter its dataset.
+
+G is measured every ``measure.G.every``-th state (state index modulo ``every``) by
+``measure.G.method``; the dataset records the method and its parameters in the attributes of
+``G`` and the solver residual per state in ``G_residual``. G is measured only where a
+non-rattler contact network exists; elsewhere the packing is a fluid and G = 0 exactly.
+The vDOS, g(r) and position snapshots are taken at the states their selections name.
+"""
+
+import numpy as np
+
+from . import protocols
+
+
+def measure_G_at(packing, spec, index, contacts):
+    g = spec.measure.G
+    if g.method == "none" or index % g.every:
+        return np.nan, {"G_residual": np.nan}
+    if not contacts.rigid:
+        return 0.0, {"G_residual": 0.0}
+    from .elasticity import shear_modulus_details
+    opts = {}
+    if g.method != "linear_response":
+        opts = dict(gamma0=g.gamma0, omega=g.omega, cycles=g.cycles, eta=spec.engine.eta,
+                    dt=spec.engine.dt, force_tol=spec.relax.force_tol)
+    m = shear_modulus_details(packing, g.method, equilibrium_tol=None, **opts)
+    return m.value, {"G_residual": m.residual}
+
+
+def measure_extras(packing, spec, step, index, extra):
+    ms, dphi = spec.measure, spec.phi.dphi
+    if protocols.selected(ms.vdos, step, dphi):
+        from .spectra import vdos
+        extra["vdos"].append((index, step.branch, step.phi, vdos(packing, bins=ms.vdos.bins)))
+    if protocols.selected(ms.gr, step, dphi):
+        from .structure import pair_distribution
+        extra["gr"].append((index, step.branch, step.phi,
+                            pair_distribution(packing, bins=ms.gr.bins, r_max=ms.gr.r_max)))
+    if protocols.selected(ms.snapshot, step, dphi):
+        extra["snapshot"].append((index, step.branch, step.phi, packing.positions.copy()))
+
+
+def annotate(ds, spec, rows, extra):
+    g = spec.measure.G
+    ds["G"].attrs.update(method=g.method, every=g.every)
+    if g.method in ("oscillatory", "quasistatic"):
+        ds["G"].attrs.update(gamma0=g.gamma0)
+    if g.method == "oscillatory":
+        ds["G"].attrs.update(omega=g.omega, cycles=g.cycles)
+    ds["G_residual"] = ("state", np.asarray(rows["G_residual"], float),
+                        {"units": "1", "long_name": "relative residual of the G measurement"})
+    if extra["vdos"]:
+        import xarray as xr
+        blocks = [e[3] for e in extra["vdos"]]
+        v = xr.concat(blocks, dim="vdos_state")
+        v = v.assign_coords(vdos_state=np.arange(len(blocks)),
+                            vdos_index=("vdos_state", [e[0] for e in extra["vdos"]]),
+                            vdos_branch=("vdos_state", np.array([e[1] for e in extra["vdos"]], str)),
+                            vdos_phi=("vdos_state", [e[2] for e in extra["vdos"]]))
+        for k in v.data_vars:
+            ds[k] = v[k]
+        for k in ("vdos_index", "vdos_branch", "vdos_phi", "omega"):
+            ds.coords[k] = v[k]
+    if extra["gr"]:
+        import xarray as xr
+        blocks = [e[3] for e in extra["gr"]]
+        gr = xr.concat(blocks, dim="gr_state")
+        gr = gr.assign_coords(gr_state=np.arange(len(blocks)),
+                              gr_index=("gr_state", [e[0] for e in extra["gr"]]),
+                              gr_branch=("gr_state", np.array([e[1] for e in extra["gr"]], str)),
+                              gr_phi=("gr_state", [e[2] for e in extra["gr"]]))
+        for k in gr.data_vars:
+            ds[k] = gr[k]
+        for k in ("gr_index", "gr_branch", "gr_phi", "r"):
+            ds.coords[k] = gr[k]
+        ds.attrs.update({k: v for k, v in blocks[0].attrs.items()})
+    if extra["snapshot"]:
+        snaps = extra["snapshot"]
+        ds["positions"] = (("snapshot", "particle", "xyz"), np.stack([s[3] for s in snaps]),
+                           {"units": "ell_c", "long_name": "particle positions"})
+        ds.coords["snapshot_index"] = ("snapshot", [s[0] for s in snaps])
+        ds.coords["snapshot_branch"] = ("snapshot", np.array([s[1] for s in snaps], str))
+        ds.coords["snapshot_phi"] = ("snapshot", [s[2] for s in snaps])
+
+
+def extras_to_checkpoint(extra):
+    """vDOS/g(r) blocks are recomputed on resume only if lost; store snapshots and indices."""
+    import json
+    out = {}
+    for kind in ("vdos", "gr"):
+        if extra[kind]:
+            out[f"extra_{kind}"] = np.array(json.dumps(
+                [(e[0], e[1], e[2], e[3].to_dict(data="list")) for e in extra[kind]]))
+    if extra["snapshot"]:
+        out["extra_snap_meta"] = np.array(json.dumps([(s[0], s[1], s[2]) for s in extra["snapshot"]]))
+        out["extra_snap_pos"] = np.stack([s[3] for s in extra["snapshot"]])
+    return out
+
+
+def extras_from_checkpoint(state):
+    import json
+    import xarray as xr
+    extra = {"vdos": [], "gr": [], "snapshot": []}
+    for kind in ("vdos", "gr"):
+        key = f"extra_{kind}"
+        if key in state:
+            extra[kind] = [(a, b, c, xr.Dataset.from_dict(d))
+                           for a, b, c, d in json.loads(str(state[key]))]
+    if "extra_snap_meta" in state:
+        meta = json.loads(str(state["extra_snap_meta"]))
+        extra["snapshot"] = [(m[0], m[1], m[2], p) for m, p in zip(meta, state["extra_snap_pos"])]
+    return extra

@@ -1,0 +1,140 @@
+"""Cell list plus Verlet list with a skin, valid under Lees–Edwards strain and box rescaling.
+
+Cells are laid out in the sheared (lattice) coordinates s_x = x - g y (g the reduced strain), in
+which the Lees–Edwards box is an ordinary periodic box; a cell's width along s_x is widened by
+(1 + |g|) so that the 27 surrounding cells hold every pair closer than ``r_list`` in real space.
+The list is a half list in CSR form: the neighbours j > i of particle i are
+``nbr[start[i]:start[i+1]]``, each pair once, in an order that depends only on the positions.
+
+Rebuild rule (``needs_rebuild``): a listed pair's separation changes by at most
+2 max_i |u_i| + (|lambda - 1| + lambda |dgamma|) r_list, where u_i is the non-affine displacement
+since the build and lambda, dgamma the box scale and strain changes. The list stays exact while
+that bound is below the skin.
+"""
+
+import numpy as np
+from numba import njit
+
+from .box import le_offset, min_image
+
+
+@njit(cache=True)
+def _build(x, L, gamma, r_list, start, nbr):
+    N = x.shape[0]
+    off = le_offset(L, gamma)
+    g = off / L
+    rl2 = r_list * r_list
+    ncx = int(L / (r_list * (1.0 + abs(g))))
+    ncy = int(L / r_list)
+    ncz = ncy
+    npairs = 0
+    if ncx < 3 or ncy < 3:
+        for i in range(N):
+            start[i] = npairs
+            for j in range(i + 1, N):
+                dx, dy, dz = min_image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1],
+                                       x[i, 2] - x[j, 2], L, off)
+                if dx * dx + dy * dy + dz * dz < rl2:
+                    if npairs >= nbr.shape[0]:
+                        return -1
+                    nbr[npairs] = j
+                    npairs += 1
+        start[N] = npairs
+        return npairs
+    ncell = ncx * ncy * ncz
+    cell = np.empty(N, np.int64)
+    count = np.zeros(ncell + 1, np.int64)
+    for i in range(N):
+        sx = x[i, 0] - g * x[i, 1]
+        sx -= np.floor(sx / L) * L
+        cx = min(int(sx / L * ncx), ncx - 1)
+        cy = min(int(x[i, 1] / L * ncy), ncy - 1)
+        cz = min(int(x[i, 2] / L * ncz), ncz - 1)
+        c = (cx * ncy + cy) * ncz + cz
+        cell[i] = c
+        count[c + 1] += 1
+    for c in range(ncell):
+        count[c + 1] += count[c]
+    fill = count[:-1].copy()
+    members = np.empty(N, np.int64)
+    for i in range(N):
+        members[fill[cell[i]]] = i
+        fill[cell[i]] += 1
+    for i in range(N):
+        start[i] = npairs
+        c = cell[i]
+        cz = c % ncz
+        cy = (c // ncz) % ncy
+        cx = c // (ncz * ncy)
+        for ax in range(-1, 2):
+            ox = (cx + ax) % ncx
+            for ay in range(-1, 2):
+                oy = (cy + ay) % ncy
+                for az in range(-1, 2):
+                    oz = (cz + az) % ncz
+                    oc = (ox * ncy + oy) * ncz + oz
+                    for m in range(count[oc], count[oc + 1]):
+                        j = members[m]
+                        if j <= i:
+                            continue
+                        dx, dy, dz = min_image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1],
+                                               x[i, 2] - x[j, 2], L, off)
+                        if dx * dx + dy * dy + dz * dz < rl2:
+                            if npairs >= nbr.shape[0]:
+                                return -1
+                            nbr[npairs] = j
+                            npairs += 1
+    start[N] = npairs
+    return npairs
+
+
+@njit(cache=True)
+def _sort_rows(start, nbr):
+    # order within a row independent of cell traversal, so the list depends only on positions
+    for i in range(start.shape[0] - 1):
+        nbr[start[i]:start[i + 1]].sort()
+
+
+def check_box(L, r_list):
+    """The minimum-image convention needs r_list < L / 2 (1 + 1/2) for the worst reduced strain."""
+    if not L > 3.0 * r_list:
+        raise ValueError(
+            f"L = {L:.4g}: the box must be longer than 3 r_list = {3 * r_list:.4g} "
+            "(increase N or lower phi)")
+
+
+def build(x, L, gamma, r_list):
+    """Half Verlet list (start, nbr) of all pairs closer than r_list (see module docstring)."""
+    check_box(L, r_list)
+    N = x.shape[0]
+    start = np.empty(N + 1, np.int64)
+    size = max(64, int(16 * N))
+    while True:
+        nbr = np.empty(size, np.int64)
+        n = _build(x, L, gamma, r_list, start, nbr)
+        if n >= 0:
+            nbr = nbr[:n].copy()
+            _sort_rows(start, nbr)
+            return start, nbr
+        size *= 2
+
+
+def brute_force_pairs(x, L, gamma, r_cut):
+    """All pairs (i < j) closer than r_cut, by checking every pair (for tests)."""
+    from .box import min_image_array
+    i, j = np.triu_indices(x.shape[0], 1)
+    d = min_image_array(x[i] - x[j], L, gamma)
+    keep = np.einsum("ij,ij->i", d, d) < r_cut * r_cut
+    return set(zip(i[keep].tolist(), j[keep].tolist()))
+
+
+def pairs_of(start, nbr):
+    """The set of pairs (i, j) held by a CSR half list."""
+    i = np.repeat(np.arange(start.shape[0] - 1), np.diff(start))
+    return set(zip(i.tolist(), nbr.tolist()))
+
+
+def drift_bound(max_disp, L, L0, gamma, gamma0, r_list):
+    """Largest change of any listed pair's separation since the build (module docstring)."""
+    lam = L / L0
+    return 2.0 * max_disp + (abs(lam - 1.0) + lam * abs(gamma - gamma0)) * r_list

@@ -1,0 +1,156 @@
+"""Measurements on a configuration: stress (p, sigma_xy), contacts (Z, rattlers, Psi), energies.
+
+Stress, seed Supplemental Eqs. for p and sigma:
+    T_ab = (1/V) [ sum_i m v_ia v_ib + sum_{i<j} r_ij,a F_ij,b ],
+    p = tr(T) / 3,   sigma_xy = -T_xy,
+with F_ij = f(r_ij) n_ij (plus the damping force when velocities and eta are given). For a
+configuration at rest p = -dU/dV and sigma_xy = (1/V) dU/dgamma.
+
+Contacts: a pair interacts when f(r) != 0 (r < ell_c). Rattlers are removed iteratively: a
+particle with fewer than 4 interacting neighbours among the remaining particles is a rattler.
+Z = 2 N_pair / N_non-rattler over pairs of non-rattlers (0 when every particle is a rattler).
+Psi is the fraction of those pairs in the locally destabilising regime (1 - alpha) <= r < 1.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from . import neighbours
+from .box import le_offset, min_image
+from .forces import energy, force
+
+
+@njit(cache=True)
+def _pair_geometry(x, start, nbr, L, gamma):
+    off = le_offset(L, gamma)
+    M = start[-1]
+    i_of = np.empty(M, np.int64)
+    sep = np.empty((M, 3))
+    for i in range(x.shape[0]):
+        for k in range(start[i], start[i + 1]):
+            j = nbr[k]
+            dx, dy, dz = min_image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], L, off)
+            i_of[k] = i
+            sep[k, 0] = dx
+            sep[k, 1] = dy
+            sep[k, 2] = dz
+    return i_of, sep
+
+
+@dataclass(frozen=True)
+class Pairs:
+    """Every pair closer than ell_c: indices i < j, separation r_i - r_j (min image), distance."""
+    i: np.ndarray
+    j: np.ndarray
+    sep: np.ndarray
+    r: np.ndarray
+
+
+def pairs_within_cutoff(packing, cutoff=1.0):
+    """All pairs with r < cutoff (ell_c by default), via the cell list."""
+    start, nbr = neighbours.build(packing.positions, packing.L, packing.strain, cutoff)
+    i, sep = _pair_geometry(packing.positions, start, nbr, packing.L, packing.strain)
+    return Pairs(i, nbr.copy(), sep, np.sqrt(np.einsum("ij,ij->i", sep, sep)))
+
+
+def _check_no_coincident(pairs, packing):
+    if pairs.r.size and pairs.r.min() == 0.0:
+        k = int(np.argmin(pairs.r))
+        raise ValueError(f"positions: particles {pairs.i[k]} and {pairs.j[k]} coincide (r = 0); "
+                         "the force direction is undefined")
+
+
+def pair_forces(packing, pairs=None, eta=0.0):
+    """F_ij (force on i from j) for every pair within the cutoff, shape (M, 3)."""
+    from .forces import pair_force
+    pairs = pairs_within_cutoff(packing) if pairs is None else pairs
+    _check_no_coincident(pairs, packing)
+    f = pair_force(pairs.r, packing.alpha)
+    if eta > 0:
+        dv = packing.velocities[pairs.i] - packing.velocities[pairs.j]
+        vn = np.einsum("ij,ij->i", dv, pairs.sep) / pairs.r
+        f = f - eta * vn * (pairs.r < packing.d)
+    return (f / pairs.r)[:, None] * pairs.sep if pairs.r.size else np.zeros((0, 3))
+
+
+def stress_tensor(packing, *, kinetic=False, eta=0.0, pairs=None):
+    """T_ab of the module docstring (3x3); kinetic and damping parts only when asked."""
+    pairs = pairs_within_cutoff(packing) if pairs is None else pairs
+    F = pair_forces(packing, pairs, eta)
+    T = pairs.sep.T @ F
+    if kinetic:
+        T += packing.velocities.T @ packing.velocities
+    return T / packing.volume
+
+
+def pressure(packing):
+    """Static virial pressure p = (1/3V) sum_{i<j} f(r_ij) r_ij of a configuration at rest."""
+    return float(np.trace(stress_tensor(packing)) / 3.0)
+
+
+def shear_stress(packing):
+    """Static shear stress sigma_xy = -(1/V) sum_{i<j} x_ij F_ij,y (seed Supplemental Eq.)."""
+    return float(-stress_tensor(packing)[0, 1])
+
+
+def potential_energy(packing, pairs=None):
+    """Total potential energy U = sum over pairs of U(r_ij)."""
+    from .forces import pair_energy
+    pairs = pairs_within_cutoff(packing) if pairs is None else pairs
+    return float(np.sum(pair_energy(pairs.r, packing.alpha)))
+
+
+def net_forces(packing, pairs=None):
+    """The total elastic force on every particle, shape (N, 3)."""
+    pairs = pairs_within_cutoff(packing) if pairs is None else pairs
+    F = pair_forces(packing, pairs)
+    out = np.zeros((packing.N, 3))
+    np.add.at(out, pairs.i, F)
+    np.add.at(out, pairs.j, -F)
+    return out
+
+
+@dataclass(frozen=True)
+class Contacts:
+    """The interacting-contact network after rattler removal."""
+    Z: float
+    n_rattlers: int
+    rattler: np.ndarray      # bool (N,)
+    psi: float
+    pairs: np.ndarray        # (M, 2) non-rattler interacting pairs
+    n_interacting: int       # all interacting pairs, rattlers included
+
+    @property
+    def rigid(self):
+        """True when a non-rattler contact network exists."""
+        return self.pairs.shape[0] > 0
+
+
+def remove_rattlers(N, i, j, z_min=4):
+    """Boolean rattler mask: iteratively drop particles with fewer than z_min neighbours."""
+    alive_pair = np.ones(i.size, bool)
+    rattler = np.zeros(N, bool)
+    while True:
+        deg = np.bincount(i[alive_pair], minlength=N) + np.bincount(j[alive_pair], minlength=N)
+        new = (deg < z_min) & ~rattler
+        if not new.any():
+            return rattler
+        rattler |= new
+        alive_pair &= ~(rattler[i] | rattler[j])
+
+
+def contacts(packing, pairs=None):
+    """Z, rattlers and Psi of the module docstring."""
+    pairs = pairs_within_cutoff(packing) if pairs is None else pairs
+    from .forces import pair_force
+    inter = pair_force(pairs.r, packing.alpha) != 0.0
+    i, j, r = pairs.i[inter], pairs.j[inter], pairs.r[inter]
+    rattler = remove_rattlers(packing.N, i, j)
+    keep = ~(rattler[i] | rattler[j])
+    n_nr = packing.N - int(rattler.sum())
+    npair = int(keep.sum())
+    Z = 2.0 * npair / n_nr if n_nr > 0 else 0.0
+    psi = float(np.mean(r[keep] >= packing.d)) if npair else 0.0
+    return Contacts(Z, int(rattler.sum()), rattler, psi, np.stack([i[keep], j[keep]], 1), int(inter.sum()))

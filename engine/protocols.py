@@ -1,0 +1,178 @@
+"""The seed's compression/decompression protocols, as sequences of (relax, measure) states.
+
+phi protocol (seed main text, Supplemental 'Details of numerical simulations'): states at
+phi_k = phi_initial + k dphi up to phi_max (compression), then phi_max - k dphi down to phi_min
+(decompression). Each step rescales L and the positions affinely, relaxes, and measures.
+Decompression stops early once the packing has had no non-rattler contact network for
+``stop_after_unjammed`` consecutive states (DESIGN.md: a decision the seed leaves open).
+
+pressure protocol (seed Supplemental, 'Scaling plot from pressure-controlled simulations'):
+targets p_k = k dp up to p_max, then back down to p_min. At each target the SLLOD box-rate terms
+run with edot = (p - p_target)/A (the stable sign: the box shrinks while p < p_target; the seed
+prints the opposite sign, which runs away), clipped to ``edot_max`` so that no particle moves
+more than skin/20 in one step. While nothing interacts and nothing moves the dynamics is a pure
+affine shrink at the constant rate -p_target/A, advanced exactly in whole steps up to the step
+before first contact.
+"""
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from . import integrate as ig
+from .observables import contacts, net_forces, pairs_within_cutoff, potential_energy, stress_tensor
+
+PHI_DECIMALS = 10  # phi grids are rounded so that runs with the same dphi share their values
+
+
+def phi_grid(phi_initial, phi_max, phi_min, dphi):
+    """(compression, decompression) packing fractions of the phi protocol."""
+    k = int(np.floor((phi_max - phi_initial) / dphi + 1e-9))
+    comp = phi_initial + dphi * np.arange(k + 1)
+    if phi_max - comp[-1] > 1e-12:
+        comp = np.append(comp, phi_max)
+    kd = int(np.floor((phi_max - phi_min) / dphi + 1e-9))
+    decomp = phi_max - dphi * np.arange(1, kd + 1)
+    return np.round(comp, PHI_DECIMALS), np.round(decomp, PHI_DECIMALS)
+
+
+def pressure_targets(dp, p_max, p_min):
+    k = int(np.floor(p_max / dp + 1e-9))
+    up = dp * np.arange(1, k + 1)
+    if p_max - up[-1] > 1e-15:
+        up = np.append(up, p_max)
+    kd = int(np.floor((p_max - p_min) / dp + 1e-9))
+    down = p_max - dp * np.arange(1, kd + 1)
+    return up, down
+
+
+@dataclass
+class Step:
+    """One protocol state to visit."""
+    branch: str
+    phi: float = np.nan
+    p_target: float = np.nan
+
+
+def plan(spec):
+    """The list of Steps of a run (stop_after_unjammed may end decompression earlier)."""
+    if spec.protocol == "phi":
+        ph = spec.phi
+        comp, decomp = phi_grid(ph.phi_initial, ph.phi_max, ph.phi_min, ph.dphi)
+        return ([Step("compression", phi=float(p)) for p in comp]
+                + [Step("decompression", phi=float(p)) for p in decomp])
+    pr = spec.pressure
+    p_min = pr.dp if pr.p_min is None else pr.p_min
+    up, down = pressure_targets(pr.dp, pr.p_max, p_min)
+    return ([Step("compression", p_target=float(p)) for p in up]
+            + [Step("decompression", p_target=float(p)) for p in down])
+
+
+def edot_limit(sim):
+    """Largest box strain rate that moves no particle more than skin/20 per step."""
+    return sim.skin / (20.0 * sim.dt * sim.L * np.sqrt(3.0) / 2.0)
+
+
+def affine_shrink_to_contact(sim, rate, nsteps):
+    """Exact affine shrink while nothing interacts and nothing moves (pressure protocol).
+
+    Each step multiplies positions and L by (1 + rate dt), rate < 0. Returns the whole steps
+    advanced: as many as possible (<= nsteps) with every pair still at r >= ell_c.
+    """
+    tree = cKDTree(sim.x, boxsize=sim.L * (1 + 1e-15))
+    dist, _ = tree.query(sim.x, k=2)
+    r_min = float(dist[:, 1].min())
+    step = 1.0 + rate * sim.dt
+    k = int(np.floor(np.log(1.0 / r_min) / np.log(step) * (1 - 1e-9)))  # r_min * step^k >= 1
+    k = max(0, min(k, nsteps))
+    if k:
+        lam = step**k
+        sim.x *= lam
+        sim.box[ig.B_L] *= lam
+        sim.box[ig.B_T] += k * sim.dt
+        sim.rebuild()
+    return k
+
+
+def relax_at_pressure(sim, p_target, spec):
+    """Relax under the barostat for T_P (fixed) or until converged; returns a Relaxation-like dict."""
+    from .simulation import Relaxation
+    rx, pr = spec.relax, spec.pressure
+    converged_mode = rx.mode == "converged"
+    total = (rx.time_max or 10 * rx.time) if converged_mode else rx.time
+    nsteps = int(round(total / sim.dt))
+    done = skipped = 0
+    conv = False
+    while done + skipped < nsteps:
+        left = nsteps - done - skipped
+        sim._forces_now()
+        if sim.out[ig.O_NINTER] == 0 and not np.any(sim.v):
+            rate = max(-p_target / pr.A, -edot_limit(sim)) if p_target > 0 else 0.0
+            if rate == 0.0:
+                skipped += left
+                break
+            k = affine_shrink_to_contact(sim, rate, left)
+            skipped += k
+            if k < left:
+                n, _, c = sim.advance(1, barostat=(p_target, pr.A, edot_limit(sim), pr.pressure_tol))
+                done += n
+            continue
+        chunk = min(left, 2000)
+        ftol = rx.force_tol if converged_mode else 0.0
+        n, s, c = sim.advance(chunk, barostat=(p_target, pr.A, edot_limit(sim), pr.pressure_tol),
+                              ftol=ftol, ketol=rx.ke_tol, check_every=10)
+        done, skipped = done + n, skipped + s
+        if c:
+            conv = True
+            break
+    sim._forces_now()
+    p_now = measure_pressure(sim)
+    if not converged_mode:
+        conv = sim.is_at_rest(rx.force_tol, rx.ke_tol) and abs(p_now - p_target) < pr.pressure_tol
+    return Relaxation((done + skipped) * sim.dt, done, skipped, conv,
+                      float(np.sqrt(sim.out[ig.O_MAXF2])), float(sim.out[ig.O_KE] / sim.N))
+
+
+def measure_pressure(sim):
+    pk = sim.packing()
+    return float(np.trace(stress_tensor(pk, kinetic=True, eta=sim.eta)) / 3.0)
+
+
+def measure_state(sim, eta):
+    """The per-state observables of the run dataset (DESIGN.md 'Run dataset')."""
+    pk = sim.packing()
+    pairs = pairs_within_cutoff(pk)
+    T = stress_tensor(pk, kinetic=True, eta=eta, pairs=pairs)
+    c = contacts(pk, pairs)
+    F = net_forces(pk, pairs)
+    return pk, c, {
+        "p": float(np.trace(T) / 3.0),
+        "sigma_xy": float(-T[0, 1]),
+        "Z": c.Z,
+        "n_rattlers": c.n_rattlers,
+        "n_contacts": int(c.pairs.shape[0]),
+        "psi": c.psi,
+        "energy": potential_energy(pk, pairs) / pk.N,
+        "kinetic_energy": 0.5 * float(np.sum(pk.velocities**2)) / pk.N,
+        "max_force": float(np.sqrt(np.max(np.einsum("ij,ij->i", F, F)))),
+        "L": pk.L,
+    }
+
+
+def selected(sel, step, dphi):
+    """Is this state one of those a StateSelection asks for (phi within dphi/2 on its branch)?"""
+    if not sel.phi or sel.branch not in (step.branch, "both"):
+        return False
+    return any(abs(step.phi - p) <= 0.5 * dphi + 1e-12 for p in sel.phi)
+
+
+class Clock:
+    """Wall time of one state."""
+
+    def __init__(self):
+        self.t0 = time.perf_counter()
+
+    def __call__(self):
+        return time.perf_counter() - self.t0

@@ -1,0 +1,215 @@
+"""engine.run: one protocol run from a RunSpec to a labelled xarray Dataset.
+
+The run visits the protocol's states in order (``protocols.plan``); at each it rescales (phi
+protocol) or retargets the barostat (pressure protocol), relaxes, measures, and appends one row.
+Before every state the neighbour list is rebuilt, so that a state's arithmetic depends only on
+the configuration it starts from: a run resumed from a checkpoint written between two states is
+bitwise identical to an uninterrupted one.
+
+Checkpoints (``checkpoint=`` a ``Checkpoint``) are ``.npz`` files (numpy, no pickle): positions,
+velocities, the box array, the index of the next state, the rows so far (one array per column)
+and the unjammed-state counter.
+"""
+
+import os
+import subprocess
+import time
+from datetime import datetime, timezone
+
+import numpy as np
+import xarray as xr
+
+from . import integrate as ig
+from . import protocols
+from .errors import EngineError
+from .packing import Packing, random_packing
+from .simulation import Simulation
+
+VERSION = "0.1.0"
+
+# name: (units, long_name); the order is the dataset's variable order
+VARIABLES = {
+    "p": ("E", "pressure (kinetic plus virial)"),
+    "sigma_xy": ("E", "shear stress sigma_xy"),
+    "G": ("E", "shear modulus (NaN where not measured)"),
+    "Z": ("1", "coordination number of the non-rattler network"),
+    "n_rattlers": ("1", "number of rattlers"),
+    "n_contacts": ("1", "number of interacting non-rattler pairs"),
+    "psi": ("1", "fraction of contacts in the locally destabilising regime"),
+    "energy": ("k ell_c^2", "potential energy per particle"),
+    "kinetic_energy": ("k ell_c^2", "kinetic energy per particle"),
+    "max_force": ("k ell_c", "largest net force on a particle"),
+    "L": ("ell_c", "box side"),
+    "relax_time": ("tau", "relaxation time used at this state"),
+    "relax_steps": ("1", "MD steps integrated at this state"),
+    "relax_skipped": ("1", "MD steps advanced exactly by the shortcuts"),
+    "converged": ("1", "at rest: max force < force_tol and kinetic energy < ke_tol"),
+    "wall_time": ("s", "wall time of this state"),
+}
+
+
+class Checkpoint:
+    """Periodic checkpoints of a run in a ``.npz`` file, written atomically."""
+
+    def __init__(self, path, every_states=50, every_seconds=60.0):
+        self.path, self.every_states, self.every_seconds = str(path), every_states, every_seconds
+        self._last = time.monotonic()
+        self._n = 0
+
+    def load(self):
+        if not os.path.exists(self.path):
+            return None
+        with np.load(self.path, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+
+    def due(self):
+        self._n += 1
+        return self._n >= self.every_states or time.monotonic() - self._last >= self.every_seconds
+
+    def save(self, data):
+        tmp = f"{self.path}.tmp-{os.getpid()}.npz"
+        np.savez(tmp, **data)
+        os.replace(tmp, self.path)
+        self._last, self._n = time.monotonic(), 0
+
+    def remove(self):
+        if os.path.exists(self.path):
+            os.remove(self.path)
+
+
+def git_commit():
+    try:
+        here = os.path.dirname(os.path.abspath(__file__))
+        return subprocess.run(["git", "-C", here, "rev-parse", "HEAD"], capture_output=True,
+                              text=True, timeout=5).stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def initial_packing(spec):
+    return random_packing(spec.N, spec.phi.phi_initial, spec.seed, spec.alpha)
+
+
+def run(spec, *, checkpoint=None, progress=None, initial=None, shortcuts=True, specialise=True,
+        sweep=None):
+    """Run the protocol of ``spec`` and return its dataset (DESIGN.md 'Run dataset').
+
+    ``progress(i, n, step)`` is called before each state; ``initial`` replaces the random
+    initial packing; ``shortcuts`` and ``specialise`` switch the exact free-flight shortcuts and
+    the specialised kernels off (for tests: the results agree to round-off).
+    Raises EngineError (with step, phi and run id) on numerical failure; never returns NaN
+    except for G where it was not measured.
+    """
+    from . import mechanics
+    run_id = spec.run_id
+    steps = protocols.plan(spec)
+    pk0 = initial if initial is not None else initial_packing(spec)
+    if pk0.alpha != spec.alpha or pk0.N != spec.N:
+        raise ValueError("initial: packing must have the spec's N and alpha")
+    sim = Simulation(pk0, eta=spec.engine.eta, dt=spec.engine.dt, skin=spec.engine.skin,
+                     run_id=run_id, shortcuts=shortcuts, specialise=specialise)
+    rows, extra = {}, {"vdos": [], "gr": [], "snapshot": []}
+    first, unjammed = 0, 0
+    state = checkpoint.load() if checkpoint is not None else None
+    if state is not None:
+        sim.x[:], sim.v[:] = state["x"], state["v"]
+        sim.box[:] = state["box"]
+        first, unjammed = int(state["next"]), int(state["unjammed"])
+        rows = {k[4:]: list(state[k]) for k in state if k.startswith("row_")}
+        extra = mechanics.extras_from_checkpoint(state)
+    t_run = time.perf_counter()
+    n_done = first
+    for i in range(first, len(steps)):
+        step = steps[i]
+        if progress is not None:
+            progress(i, len(steps), step)
+        clock = protocols.Clock()
+        sim.phi_label = step.phi if spec.protocol == "phi" else None
+        try:
+            if spec.protocol == "phi":
+                sim.rescale(step.phi)
+                sim.rebuild()
+                rx = spec.relax
+                relax = sim.relax(rx.time, mode=rx.mode, force_tol=rx.force_tol, ke_tol=rx.ke_tol,
+                                  time_max=rx.time_max)
+            else:
+                sim.rebuild()
+                relax = protocols.relax_at_pressure(sim, step.p_target, spec)
+            pk, c, row = protocols.measure_state(sim, spec.engine.eta)
+        except EngineError as e:
+            raise EngineError(str(e).split(" (")[0], step=e.step, phi=round(float(sim.phi), 6),
+                              run_id=run_id) from None
+        row["phi"] = round(float(sim.phi), protocols.PHI_DECIMALS) if spec.protocol == "pressure" else step.phi
+        row["branch"] = step.branch
+        row["p_target"] = step.p_target
+        row.update(relax_time=relax.time, relax_steps=relax.steps, relax_skipped=relax.skipped,
+                   converged=relax.converged)
+        G, G_info = mechanics.measure_G_at(pk, spec, i, c)
+        row["G"] = G
+        for k, v in G_info.items():
+            row[k] = v
+        mechanics.measure_extras(pk, spec, step, i, extra)
+        bad = [k for k, v in row.items() if isinstance(v, float) and not np.isfinite(v)
+               and k not in ("G", "p_target", "phi", "G_residual")]
+        if bad:
+            raise EngineError(f"non-finite {', '.join(bad)} measured", phi=step.phi, run_id=run_id)
+        row["wall_time"] = clock()
+        for k, v in row.items():
+            rows.setdefault(k, []).append(v)
+        n_done = i + 1
+        if step.branch == "decompression" and spec.protocol == "phi":
+            unjammed = 0 if c.rigid else unjammed + 1
+            if spec.phi.stop_after_unjammed and unjammed >= spec.phi.stop_after_unjammed:
+                break
+        if checkpoint is not None and checkpoint.due() and i + 1 < len(steps):
+            data = {"x": sim.x, "v": sim.v, "box": sim.box, "next": i + 1, "unjammed": unjammed}
+            data.update({f"row_{k}": np.asarray(v) for k, v in rows.items()})
+            data.update(mechanics.extras_to_checkpoint(extra))
+            checkpoint.save(data)
+    ds = to_dataset(spec, rows, extra, sweep=sweep)
+    ds.attrs["total_wall_time"] = time.perf_counter() - t_run
+    ds.attrs["n_planned_states"] = len(steps)
+    return ds
+
+
+def to_dataset(spec, rows, extra, sweep=None):
+    """Assemble the run dataset with units and long names on every variable."""
+    from . import mechanics
+    n = len(rows["p"])
+    coords = {"state": np.arange(n), "branch": ("state", np.array(rows["branch"], dtype=str)),
+              "phi": ("state", np.asarray(rows["phi"], float))}
+    if spec.protocol == "pressure":
+        coords["p_target"] = ("state", np.asarray(rows["p_target"], float))
+    ds = xr.Dataset(coords=coords)
+    ds["phi"].attrs.update(units="1", long_name="packing fraction")
+    ds["branch"].attrs.update(long_name="protocol branch")
+    if "p_target" in ds.coords:
+        ds["p_target"].attrs.update(units="E", long_name="target pressure")
+    for name, (units, long_name) in VARIABLES.items():
+        values = np.asarray(rows[name])
+        if name == "converged":
+            values = values.astype(np.int8)
+        ds[name] = ("state", values, {"units": units, "long_name": long_name})
+    mechanics.annotate(ds, spec, rows, extra)
+    ds.attrs.update(spec_attrs(spec))
+    ds.attrs.update(run_id=spec.run_id, spec_json=spec.canonical_json(), jamsweep_version=VERSION,
+                    git_commit=git_commit(), status="complete",
+                    created=datetime.now(timezone.utc).isoformat(timespec="seconds"))
+    if sweep is not None:
+        ds.attrs["sweep"] = sweep
+    return ds
+
+
+def spec_attrs(spec):
+    """The flat RunSpec fields as netCDF-storable attributes (None -> 'none', lists -> JSON)."""
+    import json
+    out = {}
+    for k, v in spec.flat().items():
+        if v is None:
+            v = "none"
+        elif isinstance(v, bool):
+            v = int(v)
+        elif isinstance(v, list):
+            v = json.dumps(v)
+        out[k] = v
+    return out

@@ -1,0 +1,224 @@
+"""A running DEM simulation: the mutable state, its neighbour list and how to advance it.
+
+``Simulation`` owns the arrays the kernels work on and exposes a few operations (advance for a
+time, relax, rescale, shear) from which the protocols are composed. It chooses the specialised
+kernel for the effects in use and applies the exact shortcuts: free flight when no pair
+interacts (whole steps x += k dt v, see ``integrate.free_flight_steps``) and no integration at all
+when nothing moves and nothing interacts.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import integrate as ig
+from . import neighbours
+from .box import wrap, le_offset
+from .errors import EngineError
+from .packing import Packing, box_length
+
+DEFAULT_SKIN = 0.2
+
+
+def max_stable_dt(eta, m=1.0, k=1.0, lam_max=16.0):
+    """Stability bound of damped leapfrog, lam dt^2 + 2 c dt < 4, for the stiffest mode.
+
+    For x'' = -lam x - c x' with the damping taken at the half step, the amplification matrix is
+    stable iff c dt < 2 and lam dt^2 + 2 c dt < 4 (Jury criterion). We bound the stiffest mode of a
+    dense monodisperse packing by lam_max = 16 k/m and its damping rate by c = 16 eta/m.
+    """
+    lam, c = lam_max * k / m, lam_max * eta / m
+    if lam == 0:
+        return 2.0 / c
+    return (-2 * c + np.sqrt(4 * c * c + 16 * lam)) / (2 * lam)
+
+
+@dataclass
+class Relaxation:
+    """What one relaxation did: time used, steps integrated, steps skipped, whether converged."""
+    time: float
+    steps: int
+    skipped: int
+    converged: bool
+    max_force: float
+    kinetic_energy: float
+
+
+class Simulation:
+    def __init__(self, packing, *, eta=1.0, dt=0.05, skin=DEFAULT_SKIN, run_id=None,
+                 shortcuts=True, specialise=True):
+        self.alpha = packing.alpha
+        self.eta, self.dt, self.skin = float(eta), float(dt), float(skin)
+        self.r_list = 1.0 + self.skin
+        self.x = packing.positions.copy()
+        self.v = packing.velocities.copy()
+        self.F = np.zeros_like(self.x)
+        self.disp = np.zeros_like(self.x)
+        self.box = np.zeros(5)
+        self.box[ig.B_L], self.box[ig.B_GAMMA] = packing.L, packing.strain
+        self.out = np.zeros(ig.NOUT)
+        self.run_id, self.shortcuts, self.specialise = run_id, shortcuts, specialise
+        self.phi_label = None  # the protocol's nominal phi, for error messages
+        self.rebuild()
+
+    # --- state -------------------------------------------------------------------------------
+    @property
+    def L(self):
+        return self.box[ig.B_L]
+
+    @property
+    def gamma(self):
+        return self.box[ig.B_GAMMA]
+
+    @property
+    def N(self):
+        return self.x.shape[0]
+
+    @property
+    def phi(self):
+        return self.N * np.pi * (1.0 - self.alpha) ** 3 / (6.0 * self.L**3)
+
+    def packing(self):
+        return Packing(self.x.copy(), float(self.L), self.alpha, float(self.gamma), self.v.copy())
+
+    def rebuild(self):
+        """Rebuild the Verlet list from the current positions (and reset the drift bookkeeping)."""
+        wrap(self.x, self.L, le_offset(self.L, self.gamma))
+        self.start, self.nbr = neighbours.build(self.x, self.L, self.gamma, self.r_list)
+        self.disp[:] = 0.0
+        self.box[ig.B_L0], self.box[ig.B_GAMMA0] = self.L, self.gamma
+        self.n_builds = getattr(self, "n_builds", 0) + 1
+
+    def rescale(self, phi):
+        """Affine change of L and positions to packing fraction phi (seed protocol step)."""
+        L = box_length(self.N, phi, self.alpha)
+        self.x *= L / self.L
+        self.box[ig.B_L] = L
+        if neighbours.drift_bound(self._max_disp(), L, self.box[ig.B_L0], self.gamma,
+                                  self.box[ig.B_GAMMA0], self.r_list) >= self.skin:
+            self.rebuild()
+
+    def _max_disp(self):
+        return float(np.sqrt(np.max(np.einsum("ij,ij->i", self.disp, self.disp))))
+
+    def _kernel(self, sheared, rated):
+        if not self.specialise:
+            return ig.kernel(True, True, True, True)
+        return ig.kernel(self.alpha > 0, self.eta > 0, sheared, rated)
+
+    def _par(self, gdot=0.0, omega=0.0, p_target=0.0, A=1.0, edot_max=0.0, ftol=0.0, ketol=0.0):
+        par = np.zeros(ig.NPAR)
+        par[ig.P_ALPHA], par[ig.P_ETA], par[ig.P_DT] = self.alpha, self.eta, self.dt
+        par[ig.P_GDOT], par[ig.P_OMEGA] = gdot, omega
+        par[ig.P_PTARGET], par[ig.P_A], par[ig.P_EDOTMAX] = p_target, A, edot_max
+        par[ig.P_FTOL], par[ig.P_KETOL] = ftol, ketol
+        par[ig.P_SKIN], par[ig.P_RLIST] = self.skin, self.r_list
+        return par
+
+    # --- advancing ---------------------------------------------------------------------------
+    def advance(self, nsteps, *, gdot=0.0, omega=0.0, barostat=None, ftol=0.0, ketol=0.0,
+                check_every=0, sheared=None, on_chunk=None):
+        """Integrate up to ``nsteps`` steps; stop early when converged (if ftol > 0).
+
+        ``barostat`` = (p_target, A, edot_max, p_tol) switches on the box-rate terms. ``on_chunk`` is
+        called with the steps done after each kernel call (for the energy-drift monitor).
+        Returns (steps integrated, steps skipped exactly, converged).
+        """
+        sheared = (gdot != 0.0) if sheared is None else sheared
+        rated = barostat is not None
+        p_target, A, edot_max, ptol = barostat if rated else (0.0, 1.0, 0.0, 0.0)
+        par = self._par(gdot, omega, p_target, A, edot_max, ftol, ketol)
+        par[ig.P_PTOL] = ptol
+        run = self._kernel(sheared, rated)
+        done = skipped = 0
+        converged = False
+        while done + skipped < nsteps:
+            left = nsteps - done - skipped
+            n, status = run(self.x, self.v, self.F, self.disp, self.start, self.nbr, self.box,
+                            par, left, check_every if ftol > 0 else 0, self.out)
+            done += n
+            if on_chunk is not None:
+                on_chunk(n)
+            if status == ig.NONFINITE or not np.isfinite(self.box[ig.B_L]):
+                raise EngineError("non-finite force or velocity: the integration blew up "
+                                  f"(dt = {self.dt} too large?)", step=done,
+                                  phi=self.phi_label or round(float(self.phi), 6),
+                                  run_id=self.run_id)
+            if status == ig.CONVERGED:
+                converged = True
+                break
+            if status == ig.REBUILD:
+                self.rebuild()
+            elif status == ig.FREE:
+                if not self.shortcuts:
+                    # integrate one plain step so that the no-shortcut path makes progress
+                    n1, st = run(self.x, self.v, self.F, self.disp, self.start, self.nbr,
+                                 self.box, par, 1, 0, self.out)
+                    done += 1
+                    if st == ig.REBUILD:
+                        self.rebuild()
+                    continue
+                k = self._free_flight(left)
+                skipped += k
+                if ftol > 0 and np.all(self.v == 0.0):
+                    converged = True  # nothing interacts and nothing moves: at rest for good
+                    break
+                if k == 0:
+                    # a contact is imminent: integrate a step (FREE is only reported when no
+                    # pair interacts, so integrate with the check switched off)
+                    n1, st = run(self.x, self.v, self.F, self.disp, self.start, self.nbr,
+                                 self.box, par, 1, 0, self.out)
+                    done += 1
+                    if st == ig.REBUILD:
+                        self.rebuild()
+        return done, skipped, converged
+
+    def _free_flight(self, left):
+        budget = 0.5 * self.skin - self._max_disp()
+        k = ig.free_flight_steps(self.x, self.v, self.start, self.nbr, self.L, self.dt,
+                                 max(budget, 0.0), left)
+        if k > 0:
+            u = (k * self.dt) * self.v
+            self.x += u
+            self.disp += u
+            self.box[ig.B_T] += k * self.dt
+            wrap(self.x, self.L, le_offset(self.L, self.gamma))
+            if k < left and 2.0 * self._max_disp() >= 0.9 * self.skin:
+                self.rebuild()
+        elif self._max_disp() > 0.25 * self.skin:
+            self.rebuild()
+        return k
+
+    def relax(self, time, *, mode="fixed", force_tol=1e-10, ke_tol=1e-20, time_max=None,
+              check_every=10):
+        """Damped relaxation at fixed box (seed: run T_R).
+
+        ``fixed``: integrate exactly ``time`` (with exact shortcuts where nothing interacts).
+        ``converged``: integrate until max |F_i| < force_tol and the kinetic energy per particle
+        < ke_tol, checked every ``check_every`` steps, and at most ``time_max`` (default 10 time).
+        A granular gas that still moves is never cut short: stopping needs both criteria.
+        """
+        nsteps = int(round(time / self.dt))
+        if mode == "fixed":
+            done, skipped, _ = self.advance(nsteps)
+            conv = self.is_at_rest(force_tol, ke_tol)
+        else:
+            tmax = 10 * time if time_max is None else time_max
+            nsteps = int(round(tmax / self.dt))
+            done, skipped, conv = self.advance(nsteps, ftol=force_tol, ketol=ke_tol,
+                                               check_every=check_every)
+        self._forces_now()
+        return Relaxation((done + skipped) * self.dt, done, skipped, conv,
+                          float(np.sqrt(self.out[ig.O_MAXF2])), float(self.out[ig.O_KE] / self.N))
+
+    def _forces_now(self):
+        """Refresh F and out[] at the current state without moving (a zero-step kernel call)."""
+        par = self._par(ftol=0.0)
+        run = self._kernel(False, False)
+        x, v, disp = self.x.copy(), self.v.copy(), self.disp.copy()
+        box = self.box.copy()
+        run(x, v, self.F, disp, self.start, self.nbr, box, par, 1, 1, self.out)
+
+    def is_at_rest(self, force_tol, ke_tol):
+        self._forces_now()
+        return bool(np.sqrt(self.out[ig.O_MAXF2]) < force_tol and self.out[ig.O_KE] < ke_tol * self.N)

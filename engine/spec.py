@@ -1,0 +1,222 @@
+"""RunSpec: every parameter of one run, validated on construction.
+
+A RunSpec is nested (protocol blocks, relaxation, measurements, engine settings) but every leaf
+also has a unique *flat name* used by sweep grids, dataset attributes and the catalog:
+``phi.dphi -> dphi``, ``relax.mode -> relax_mode``, ``measure.G.method -> G_method``,
+``measure.vdos.phi -> vdos_phi``, ``engine.dt -> dt``. ``RunSpec.flat()`` and
+``RunSpec.from_flat()`` convert. The run id is a hash of the canonical JSON of the resolved
+spec (as signac does for state points): same parameters, same id.
+
+Decisions where the seed is silent (see DESIGN.md):
+- decompression ends at ``phi_min``, or earlier once the packing has had no non-rattler contact
+  network for ``stop_after_unjammed`` consecutive states (``None``: never stop early);
+- ``relax.mode = "converged"`` stops a relaxation only when max |F_i| < force_tol *and* the
+  kinetic energy per particle < ke_tol, capped at ``relax.time_max`` (default 10 relax.time);
+- the pressure protocol steps p_target from dp up to p_max and back down to p_min (default dp).
+"""
+
+import hashlib
+import json
+import math
+from typing import Literal, Optional
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from .packing import PHI_RANDOM_MAX, box_length
+
+_CFG = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
+
+Branch = Literal["compression", "decompression", "both"]
+
+
+class PhiProtocol(BaseModel):
+    """phi-controlled compression then decompression (seed main text and Supplemental)."""
+    model_config = _CFG
+    phi_initial: float = Field(0.01, gt=0.0, le=PHI_RANDOM_MAX)
+    phi_max: float = Field(0.68, gt=0.0, lt=0.9)
+    phi_min: float = Field(0.50, gt=0.0, lt=0.9)
+    dphi: float = Field(1e-4, gt=0.0, le=0.1)
+    stop_after_unjammed: Optional[int] = Field(None, ge=1)
+
+
+class PressureProtocol(BaseModel):
+    """Pressure-controlled protocol (seed Supplemental Material, 'Scaling plot from ...')."""
+    model_config = _CFG
+    p_max: float = Field(0.017, gt=0.0, le=1.0)
+    dp: float = Field(1e-5, gt=0.0, le=0.1)
+    p_min: Optional[float] = Field(None, ge=-1.0, le=1.0)
+    A: float = Field(10.0, gt=0.0)
+    pressure_tol: float = Field(1e-7, gt=0.0)
+
+
+class Relax(BaseModel):
+    model_config = _CFG
+    mode: Literal["fixed", "converged"] = "fixed"
+    time: float = Field(100.0, gt=0.0, le=1e7)
+    time_max: Optional[float] = Field(None, gt=0.0, le=1e8)
+    force_tol: float = Field(1e-10, gt=0.0, lt=1.0)
+    ke_tol: float = Field(1e-20, gt=0.0, lt=1.0)
+
+
+class GMeasure(BaseModel):
+    model_config = _CFG
+    method: Literal["linear_response", "oscillatory", "quasistatic", "none"] = "linear_response"
+    every: int = Field(1, ge=1)
+    gamma0: float = Field(1e-4, gt=0.0, le=0.1)
+    omega: float = Field(1e-4, gt=0.0, le=10.0)
+    cycles: int = Field(4, ge=1, le=1000)
+
+
+class StateSelection(BaseModel):
+    """States picked by phi (within dphi/2) on a branch, for the vDOS, g(r) and snapshots."""
+    model_config = _CFG
+    phi: list[float] = Field(default_factory=list)
+    branch: Branch = "compression"
+
+
+class VdosMeasure(StateSelection):
+    bins: int = Field(60, ge=4, le=10000)
+
+
+class GrMeasure(StateSelection):
+    bins: int = Field(300, ge=4, le=100000)
+    r_max: float = Field(3.0, gt=0.0)
+
+
+class Measure(BaseModel):
+    model_config = _CFG
+    G: GMeasure = GMeasure()
+    vdos: VdosMeasure = VdosMeasure()
+    gr: GrMeasure = GrMeasure()
+    snapshot: StateSelection = StateSelection()
+
+
+class EngineParams(BaseModel):
+    model_config = _CFG
+    dt: float = Field(0.05, gt=0.0)
+    eta: float = Field(1.0, ge=0.0, le=100.0)
+    skin: float = Field(0.2, gt=0.0, le=1.0)
+
+
+class RunSpec(BaseModel):
+    """Every parameter of one run (units k = m = ell_c = 1). Raises ValueError on bad input."""
+    model_config = _CFG
+    protocol: Literal["phi", "pressure"] = "phi"
+    N: int = Field(ge=2, le=10_000_000)
+    alpha: float = Field(0.0, ge=0.0, lt=0.5)
+    seed: int = Field(0, ge=0)
+    phi: PhiProtocol = PhiProtocol()
+    pressure: PressureProtocol = PressureProtocol()
+    relax: Relax = Relax()
+    measure: Measure = Measure()
+    engine: EngineParams = EngineParams()
+    p_tol: float = Field(1e-7, gt=0.0)
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        from .simulation import max_stable_dt
+        ph, pr = self.phi, self.pressure
+        if ph.phi_max <= ph.phi_initial:
+            raise ValueError(f"phi.phi_max = {ph.phi_max}: must be > phi.phi_initial = {ph.phi_initial}")
+        if not ph.phi_min < ph.phi_max:
+            raise ValueError(f"phi.phi_min = {ph.phi_min}: must be < phi.phi_max = {ph.phi_max}")
+        if ph.dphi > ph.phi_max - ph.phi_initial:
+            raise ValueError(f"phi.dphi = {ph.dphi}: must be <= phi_max - phi_initial = "
+                             f"{ph.phi_max - ph.phi_initial:.6g}")
+        dt_max = max_stable_dt(self.engine.eta)
+        if self.engine.dt >= dt_max:
+            raise ValueError(f"engine.dt = {self.engine.dt}: must be in (0, {dt_max:.4f}) for "
+                             f"eta = {self.engine.eta} (leapfrog stability bound)")
+        phi_top = ph.phi_max if self.protocol == "phi" else 0.74
+        L = box_length(self.N, phi_top, self.alpha)
+        r_list = 1.0 + self.engine.skin
+        if L <= 3.0 * r_list:
+            n_min = math.ceil((3.0 * r_list) ** 3 * 6 * phi_top / (math.pi * (1 - self.alpha) ** 3))
+            raise ValueError(f"N = {self.N}: too small for a box at phi = {phi_top} with skin "
+                             f"{self.engine.skin}; N must be >= {n_min}")
+        p_min = pr.dp if pr.p_min is None else pr.p_min
+        if p_min >= pr.p_max:
+            raise ValueError(f"pressure.p_min = {p_min}: must be < pressure.p_max = {pr.p_max}")
+        if p_min < 0 and self.alpha == 0:
+            raise ValueError(f"pressure.p_min = {p_min}: negative pressure targets need alpha > 0 "
+                             "(repulsive packings cannot hold tension); allowed range [0, p_max)")
+        if self.relax.time_max is not None and self.relax.time_max < self.relax.time:
+            raise ValueError(f"relax.time_max = {self.relax.time_max}: must be >= relax.time = "
+                             f"{self.relax.time}")
+        for name, sel in (("vdos", self.measure.vdos), ("gr", self.measure.gr),
+                          ("snapshot", self.measure.snapshot)):
+            for k, v in enumerate(sel.phi):
+                if not 0.0 < v < 0.9:
+                    raise ValueError(f"measure.{name}.phi[{k}] = {v}: must be in (0, 0.9)")
+        return self
+
+    # --- identity ----------------------------------------------------------------------------
+    def canonical_json(self):
+        return json.dumps(self.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
+
+    @property
+    def run_id(self):
+        """16 hex digits of the SHA-256 of the canonical JSON of the resolved spec."""
+        return hashlib.sha256(self.canonical_json().encode()).hexdigest()[:16]
+
+    # --- flat names --------------------------------------------------------------------------
+    def flat(self):
+        """{flat name: value} for every leaf (module docstring)."""
+        out = {}
+        for path, value in _leaves(self.model_dump()):
+            out[flat_name(path)] = value
+        return out
+
+    @classmethod
+    def from_flat(cls, values):
+        """Build a RunSpec from flat names (unknown names raise ValueError naming them)."""
+        paths = flat_paths()
+        nested = {}
+        for name, value in values.items():
+            if name not in paths:
+                raise ValueError(f"{name}: unknown RunSpec field; known fields: "
+                                 f"{', '.join(sorted(paths))}")
+            d = nested
+            *head, last = paths[name]
+            for h in head:
+                d = d.setdefault(h, {})
+            d[last] = value
+        return cls.model_validate(nested)
+
+
+_PREFIXED = {"relax": "relax_", "G": "G_", "vdos": "vdos_", "gr": "gr_", "snapshot": "snapshot_"}
+
+
+def flat_name(path):
+    """('measure', 'G', 'method') -> 'G_method'; ('phi', 'dphi') -> 'dphi'."""
+    if len(path) == 1:
+        return path[0]
+    parent = path[-2]
+    return _PREFIXED.get(parent, "") + path[-1]
+
+
+def _leaves(d, prefix=()):
+    for k, v in d.items():
+        if isinstance(v, dict):
+            yield from _leaves(v, prefix + (k,))
+        else:
+            yield prefix + (k,), v
+
+
+def _schema_paths(model, prefix=()):
+    for name, field in model.model_fields.items():
+        ann = field.annotation
+        if isinstance(ann, type) and issubclass(ann, BaseModel):
+            yield from _schema_paths(ann, prefix + (name,))
+        else:
+            yield prefix + (name,)
+
+
+def flat_paths():
+    """{flat name: path} for every RunSpec leaf."""
+    out = {}
+    for p in _schema_paths(RunSpec):
+        name = flat_name(p)
+        assert name not in out, name
+        out[name] = p
+    return out
