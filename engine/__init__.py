@@ -11,6 +11,7 @@ from .observables import contacts, potential_energy, pressure, shear_stress, str
 from .spec import RunSpec
 from .hessian import hessian
 from .elasticity import bulk_modulus, shear_modulus
+from .driver import Checkpoint
 
 
 def relax(packing, force_tol=1e-12, *, eta=1.0, dt=0.05, time_max=1e5, ke_tol=None):
@@ -31,8 +32,8 @@ def relax(packing, force_tol=1e-12, *, eta=1.0, dt=0.05, time_max=1e5, ke_tol=No
 
 
 def run(spec, **options):
-    """One protocol run -> xarray.Dataset (see ``engine.run_protocol.run``)."""
-    from .run import run as _run
+    """One protocol run -> xarray.Dataset (see ``engine.driver.run``)."""
+    from .driver import run as _run
     return _run(spec, **options)
 
 
@@ -46,7 +47,7 @@ def pair_distribution(packing, **options):
     return _pd(packing, **options)
 
 
-__all__ = ["EngineError", "Packing", "RunSpec", "bulk_modulus", "contacts", "from_koeze",
+__all__ = ["Checkpoint", "EngineError", "Packing", "RunSpec", "bulk_modulus", "contacts", "from_koeze",
            "hessian", "lattice_packing", "pair_distribution", "pair_energy", "pair_force",
            "potential_energy", "pressure", "random_packing", "relax", "run", "shear_modulus",
            "shear_stress", "stiffness_sign", "stress_tensor", "to_koeze", "vdos"]

@@ -11,7 +11,7 @@ the three translations are removed by pinning one particle: Xi sums to zero, so 
 solution solves M u = Xi exactly and Xi^T u is unchanged by translations. One sparse LU solve.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse.linalg as spla
@@ -25,10 +25,17 @@ PLANES = {"xy": (0, 1), "xz": (0, 2), "yz": (1, 2)}
 
 @dataclass(frozen=True)
 class Modulus:
+    """A measured elastic modulus and how well it was measured.
+
+    ``residual``: for linear response ||M u - Xi|| / ||Xi|| of the non-affine solve; for the
+    dynamic methods the quality figure documented in ``dynamic_moduli``. ``info``: any further
+    numbers the method measured (e.g. the loss modulus of the oscillatory method).
+    """
     value: float
-    residual: float       # ||M u - Xi|| / ||Xi|| of the non-affine solve
+    residual: float       # see the class docstring
     affine: float         # (1/V) d2U/dgamma2 at fixed particle positions (affine)
     method: str
+    info: dict = field(default_factory=dict, compare=False, repr=False)
 
 
 def _strain_derivative(sep, kind, plane):

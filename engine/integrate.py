@@ -23,7 +23,7 @@ from numba import njit
 
 from .box import le_offset, min_image, wrap
 
-# status codes returned by a kernel call
+# status codes returned by a kernel call (FREE: no pair interacts; never with check_every < 0)
 DONE, REBUILD, CONVERGED, FREE, NONFINITE = 0, 1, 2, 3, 4
 
 # layout of the float64 ``box`` array shared with the kernels (mutated in place)
@@ -48,7 +48,7 @@ def kernel(cohesive, damped, sheared, rated):
 
 
 def _make(cohesive, damped, sheared, rated):
-    @njit(cache=True, fastmath=False)
+    @njit(cache=True, error_model="numpy")
     def run_steps(x, v, F, disp, start, nbr, box, par, nsteps, check_every, out):
         N = x.shape[0]
         alpha = par[P_ALPHA]
@@ -135,6 +135,8 @@ def _make(cohesive, damped, sheared, rated):
                 F[i, 2] += fz
             out[O_NINTER] = ninter
             out[O_VIRIAL] = virial
+            if not np.isfinite(virial):
+                return n, NONFINITE
             check = check_every > 0 and n % check_every == 0
             if check or rated or ninter == 0:
                 ke2 = 0.0
@@ -157,7 +159,7 @@ def _make(cohesive, damped, sheared, rated):
                 if check and maxf2 < ftol2 and 0.5 * ke2 < par[P_KETOL] * N:
                     if not rated or abs(out[O_PRESSURE] - par[P_PTARGET]) < par[P_PTOL]:
                         return n, CONVERGED
-                if ninter == 0 and not sheared and not rated:
+                if ninter == 0 and not sheared and not rated and check_every >= 0:
                     return n, FREE
             if rated:
                 edot = (out[O_PRESSURE] - par[P_PTARGET]) / par[P_A]

@@ -101,6 +101,7 @@ def relax_at_pressure(sim, p_target, spec):
     from .simulation import Relaxation
     rx, pr = spec.relax, spec.pressure
     converged_mode = rx.mode == "converged"
+    ke_tol = rx.force_tol**2 if rx.ke_tol is None else rx.ke_tol
     total = (rx.time_max or 10 * rx.time) if converged_mode else rx.time
     nsteps = int(round(total / sim.dt))
     done = skipped = 0
@@ -122,7 +123,7 @@ def relax_at_pressure(sim, p_target, spec):
         chunk = min(left, 2000)
         ftol = rx.force_tol if converged_mode else 0.0
         n, s, c = sim.advance(chunk, barostat=(p_target, pr.A, edot_limit(sim), pr.pressure_tol),
-                              ftol=ftol, ketol=rx.ke_tol, check_every=10)
+                              ftol=ftol, ketol=ke_tol, check_every=10)
         done, skipped = done + n, skipped + s
         if c:
             conv = True
@@ -130,7 +131,7 @@ def relax_at_pressure(sim, p_target, spec):
     sim._forces_now()
     p_now = measure_pressure(sim)
     if not converged_mode:
-        conv = sim.is_at_rest(rx.force_tol, rx.ke_tol) and abs(p_now - p_target) < pr.pressure_tol
+        conv = sim.is_at_rest(rx.force_tol, ke_tol) and abs(p_now - p_target) < pr.pressure_tol
     return Relaxation((done + skipped) * sim.dt, done, skipped, conv,
                       float(np.sqrt(sim.out[ig.O_MAXF2])), float(sim.out[ig.O_KE] / sim.N))
 

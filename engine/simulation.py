@@ -83,6 +83,9 @@ class Simulation:
 
     def rebuild(self):
         """Rebuild the Verlet list from the current positions (and reset the drift bookkeeping)."""
+        if not (np.all(np.isfinite(self.x)) and np.isfinite(self.L)):
+            raise EngineError("non-finite positions: the integration blew up", phi=self.phi_label,
+                              run_id=self.run_id)
         wrap(self.x, self.L, le_offset(self.L, self.gamma))
         self.start, self.nbr = neighbours.build(self.x, self.L, self.gamma, self.r_list)
         self.disp[:] = 0.0
@@ -153,8 +156,8 @@ class Simulation:
                 if not self.shortcuts:
                     # integrate one plain step so that the no-shortcut path makes progress
                     n1, st = run(self.x, self.v, self.F, self.disp, self.start, self.nbr,
-                                 self.box, par, 1, 0, self.out)
-                    done += 1
+                                 self.box, par, 1, -1, self.out)
+                    done += n1
                     if st == ig.REBUILD:
                         self.rebuild()
                     continue
@@ -167,8 +170,8 @@ class Simulation:
                     # a contact is imminent: integrate a step (FREE is only reported when no
                     # pair interacts, so integrate with the check switched off)
                     n1, st = run(self.x, self.v, self.F, self.disp, self.start, self.nbr,
-                                 self.box, par, 1, 0, self.out)
-                    done += 1
+                                 self.box, par, 1, -1, self.out)
+                    done += n1
                     if st == ig.REBUILD:
                         self.rebuild()
         return done, skipped, converged
@@ -189,27 +192,39 @@ class Simulation:
             self.rebuild()
         return k
 
-    def relax(self, time, *, mode="fixed", force_tol=1e-10, ke_tol=1e-20, time_max=None,
+    def relax(self, time, *, mode="fixed", force_tol=1e-10, ke_tol=None, time_max=None,
               check_every=10):
-        """Damped relaxation at fixed box (seed: run T_R).
+        """Damped relaxation at fixed box (seed: run T_R = ``time``).
 
         ``fixed``: integrate exactly ``time`` (with exact shortcuts where nothing interacts).
-        ``converged``: integrate until max |F_i| < force_tol and the kinetic energy per particle
-        < ke_tol, checked every ``check_every`` steps, and at most ``time_max`` (default 10 time).
-        A granular gas that still moves is never cut short: stopping needs both criteria.
+        ``converged``: stop as soon as the packing is at rest — max |F_i| < force_tol and kinetic
+        energy per particle < ke_tol (default force_tol^2), checked every ``check_every`` steps.
+        A granular gas that still moves at ``time`` is not cut short and not prolonged: it stops
+        at ``time`` like the fixed mode (unconverged). A packing with a rigid (non-rattler)
+        contact network that is not yet at rest continues up to ``time_max`` (default 10 time).
         """
+        ke_tol = force_tol**2 if ke_tol is None else ke_tol
         nsteps = int(round(time / self.dt))
         if mode == "fixed":
             done, skipped, _ = self.advance(nsteps)
             conv = self.is_at_rest(force_tol, ke_tol)
         else:
-            tmax = 10 * time if time_max is None else time_max
-            nsteps = int(round(tmax / self.dt))
             done, skipped, conv = self.advance(nsteps, ftol=force_tol, ketol=ke_tol,
                                                check_every=check_every)
+            tmax = 10 * time if time_max is None else time_max
+            more = int(round(tmax / self.dt)) - nsteps
+            if not conv and more > 0 and self.rigid():
+                d2, s2, conv = self.advance(more, ftol=force_tol, ketol=ke_tol,
+                                            check_every=check_every)
+                done, skipped = done + d2, skipped + s2
         self._forces_now()
         return Relaxation((done + skipped) * self.dt, done, skipped, conv,
                           float(np.sqrt(self.out[ig.O_MAXF2])), float(self.out[ig.O_KE] / self.N))
+
+    def rigid(self):
+        """Does a non-rattler contact network exist?"""
+        from .observables import contacts
+        return contacts(self.packing()).rigid
 
     def _forces_now(self):
         """Refresh F and out[] at the current state without moving (a zero-step kernel call)."""
@@ -218,6 +233,8 @@ class Simulation:
         x, v, disp = self.x.copy(), self.v.copy(), self.disp.copy()
         box = self.box.copy()
         run(x, v, self.F, disp, self.start, self.nbr, box, par, 1, 1, self.out)
+        if self.out[ig.O_NINTER] == 0:
+            self.F[:] = 0.0
 
     def is_at_rest(self, force_tol, ke_tol):
         self._forces_now()

@@ -10,8 +10,10 @@ spec (as signac does for state points): same parameters, same id.
 Decisions where the seed is silent (see DESIGN.md):
 - decompression ends at ``phi_min``, or earlier once the packing has had no non-rattler contact
   network for ``stop_after_unjammed`` consecutive states (``None``: never stop early);
-- ``relax.mode = "converged"`` stops a relaxation only when max |F_i| < force_tol *and* the
-  kinetic energy per particle < ke_tol, capped at ``relax.time_max`` (default 10 relax.time);
+- ``relax.mode = "converged"`` stops a relaxation early only when max |F_i| < force_tol *and*
+  the kinetic energy per particle < ke_tol (default force_tol^2); a moving gas runs the full
+  relax.time as in the fixed mode; a rigid packing not yet at rest continues up to
+  ``relax.time_max`` (default 10 relax.time) — see ``Simulation.relax``;
 - the pressure protocol steps p_target from dp up to p_max and back down to p_min (default dp).
 """
 
@@ -55,7 +57,7 @@ class Relax(BaseModel):
     time: float = Field(100.0, gt=0.0, le=1e7)
     time_max: Optional[float] = Field(None, gt=0.0, le=1e8)
     force_tol: float = Field(1e-10, gt=0.0, lt=1.0)
-    ke_tol: float = Field(1e-20, gt=0.0, lt=1.0)
+    ke_tol: Optional[float] = Field(None, gt=0.0, lt=1.0)  # None: force_tol**2
 
 
 class GMeasure(BaseModel):

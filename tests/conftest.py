@@ -1,0 +1,36 @@
+import functools
+
+import numpy as np
+import pytest
+
+import engine
+
+
+@functools.lru_cache(maxsize=None)
+def jammed_packing(N=200, phi=0.70, alpha=0.0, seed=1, force_tol=1e-12):
+    """A relaxed packing well above jamming: random at phi = 0.3, rescaled, relaxed."""
+    pk = engine.random_packing(N, 0.3, seed, alpha).rescaled(phi)
+    return engine.relax(pk, force_tol=force_tol, time_max=2e4)
+
+
+@pytest.fixture(scope="session")
+def jammed():
+    return jammed_packing
+
+
+def small_spec(**kw):
+    base = dict(N=200, alpha=0.0, seed=1,
+                phi=dict(phi_initial=0.30, phi_max=0.70, phi_min=0.55, dphi=0.02),
+                relax=dict(mode="converged", time=50.0, time_max=500.0, force_tol=1e-9),
+                measure=dict(G=dict(method="linear_response", every=1)))
+    for k, v in kw.items():
+        if isinstance(v, dict) and isinstance(base.get(k), dict):
+            base[k] = {**base[k], **v}
+        else:
+            base[k] = v
+    return engine.RunSpec(**base)
+
+
+@pytest.fixture(scope="session")
+def spec_factory():
+    return small_spec

@@ -1,0 +1,124 @@
+"""SLLOD leapfrog: conservation, energy drift and its dt^2 scaling, shear and box-rate terms."""
+
+import numpy as np
+import pytest
+
+import engine
+from engine.simulation import Simulation
+from engine import integrate as ig
+
+
+def total_energy(sim):
+    pk = sim.packing()
+    # leapfrog velocities live at half steps: average the neighbouring half steps' kinetic energy
+    return engine.potential_energy(pk)
+
+
+def _energy_series(pk, dt, T, seed=0):
+    rng = np.random.default_rng(seed)
+    v = 1e-3 * rng.standard_normal(pk.positions.shape)
+    v -= v.mean(0)
+    sim = Simulation(pk.with_(velocities=v), eta=0.0, dt=dt)
+    E = []
+    n = int(round(T / dt))
+    every = max(1, n // 200)
+    for _ in range(n // every):
+        sim.advance(every)
+        # kinetic energy at integer time: v(t) ~ v(t - dt/2) + dt/2 F(t)
+        sim._forces_now()
+        vt = sim.v + 0.5 * dt * sim.F
+        E.append(engine.potential_energy(sim.packing()) + 0.5 * np.sum(vt**2))
+    return np.array(E), sim
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.001])
+def test_momentum_conserved_without_damping(jammed, alpha):
+    pk = jammed(alpha=alpha)
+    rng = np.random.default_rng(2)
+    v = 1e-3 * rng.standard_normal(pk.positions.shape)
+    v -= v.mean(0)
+    sim = Simulation(pk.with_(velocities=v), eta=0.0, dt=0.05)
+    sim.advance(2000)
+    assert np.abs(sim.v.sum(0)).max() < 1e-13
+
+
+def test_damping_conserves_momentum_and_dissipates(jammed):
+    pk = jammed()
+    rng = np.random.default_rng(4)
+    v = 1e-3 * rng.standard_normal(pk.positions.shape)
+    v -= v.mean(0)
+    sim = Simulation(pk.with_(velocities=v), eta=1.0, dt=0.05)
+    ke0 = 0.5 * np.sum(sim.v**2)
+    sim.advance(500)
+    assert np.abs(sim.v.sum(0)).max() < 1e-13
+    assert 0.5 * np.sum(sim.v**2) < 0.1 * ke0
+
+
+def test_energy_drift_bounded_and_scales_as_dt_squared(jammed):
+    pk = jammed()
+    E1, _ = _energy_series(pk, 0.05, 500.0)
+    E2, _ = _energy_series(pk, 0.025, 500.0)
+    U0 = engine.potential_energy(pk)
+    dev1 = np.max(np.abs(E1 - E1[0])) / U0
+    dev2 = np.max(np.abs(E2 - E2[0])) / U0
+    assert dev1 < 1e-4
+    assert 2.5 < dev1 / dev2 < 6.0  # ~4 for a second-order integrator
+
+
+def test_uniform_shear_is_steady_state_of_sllod():
+    """Particles far apart, no velocities: SLLOD moves them affinely with the flow, v stays 0."""
+    pk = engine.random_packing(64, 0.02, 1)
+    sim = Simulation(pk, eta=1.0, dt=0.05)
+    x0 = sim.x.copy()
+    sim.advance(100, gdot=1e-3)
+    assert np.all(sim.v == 0.0)
+    assert sim.gamma == pytest.approx(100 * 0.05 * 1e-3)
+    # each particle moved by gdot t y (up to the Lees–Edwards wrap, absent at this small strain)
+    dx = sim.x[:, 0] - x0[:, 0]
+    expected = 1e-3 * 0.05 * 100 * x0[:, 1]
+    np.testing.assert_allclose(np.mod(dx - expected + 1, pk.L) - 1, 0, atol=1e-9)
+
+
+def test_box_rate_scales_affinely():
+    pk = engine.random_packing(64, 0.02, 2)
+    sim = Simulation(pk, eta=1.0, dt=0.05)
+    L0 = sim.L
+    x0 = sim.x.copy()
+    # barostat with p = 0 and target 1e-3: edot = -1e-4 per tau
+    sim.advance(100, barostat=(1e-3, 10.0, 1.0, 0.0))
+    lam = (1 - 1e-4 * 0.05) ** 100
+    assert sim.L == pytest.approx(L0 * lam, rel=1e-12)
+    np.testing.assert_allclose(sim.x, x0 * lam, rtol=1e-10)
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.001])
+def test_specialised_and_general_kernels_agree(jammed, alpha):
+    pk = jammed(alpha=alpha)
+    rng = np.random.default_rng(5)
+    pk = pk.with_(velocities=1e-3 * rng.standard_normal(pk.positions.shape))
+    a = Simulation(pk, eta=1.0, dt=0.05, specialise=True)
+    b = Simulation(pk, eta=1.0, dt=0.05, specialise=False)
+    a.advance(300)
+    b.advance(300)
+    np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(a.v, b.v, rtol=0, atol=1e-12)
+
+
+def test_specialised_kernel_skips_unused_effects():
+    """A repulsive unsheared relaxation compiles a kernel without the attractive branch."""
+    k = ig.kernel(False, True, False, False)
+    assert k is not ig.kernel(True, True, True, True)
+    src = k.py_func.__code__.co_freevars
+    assert set(src) >= {"cohesive", "sheared", "rated", "damped"}
+    cells = dict(zip(src, [c.cell_contents for c in k.py_func.__closure__]))
+    assert cells["cohesive"] is False and cells["sheared"] is False
+
+
+def test_blow_up_raises_engine_error(jammed):
+    pk = jammed()
+    sim = Simulation(pk.rescaled(0.9), eta=1.0, dt=5.0)  # far past the stability bound
+    sim.phi_label = 0.9
+    with pytest.raises(engine.EngineError) as e:
+        sim.advance(5000)
+    assert e.value.step is not None and e.value.phi == 0.9
+    assert "step=" in str(e.value)

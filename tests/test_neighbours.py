@@ -1,0 +1,55 @@
+"""The Verlet list equals a brute-force pair search, in strained and rescaled boxes."""
+
+import numpy as np
+from hypothesis import given, settings, strategies as st
+
+from engine import neighbours
+from engine.box import min_image_array, wrap, le_offset
+
+
+def _config(N, L, gamma, seed):
+    x = np.random.default_rng(seed).random((N, 3)) * L
+    wrap(x, L, le_offset(L, gamma))
+    return x
+
+
+@settings(max_examples=40, deadline=None)
+@given(N=st.integers(2, 300), L=st.floats(3.7, 9.0), gamma=st.floats(-3.0, 3.0),
+       r_list=st.floats(0.5, 1.2), seed=st.integers(0, 2**31))
+def test_list_equals_brute_force(N, L, gamma, r_list, seed):
+    if L <= 3 * r_list:
+        return
+    x = _config(N, L, gamma, seed)
+    start, nbr = neighbours.build(x, L, gamma, r_list)
+    assert neighbours.pairs_of(start, nbr) == neighbours.brute_force_pairs(x, L, gamma, r_list)
+
+
+def test_lees_edwards_wrap_is_periodic_in_strain():
+    """Strain of many box lengths: the geometry depends only on the fractional part."""
+    x = _config(200, 6.0, 0.3, 1)
+    for shift in (1.0, 7.0, -12.0):
+        d1 = min_image_array(x[:, None] - x[None], 6.0, 0.3)
+        d2 = min_image_array(x[:, None] - x[None], 6.0, 0.3 + shift)
+        np.testing.assert_allclose(d1, d2, atol=1e-9)
+
+
+def test_min_image_is_nearest_image():
+    """Against an explicit search over 5^3 Lees–Edwards images."""
+    rng = np.random.default_rng(3)
+    L, gamma = 5.0, 0.37
+    d = rng.uniform(-L, L, (500, 3))
+    best = np.full(500, np.inf)
+    for nx in range(-2, 3):
+        for ny in range(-2, 3):
+            for nz in range(-2, 3):
+                img = d - np.array([nx * L + ny * gamma * L, ny * L, nz * L])
+                best = np.minimum(best, np.linalg.norm(img, axis=1))
+    mi = np.linalg.norm(min_image_array(d, L, gamma), axis=1)
+    close = best < L / 3  # unique within the range the lists use
+    np.testing.assert_allclose(mi[close], best[close], rtol=1e-12)
+
+
+def test_drift_bound_triggers_for_rescale_beyond_skin():
+    # a 10% box change moves pairs at r_list by 0.12 > skin 0.1
+    assert neighbours.drift_bound(0.0, 1.1, 1.0, 0.0, 0.0, 1.2) >= 0.1
+    assert neighbours.drift_bound(0.01, 1.0, 1.0, 0.02, 0.0, 1.2) < 0.1

@@ -1,0 +1,101 @@
+"""Stress against finite differences of the energy; contacts, rattlers and Psi."""
+
+import numpy as np
+import pytest
+
+import engine
+from engine.observables import net_forces, remove_rattlers
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.001, 0.1])
+def test_virial_pressure_is_minus_dU_dV(jammed, alpha):
+    pk = jammed(alpha=alpha) if alpha < 0.01 else engine.random_packing(200, 0.3, 3, alpha).rescaled(0.6)
+    h = 1e-6
+    up = pk.with_(positions=pk.positions * (1 + h), L=pk.L * (1 + h))
+    dn = pk.with_(positions=pk.positions * (1 - h), L=pk.L * (1 - h))
+    dUdV = (engine.potential_energy(up) - engine.potential_energy(dn)) / (up.volume - dn.volume)
+    assert engine.pressure(pk) == pytest.approx(-dUdV, rel=1e-6)
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.001])
+def test_shear_stress_is_dU_dgamma_over_V(jammed, alpha):
+    pk = jammed(alpha=alpha)
+    h = 1e-6
+
+    def strained(g):
+        x = pk.positions.copy()
+        x[:, 0] += g * x[:, 1]
+        return pk.with_(positions=x, strain=pk.strain + g)
+
+    dU = (engine.potential_energy(strained(h)) - engine.potential_energy(strained(-h))) / (2 * h)
+    sxy = engine.shear_stress(pk)
+    # a relaxed isotropic packing has small sigma_xy: compare against the energy scale
+    assert sxy == pytest.approx(dU / pk.volume, abs=1e-6 * abs(engine.pressure(pk)))
+
+
+def test_stress_of_sheared_configuration_matches_energy_derivative():
+    """Away from equilibrium too (random overlapping configuration, Lees–Edwards strain 0.3)."""
+    pk = engine.random_packing(150, 0.3, 7).rescaled(0.6)
+    x = pk.positions.copy()
+    x[:, 0] += 0.3 * x[:, 1]
+    pk = pk.with_(positions=x % pk.L, strain=0.3)
+    h = 1e-6
+
+    def strained(g):
+        y = pk.positions.copy()
+        y[:, 0] += g * y[:, 1]
+        return pk.with_(positions=y, strain=pk.strain + g)
+
+    dU = (engine.potential_energy(strained(h)) - engine.potential_energy(strained(-h))) / (2 * h)
+    assert engine.shear_stress(pk) == pytest.approx(dU / pk.volume, rel=1e-6)
+
+
+def test_net_forces_are_minus_energy_gradient():
+    pk = engine.random_packing(60, 0.3, 2, alpha=0.05).rescaled(0.55)
+    F = net_forces(pk)
+    h = 1e-6
+    rng = np.random.default_rng(0)
+    for i in rng.choice(pk.N, 5, replace=False):
+        for a in range(3):
+            xp, xm = pk.positions.copy(), pk.positions.copy()
+            xp[i, a] += h
+            xm[i, a] -= h
+            g = (engine.potential_energy(pk.with_(positions=xp))
+                 - engine.potential_energy(pk.with_(positions=xm))) / (2 * h)
+            assert F[i, a] == pytest.approx(-g, abs=1e-7)
+
+
+def test_dilute_gas_is_all_rattlers():
+    pk = engine.random_packing(200, 0.05, 1)
+    c = engine.contacts(pk)
+    assert c.Z == 0.0 and c.n_rattlers == 200 and c.rattler.all() and not c.rigid
+    assert engine.pressure(pk) == 0.0
+
+
+def test_rattler_removal_is_iterative():
+    # a 5-clique (every member has 4 neighbours) plus a particle 5 touching 3 of them,
+    # plus particle 6 touching only 5: 6 goes first, then 5 (left with 3).
+    edges = [(a, b) for a in range(5) for b in range(a + 1, 5)] + [(0, 5), (1, 5), (2, 5), (5, 6)]
+    i, j = np.array(edges).T
+    rat = remove_rattlers(7, i, j)
+    np.testing.assert_array_equal(rat, [0, 0, 0, 0, 0, 1, 1])
+    edges += [(3, 5)]  # now 5 has 4 neighbours among non-rattlers once 6 is gone
+    i, j = np.array(edges).T
+    np.testing.assert_array_equal(remove_rattlers(7, i, j), [0, 0, 0, 0, 0, 0, 1])
+
+
+def test_Z_counts_each_contact_once(jammed):
+    pk = jammed()
+    c = engine.contacts(pk)
+    pairs = {tuple(p) for p in c.pairs.tolist()}
+    assert len(pairs) == c.pairs.shape[0]
+    assert c.Z == pytest.approx(2 * len(pairs) / (pk.N - c.n_rattlers))
+    assert 6.0 < c.Z < 9.0  # jammed well above phi_J: isostatic 6 plus excess
+
+
+def test_coincident_particles_raise():
+    x = engine.random_packing(100, 0.2, 1).positions.copy()
+    x[1] = x[0]
+    pk = engine.Packing(x, engine.random_packing(100, 0.2, 1).L)
+    with pytest.raises(ValueError, match="coincide"):
+        engine.pressure(pk)

@@ -1,0 +1,114 @@
+"""The phi protocol end to end on a small packing: schema, physics invariants, shortcuts."""
+
+import numpy as np
+import pytest
+
+import engine
+from engine.driver import VARIABLES
+
+
+@pytest.fixture(scope="module")
+def runs(spec_factory):
+    return {a: engine.run(spec_factory(alpha=a)) for a in (0.0, 0.001)}
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.001])
+def test_schema(runs, spec_factory, alpha):
+    ds = runs[alpha]
+    spec = spec_factory(alpha=alpha)
+    assert ds.sizes["state"] == ds["p"].size > 10
+    assert set(np.unique(ds["branch"].values)) == {"compression", "decompression"}
+    for name in list(VARIABLES) + ["phi"]:
+        assert name in ds.variables
+        assert "units" in ds[name].attrs and "long_name" in ds[name].attrs
+    for k, v in spec.flat().items():
+        assert k in ds.attrs
+    assert ds.attrs["run_id"] == spec.run_id
+    assert ds.attrs["G"] if False else ds["G"].attrs["method"] == "linear_response"
+    # no NaN anywhere but G where not measured
+    for name in VARIABLES:
+        if name != "G":
+            assert np.all(np.isfinite(ds[name].values)), name
+    comp = ds.where(ds.branch == "compression", drop=True)
+    assert np.all(np.diff(comp.phi.values) > 0)
+
+
+def test_repulsive_pressure_never_negative(runs):
+    ds = runs[0.0]
+    assert np.all(ds.p.values >= -ds.attrs["p_tol"])
+
+
+def test_dilute_gas_has_no_contacts(runs):
+    for ds in runs.values():
+        first = ds.isel(state=0)
+        assert float(first.Z) == 0.0 and int(first.n_rattlers) == ds.attrs["N"]
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.001])
+def test_converged_states_have_no_destabilising_contacts(runs, alpha):
+    ds = runs[alpha]
+    conv = ds.converged.values.astype(bool)
+    rigid = ds.n_contacts.values > 0
+    assert conv[rigid].sum() >= 2  # damped dynamics converges far above jamming within 10 T_R
+    assert np.all(ds.psi.values[conv] == 0.0)
+
+
+def test_jammed_at_top_with_positive_modulus(runs):
+    for ds in runs.values():
+        top = ds.isel(state=int(np.argmax(ds.phi.values)))
+        assert float(top.p) > 1e-3 and float(top.Z) > 6.0 and float(top.G) > 0
+
+
+def test_cohesive_holds_tension_on_decompression(runs):
+    ds = runs[0.001]
+    dec = ds.where(ds.branch == "decompression", drop=True)
+    assert dec.p.min() < -ds.attrs["p_tol"]  # negative pressure: cohesive packings hold tension
+
+
+def test_same_spec_bitwise_identical(spec_factory):
+    spec = spec_factory(N=128, phi=dict(phi_initial=0.3, phi_max=0.66, phi_min=0.6, dphi=0.06))
+    a, b = engine.run(spec), engine.run(spec)
+    for name in ("p", "Z", "sigma_xy", "G", "energy", "max_force", "relax_steps"):
+        np.testing.assert_array_equal(a[name].values, b[name].values)
+
+
+def test_shortcuts_and_specialisation_agree_with_plain_integration(spec_factory):
+    """Free flight / skipping rest states and the specialised kernels change nothing but round-off."""
+    spec = spec_factory(N=128, alpha=0.0,
+                        phi=dict(phi_initial=0.2, phi_max=0.62, phi_min=0.5, dphi=0.06),
+                        relax=dict(mode="fixed", time=30.0), measure=dict(G=dict(method="none")))
+    fast = engine.run(spec)
+    plain = engine.run(spec, shortcuts=False, specialise=False)
+    assert fast.relax_skipped.sum() > 0 and plain.relax_skipped.sum() == 0
+    for name in ("p", "Z", "energy"):
+        np.testing.assert_allclose(fast[name].values, plain[name].values, rtol=1e-9, atol=1e-12)
+
+
+def test_stop_after_unjammed_ends_decompression(spec_factory):
+    spec = spec_factory(N=128, phi=dict(phi_initial=0.3, phi_max=0.68, phi_min=0.3, dphi=0.04,
+                                        stop_after_unjammed=2), measure=dict(G=dict(method="none")))
+    ds = engine.run(spec)
+    dec = ds.where(ds.branch == "decompression", drop=True)
+    assert dec.phi.min() > 0.3 + 1e-9  # stopped before phi_min
+    assert (dec.n_contacts.values[-2:] == 0).all()
+
+
+def test_checkpoint_resume_is_bitwise_identical(tmp_path, spec_factory):
+    from engine.driver import Checkpoint
+    spec = spec_factory(N=128, phi=dict(phi_initial=0.3, phi_max=0.66, phi_min=0.6, dphi=0.03))
+    ref = engine.run(spec)
+
+    class Stop(Exception):
+        pass
+
+    def interrupt(i, n, step):
+        if i == 7:
+            raise Stop
+
+    ck = Checkpoint(tmp_path / "c.npz", every_states=3, every_seconds=1e9)
+    with pytest.raises(Stop):
+        engine.run(spec, checkpoint=ck, progress=interrupt)
+    assert (tmp_path / "c.npz").exists()
+    resumed = engine.run(spec, checkpoint=Checkpoint(tmp_path / "c.npz", 3, 1e9))
+    for name in ("p", "Z", "G", "sigma_xy", "energy", "phi"):
+        np.testing.assert_array_equal(ref[name].values, resumed[name].values)
