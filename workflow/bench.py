@@ -1,0 +1,95 @@
+"""``jamsweep bench``: kernel throughput in atom-steps per second (issue: engine performance).
+
+The configuration: N spheres compressed from a random packing at phi = 0.3 to the target phi
+(0.66 by default) and relaxed (max force < 1e-6 or 500 tau), then small random velocities so that the damping terms
+are exercised; the timed part is ``Simulation.advance`` (forces, damping, leapfrog, list checks
+and rebuilds) at eta = 1, dt = 0.05. One thread: NUMBA_NUM_THREADS=1 (the kernels are serial;
+"all threads" runs one independent simulation per core in separate processes and reports the
+aggregate). Output: JSON on stdout.
+"""
+
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+
+
+def _configuration(N, phi, alpha, seed=1):
+    import numpy as np
+    import engine
+    from engine.simulation import Simulation
+    pk = engine.random_packing(N, 0.3, seed, alpha).rescaled(phi)
+    sim = Simulation(pk, eta=1.0, dt=0.05)
+    sim.relax(500.0, mode="converged", force_tol=1e-6)
+    rng = np.random.default_rng(seed)
+    pk = sim.packing()
+    return pk.with_(velocities=1e-4 * rng.standard_normal(pk.positions.shape))
+
+
+def kernel_rate(N=4000, phi=0.66, alpha=0.001, steps=2000, repeats=3):
+    """Best-of-``repeats`` atom-steps per second of ``steps`` MD steps."""
+    from engine.simulation import Simulation
+    pk = _configuration(N, phi, alpha)
+    Simulation(pk, eta=1.0, dt=0.05).advance(10)  # compile / load the cached kernel
+    best = 0.0
+    for _ in range(repeats):
+        sim = Simulation(pk, eta=1.0, dt=0.05)
+        t0 = time.perf_counter()
+        done, _, _ = sim.advance(steps)
+        dt = time.perf_counter() - t0
+        best = max(best, N * done / dt)
+    return {"N": N, "phi": phi, "alpha": alpha, "steps": steps, "atom_steps_per_s": best,
+            "rebuilds": sim.n_builds}
+
+
+def _child(args):
+    env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    cmd = [sys.executable, "-c", "import json,sys; from workflow.bench import kernel_rate; "
+           f"print(json.dumps(kernel_rate(**json.loads(sys.argv[1]))))", json.dumps(args)]
+    return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, text=True)
+
+
+def machine():
+    info = {"python": platform.python_version(), "machine": platform.machine(),
+            "cores": os.cpu_count()}
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    info["cpu"] = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    import numba
+    info["numba"] = numba.__version__
+    return info
+
+
+def run_bench(quick=False, alphas=(0.001,)):
+    N, steps = (500, 500) if quick else (4000, 2000)
+    out = {"machine": machine(), "results": []}
+    for alpha in alphas:
+        args = {"N": N, "phi": 0.66, "alpha": alpha, "steps": steps}
+        one = json.loads(_child(args).communicate()[0])
+        procs = [_child(args) for _ in range(os.cpu_count() or 1)]
+        many = [json.loads(p.communicate()[0]) for p in procs]
+        out["results"].append({**one, "threads": 1, "all_cores_aggregate":
+                               sum(m["atom_steps_per_s"] for m in many),
+                               "processes": len(many)})
+    return out
+
+
+def main(args=None):
+    import argparse
+    ap = argparse.ArgumentParser(prog="jamsweep bench", description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="N = 500, a few seconds")
+    ap.add_argument("--alpha", type=float, action="append", help="alpha values (default 0.001)")
+    ns = ap.parse_args(args)
+    print(json.dumps(run_bench(ns.quick, tuple(ns.alpha or [0.001])), indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
