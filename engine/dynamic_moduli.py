@@ -25,7 +25,7 @@ Cost: cycles 2 pi / (Omega dt) MD steps; the seed's Omega = 1e-4, dt = 0.05, fou
 
 ``quasistatic``: affine simple-shear steps x -> x + gamma y (positions and the Lees–Edwards
 strain) of -gamma0, 0 and +gamma0 from the input, each relaxed at fixed strain with damped
-dynamics to max |F_i| < force_tol (and kinetic energy per particle < force_tol^2), then the
+dynamics to max |F_i| < force_tol (and kinetic energy per particle < force_tol), then the
 central difference G = [sigma(+gamma0) - sigma(-gamma0)] / (2 gamma0) of the static sigma_xy.
 ``residual`` = |sigma(+) - 2 sigma(0) + sigma(-)| / |sigma(+) - sigma(-)|, the curvature of the
 stress-strain curve relative to its slope: ~gamma0 for a linear response, O(1) when a contact
@@ -170,9 +170,16 @@ def sheared_copy(packing, dgamma):
 
 
 def relax_at_strain(packing, force_tol, *, eta=1.0, dt=0.05, time_max=1e5, ke_tol=None):
-    """Damped relaxation at fixed box and fixed Lees–Edwards strain (module docstring)."""
+    """Damped relaxation at fixed box and fixed Lees–Edwards strain (module docstring).
+
+    Converged when max |F_i| < force_tol and the kinetic energy per particle < ``ke_tol``
+    (default force_tol). F includes the damping force, so the force criterion already holds the
+    contact network at rest; the kinetic criterion is loose on purpose: a rattler in free flight
+    inside its cage feels no force and no damping and can take ~gap/v to stop, while it does not
+    change sigma_xy.
+    """
     sim = Simulation(packing.with_(velocities=None), eta=eta, dt=dt)
-    ke = force_tol**2 if ke_tol is None else ke_tol
+    ke = force_tol if ke_tol is None else ke_tol
     nsteps = int(round(time_max / dt))
     _, _, conv = sim.advance(nsteps, gdot=0.0, sheared=True, ftol=force_tol, ketol=ke,
                              check_every=10)

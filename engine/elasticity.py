@@ -27,7 +27,8 @@ PLANES = {"xy": (0, 1), "xz": (0, 2), "yz": (1, 2)}
 class Modulus:
     """A measured elastic modulus and how well it was measured.
 
-    ``residual``: for linear response ||M u - Xi|| / ||Xi|| of the non-affine solve; for the
+    ``residual``: for linear response ||M u - Xi|| / max(||Xi||, ||(B_ij dr_ij)_pairs||) of the
+    non-affine solve (the second norm keeps it meaningful when Xi cancels, as in a crystal); for the
     dynamic methods the quality figure documented in ``dynamic_moduli``. ``info``: any further
     numbers the method measured (e.g. the loss modulus of the oscillatory method).
     """
@@ -49,7 +50,13 @@ def _strain_derivative(sep, kind, plane):
     return d
 
 
-def _solve(M, Xi):
+def _solve(M, Xi, scale=None):
+    """u with M u = Xi (particle 0 pinned) and ||M u - Xi|| / max(||Xi||, scale).
+
+    ``scale`` is the size of the terms Xi is summed from (||B_ij dr_ij|| over pairs): for a
+    centrosymmetric packing Xi cancels to round-off and a residual relative to ||Xi|| alone
+    would be a ratio of round-off errors.
+    """
     n = M.shape[0] // 3
     if n < 2:
         return np.zeros_like(Xi), 0.0
@@ -62,7 +69,7 @@ def _solve(M, Xi):
         u_free = spla.lsqr(A, b, atol=1e-14, btol=1e-14, iter_lim=20 * A.shape[0])[0]
     u = np.zeros_like(Xi)
     u[free] = u_free
-    nb = np.linalg.norm(Xi)
+    nb = max(np.linalg.norm(Xi), 0.0 if scale is None else scale)
     res = float(np.linalg.norm(M @ u - Xi) / nb) if nb > 0 else 0.0
     return u, res
 
@@ -85,7 +92,7 @@ def elastic_constant(packing, kind="shear", plane="xy", equilibrium_tol=1e-6):
     np.add.at(Xi, i, Bd)
     np.add.at(Xi, j, -Bd)
     Xi = Xi.ravel()
-    u, res = _solve(M, Xi)
+    u, res = _solve(M, Xi, scale=float(np.linalg.norm(Bd)))
     nonaffine = float(Xi @ u)
     V = packing.volume
     if kind == "bulk":

@@ -16,6 +16,10 @@ pressure error, edot = clip((p - p_target)/A, +-edot_max): the box shrinks while
 run uses: the attractive branch, damping, the Lees–Edwards/SLLOD shear terms and the box-rate
 terms are compiled out when not requested (closure constants are compile-time constants in Numba).
 The general kernel, ``kernel(True, True, True, True)``, computes the same physics for any run.
+
+The convergence check ("at rest": max |F_i| < ftol and kinetic energy per particle < ketol) weighs
+each particle's kinetic energy by ``kemask``: the caller excludes rattlers of a rigid packing,
+which fly freely inside their cages and carry no force (see ``Simulation.relax``).
 """
 
 import numpy as np
@@ -49,7 +53,7 @@ def kernel(cohesive, damped, sheared, rated):
 
 def _make(cohesive, damped, sheared, rated):
     @njit(cache=True, error_model="numpy")
-    def run_steps(x, v, F, disp, start, nbr, box, par, nsteps, check_every, out):
+    def run_steps(x, v, F, disp, start, nbr, box, par, nsteps, check_every, out, kemask):
         N = x.shape[0]
         alpha = par[P_ALPHA]
         eta = par[P_ETA]
@@ -66,6 +70,7 @@ def _make(cohesive, damped, sheared, rated):
                 maxd2 = u2
         for n in range(nsteps):
             L = box[B_L]
+            halfL = 0.5 * L
             off = le_offset(L, box[B_GAMMA]) if sheared else 0.0
             gdot = 0.0
             if sheared:
@@ -89,12 +94,22 @@ def _make(cohesive, damped, sheared, rated):
                     if sheared:
                         dx, dy, dz = min_image(xi0 - x[j, 0], xi1 - x[j, 1], xi2 - x[j, 2], L, off)
                     else:
+                        # positions are wrapped into [0, L): one conditional shift suffices
                         dx = xi0 - x[j, 0]
                         dy = xi1 - x[j, 1]
                         dz = xi2 - x[j, 2]
-                        dx -= np.floor(dx / L + 0.5) * L
-                        dy -= np.floor(dy / L + 0.5) * L
-                        dz -= np.floor(dz / L + 0.5) * L
+                        if dx > halfL:
+                            dx -= L
+                        elif dx < -halfL:
+                            dx += L
+                        if dy > halfL:
+                            dy -= L
+                        elif dy < -halfL:
+                            dy += L
+                        if dz > halfL:
+                            dz -= L
+                        elif dz < -halfL:
+                            dz += L
                     r2 = dx * dx + dy * dy + dz * dz
                     if cohesive:
                         if r2 >= 1.0:
@@ -140,11 +155,13 @@ def _make(cohesive, damped, sheared, rated):
             check = check_every > 0 and n % check_every == 0
             if check or rated or ninter == 0:
                 ke2 = 0.0
+                kew = 0.0
                 maxf2 = 0.0
                 maxv2 = 0.0
                 for i in range(N):
                     v2 = v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2
                     ke2 += v2
+                    kew += kemask[i] * v2
                     if v2 > maxv2:
                         maxv2 = v2
                     f2 = F[i, 0] ** 2 + F[i, 1] ** 2 + F[i, 2] ** 2
@@ -156,7 +173,7 @@ def _make(cohesive, damped, sheared, rated):
                 out[O_MAXF2] = maxf2
                 out[O_MAXV2] = maxv2
                 out[O_PRESSURE] = (ke2 + virial) / (3.0 * L * L * L)
-                if check and maxf2 < ftol2 and 0.5 * ke2 < par[P_KETOL] * N:
+                if check and maxf2 < ftol2 and 0.5 * kew < par[P_KETOL] * N:
                     if not rated or abs(out[O_PRESSURE] - par[P_PTARGET]) < par[P_PTOL]:
                         return n, CONVERGED
                 if ninter == 0 and not sheared and not rated and check_every >= 0:

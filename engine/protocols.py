@@ -120,14 +120,17 @@ def relax_at_pressure(sim, p_target, spec):
                 n, _, c = sim.advance(1, barostat=(p_target, pr.A, edot_limit(sim), pr.pressure_tol))
                 done += n
             continue
-        chunk = min(left, 2000)
+        chunk = min(left, 500)
         ftol = rx.force_tol if converged_mode else 0.0
+        if converged_mode:
+            sim.update_kemask()
         n, s, c = sim.advance(chunk, barostat=(p_target, pr.A, edot_limit(sim), pr.pressure_tol),
                               ftol=ftol, ketol=ke_tol, check_every=10)
         done, skipped = done + n, skipped + s
         if c:
             conv = True
             break
+    sim.kemask[:] = 1.0
     sim._forces_now()
     p_now = measure_pressure(sim)
     if not converged_mode:

@@ -57,6 +57,7 @@ class Simulation:
         self.box = np.zeros(5)
         self.box[ig.B_L], self.box[ig.B_GAMMA] = packing.L, packing.strain
         self.out = np.zeros(ig.NOUT)
+        self.kemask = np.ones(self.x.shape[0])
         self.run_id, self.shortcuts, self.specialise = run_id, shortcuts, specialise
         self.phi_label = None  # the protocol's nominal phi, for error messages
         self.rebuild()
@@ -138,7 +139,7 @@ class Simulation:
         while done + skipped < nsteps:
             left = nsteps - done - skipped
             n, status = run(self.x, self.v, self.F, self.disp, self.start, self.nbr, self.box,
-                            par, left, check_every if ftol > 0 else 0, self.out)
+                            par, left, check_every if ftol > 0 else 0, self.out, self.kemask)
             done += n
             if on_chunk is not None:
                 on_chunk(n)
@@ -156,7 +157,7 @@ class Simulation:
                 if not self.shortcuts:
                     # integrate one plain step so that the no-shortcut path makes progress
                     n1, st = run(self.x, self.v, self.F, self.disp, self.start, self.nbr,
-                                 self.box, par, 1, -1, self.out)
+                                 self.box, par, 1, -1, self.out, self.kemask)
                     done += n1
                     if st == ig.REBUILD:
                         self.rebuild()
@@ -170,7 +171,7 @@ class Simulation:
                     # a contact is imminent: integrate a step (FREE is only reported when no
                     # pair interacts, so integrate with the check switched off)
                     n1, st = run(self.x, self.v, self.F, self.disp, self.start, self.nbr,
-                                 self.box, par, 1, -1, self.out)
+                                 self.box, par, 1, -1, self.out, self.kemask)
                     done += n1
                     if st == ig.REBUILD:
                         self.rebuild()
@@ -209,17 +210,31 @@ class Simulation:
             done, skipped, _ = self.advance(nsteps)
             conv = self.is_at_rest(force_tol, ke_tol)
         else:
-            done, skipped, conv = self.advance(nsteps, ftol=force_tol, ketol=ke_tol,
-                                               check_every=check_every)
             tmax = 10 * time if time_max is None else time_max
-            more = int(round(tmax / self.dt)) - nsteps
-            if not conv and more > 0 and self.rigid():
-                d2, s2, conv = self.advance(more, ftol=force_tol, ketol=ke_tol,
+            total = max(int(round(tmax / self.dt)), nsteps)
+            done = skipped = 0
+            conv = False
+            while done + skipped < total and not conv:
+                if done + skipped >= nsteps and not self.rigid():
+                    break  # a gas runs T_R like the fixed mode, no longer
+                chunk = min(total - done - skipped, max(200, check_every),
+                            max(nsteps - done - skipped, 200))
+                self.update_kemask()
+                d2, s2, conv = self.advance(chunk, ftol=force_tol, ketol=ke_tol,
                                             check_every=check_every)
                 done, skipped = done + d2, skipped + s2
+            self.kemask[:] = 1.0
         self._forces_now()
         return Relaxation((done + skipped) * self.dt, done, skipped, conv,
                           float(np.sqrt(self.out[ig.O_MAXF2])), float(self.out[ig.O_KE] / self.N))
+
+    def update_kemask(self):
+        """Exclude the rattlers of a rigid packing from the at-rest kinetic-energy criterion."""
+        from .observables import contacts
+        c = contacts(self.packing())
+        self.kemask[:] = 1.0
+        if c.rigid:
+            self.kemask[c.rattler] = 0.0
 
     def rigid(self):
         """Does a non-rattler contact network exist?"""
@@ -232,10 +247,14 @@ class Simulation:
         run = self._kernel(False, False)
         x, v, disp = self.x.copy(), self.v.copy(), self.disp.copy()
         box = self.box.copy()
-        run(x, v, self.F, disp, self.start, self.nbr, box, par, 1, 1, self.out)
+        run(x, v, self.F, disp, self.start, self.nbr, box, par, 1, 1, self.out, self.kemask)
         if self.out[ig.O_NINTER] == 0:
             self.F[:] = 0.0
 
     def is_at_rest(self, force_tol, ke_tol):
+        """max |F_i| < force_tol and kinetic energy per particle (rattlers excluded) < ke_tol."""
+        self.update_kemask()
         self._forces_now()
-        return bool(np.sqrt(self.out[ig.O_MAXF2]) < force_tol and self.out[ig.O_KE] < ke_tol * self.N)
+        ke = 0.5 * float(np.sum(self.kemask * np.einsum("ij,ij->i", self.v, self.v)))
+        self.kemask[:] = 1.0
+        return bool(np.sqrt(self.out[ig.O_MAXF2]) < force_tol and ke < ke_tol * self.N)

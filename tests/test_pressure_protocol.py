@@ -1,0 +1,60 @@
+"""Pressure-controlled protocol (seed Supplemental): targets met, stable barostat, no lost contacts."""
+
+import numpy as np
+import pytest
+
+import engine
+from engine import integrate as ig
+from engine import neighbours, protocols
+from engine.simulation import Simulation
+
+
+def pressure_spec(**kw):
+    base = dict(N=128, alpha=0.0, seed=1, protocol="pressure", phi=dict(phi_initial=0.3),
+                pressure=dict(dp=2e-3, p_max=6e-3, A=10.0, pressure_tol=1e-7),
+                relax=dict(mode="converged", time=400.0, time_max=4000.0, force_tol=1e-7),
+                measure=dict(G=dict(method="none")))
+    base.update(kw)
+    return engine.RunSpec(**base)
+
+
+@pytest.fixture(scope="module")
+def pressure_run():
+    return engine.run(pressure_spec())
+
+
+def test_converged_states_meet_their_target(pressure_run):
+    ds = pressure_run
+    assert "p_target" in ds.coords
+    np.testing.assert_allclose(ds.p_target.values, [2e-3, 4e-3, 6e-3, 4e-3, 2e-3])
+    conv = ds.converged.values.astype(bool)
+    assert conv.sum() >= 3
+    assert np.all(np.abs(ds.p.values[conv] - ds.p_target.values[conv]) < 1e-7)
+    # from the dilute start the box shrank exactly (shortcut) before the first contact
+    assert int(ds.relax_skipped.values[0]) > 0
+    # higher target, denser packing
+    comp = ds.where(ds.branch == "compression", drop=True)
+    assert np.all(np.diff(comp.phi.values) > 0)
+
+
+def test_negative_target_rejected_for_repulsive():
+    with pytest.raises(ValueError, match="p_min"):
+        pressure_spec(pressure=dict(dp=1e-3, p_max=5e-3, p_min=-1e-3))
+    pressure_spec(alpha=0.001, pressure=dict(dp=1e-3, p_max=5e-3, p_min=-1e-3))  # allowed
+
+
+def test_target_jump_of_100_dp_is_stable_and_misses_no_contact():
+    pk = engine.random_packing(128, 0.3, 2).rescaled(0.645)
+    sim = Simulation(pk)
+    lim = protocols.edot_limit(sim)
+    sim.advance(4000, barostat=(1e-4, 10.0, lim, 1e-7))
+    phis = []
+    for _ in range(40):
+        sim.advance(500, barostat=(1e-2, 10.0, protocols.edot_limit(sim), 1e-7))
+        phis.append(sim.phi)
+        # the Verlet list still holds every interacting pair
+        listed = neighbours.pairs_of(sim.start, sim.nbr)
+        assert neighbours.brute_force_pairs(sim.x, sim.L, sim.gamma, 1.0) <= listed
+    assert max(phis) < 0.74  # no runaway compression
+    assert abs(sim.out[ig.O_PRESSURE] - 1e-2) < 1e-4  # the target is reached
+    assert abs(phis[-1] - phis[-2]) < 1e-4  # and held
