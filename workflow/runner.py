@@ -1,0 +1,558 @@
+"""Dask fan-out of a sweep: one run = one task, results written by the task, progress on disk.
+
+``run_sweep(sweep, results_dir)``:
+
+1. writes ``plan.json`` and the sweep file's copy (``workflow.store``);
+2. sorts the runs: a complete ``.nc`` is skipped; a corrupt one is reported, moved aside
+   (``.nc.corrupt``) and recomputed; a run complete under another sweep of the same results
+   directory is hard-linked (or copied) instead of recomputed; failed runs are retried;
+3. starts the embedded cluster, ``LocalCluster(n_workers=N, threads_per_worker=1,
+   processes=True)`` listening on 127.0.0.1 only (scheduler and dashboard), with
+   ``NUMBA_NUM_THREADS = OMP_NUM_THREADS = 1`` in the workers — or connects to
+   ``--scheduler ADDRESS`` (optionally with TLS ``Security``);
+4. submits one ``execute_run`` task per run (largest estimated cost first) with Dask
+   ``retries=``; a task lost with its worker is rescheduled by the scheduler (up to
+   ``distributed.scheduler.allowed-failures`` times, then recorded as failed);
+5. shows progress until every task is finished (``Display``).
+
+Everything that crosses to the workers is text (the RunSpec's JSON, paths, the sweep name);
+everything on disk is TOML, JSON, netCDF or the engine's ``.npz`` checkpoints. The workers write
+the results, so on a multi-machine cluster the results directory must be on a file system that
+the workers and the client share (docs/running.md).
+
+Each task publishes its progress by rewriting a small JSON file beside its checkpoint
+(``<run_id>.progress.json``) at most twice a second and every few seconds as a heartbeat; the
+client and ``jamsweep status`` read those files. That works for any cluster that shares the
+results directory, survives worker restarts and needs no extra Dask machinery.
+
+SIGINT and SIGTERM: the client stops submitting, cancels what is queued, shuts the embedded
+cluster down (its workers die; every run keeps its last atomic checkpoint) and exits with
+130 / 143. A rerun skips every finished run and resumes the others from their checkpoints.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import datetime as _dt
+import logging
+import math
+import os
+import signal
+import socket
+import sys
+import threading
+import time
+import traceback
+
+from .store import (COMPLETE, FAILED, HEARTBEAT_S, PROGRESS_STALE_S, Store, check_run_file,
+                    utcnow)
+from .sweep import estimate_cost
+
+#: Environment of the embedded cluster's workers: one thread each (DESIGN.md).
+WORKER_ENV = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
+              "MKL_NUM_THREADS": "1"}
+DEFAULT_RETRIES = 2
+
+
+def default_workers():
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:
+        return max(1, os.cpu_count() or 1)
+
+
+def _engine():
+    try:
+        from engine.driver import Checkpoint, run
+    except ImportError:     # the engine's earlier module name
+        from engine.run import Checkpoint, run
+    return Checkpoint, run
+
+
+# --- the task ---------------------------------------------------------------------------------
+
+class _Reporter:
+    """The engine's progress callback: keeps ``<run_id>.progress.json`` current."""
+
+    def __init__(self, store, run_id, n_states, resumed_from):
+        self.store, self.run_id = store, run_id
+        self.info = {"run_id": run_id, "sweep": store.sweep, "state": resumed_from or 0,
+                     "n_states": n_states, "branch": None, "phi": None, "p_target": None,
+                     "resumed_from": resumed_from, "host": socket.gethostname(),
+                     "pid": os.getpid(), "started": utcnow()}
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self._last = 0.0
+        self._thread = threading.Thread(target=self._beat, daemon=True,
+                                        name=f"jamsweep-progress-{run_id}")
+
+    def __call__(self, i, n, step):
+        with self._lock:
+            self.info.update(state=int(i), n_states=int(n), branch=step.branch,
+                             phi=_finite(step.phi), p_target=_finite(step.p_target))
+        if time.monotonic() - self._last >= 0.5:
+            self._write()
+
+    def _write(self):
+        with self._lock:
+            info = dict(self.info)
+            self._last = time.monotonic()
+        with contextlib.suppress(OSError):
+            self.store.write_progress(self.run_id, info)
+
+    def _beat(self):
+        while not self._stop.wait(HEARTBEAT_S):
+            self._write()
+
+    def __enter__(self):
+        self._write()
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join(timeout=5)
+        self.store.clear_progress(self.run_id)
+
+
+def _finite(x):
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def execute_run(spec_json, results_dir, sweep, every_states=10, every_seconds=60.0):
+    """One Dask task: run one RunSpec and store its result; returns a small status dict.
+
+    Holds the run's lock while it works (a duplicate of the task waits, then finds the result).
+    Resumes from ``checkpoints/<run_id>.npz`` if present (an unreadable checkpoint is moved
+    aside and the run starts over). An exception from the engine is recorded in
+    ``runs/<run_id>.error.json`` and returned as ``status = "failed"``; a failure to write the
+    result propagates, so that Dask retries the task.
+    """
+    from engine.protocols import plan
+    from engine.spec import RunSpec
+    Checkpoint, run = _engine()
+    spec = RunSpec.model_validate_json(spec_json)
+    run_id = spec.run_id
+    store = Store(results_dir, sweep)
+    t0 = time.perf_counter()
+    with store.lock(run_id):
+        if store.is_complete(run_id):
+            return {"run_id": run_id, "status": COMPLETE, "computed": False}
+        ck = Checkpoint(store.checkpoint_path(run_id), every_states=every_states,
+                        every_seconds=every_seconds)
+        resumed_from, note = None, ""
+        if os.path.exists(ck.path):
+            try:
+                resumed_from = int(ck.load()["next"])
+            except Exception as e:
+                moved = store.quarantine_checkpoint(run_id)
+                note = f"unreadable checkpoint moved to {moved.name} ({type(e).__name__}: {e})"
+        n_states = len(plan(spec))
+        try:
+            with _Reporter(store, run_id, n_states, resumed_from) as reporter:
+                ds = run(spec, checkpoint=ck, progress=reporter, sweep=sweep)
+        except Exception as e:
+            error = f"{type(e).__name__}: {e}"
+            store.write_failure(run_id, spec.flat(), error, traceback.format_exc())
+            return {"run_id": run_id, "status": FAILED, "error": error,
+                    "resumed_from": resumed_from, "seconds": time.perf_counter() - t0}
+        store.write_dataset(ds, run_id)
+        ck.remove()
+        store.remove_lock(run_id)   # while holding it: waiters on this inode find the result
+        return {"run_id": run_id, "status": COMPLETE, "computed": True,
+                "resumed_from": resumed_from, "n_states": int(ds.sizes["state"]),
+                "seconds": time.perf_counter() - t0, "note": note}
+
+
+# --- the client -------------------------------------------------------------------------------
+
+class Interrupted(Exception):
+    def __init__(self, signum):
+        self.signum = signum
+        super().__init__(signal.Signals(signum).name)
+
+
+@dataclasses.dataclass
+class Summary:
+    """What a ``run_sweep`` call did."""
+    sweep: str
+    n_runs: int
+    complete: int = 0          # complete at the end (skipped, shared or computed)
+    computed: int = 0
+    skipped: int = 0           # already complete in this sweep
+    shared: int = 0            # taken from another sweep
+    resumed: int = 0           # computed runs that resumed from a checkpoint
+    corrupt: int = 0           # damaged files found, moved aside and recomputed
+    failed: list = dataclasses.field(default_factory=list)   # (run_id, error)
+    interrupted: str | None = None
+    lost: int = 0              # tasks whose outcome is unknown (connection to the cluster lost)
+
+    @property
+    def exit_code(self):
+        if self.interrupted:
+            return 128 + int(getattr(signal, self.interrupted))
+        return 1 if (self.failed or self.lost) else 0
+
+
+def run_sweep(sweep, results_dir="results", *, workers=None, scheduler=None, security=None,
+              client=None, retries=DEFAULT_RETRIES, out=None, interval=30.0):
+    """Run every run of a validated ``Sweep`` that is not complete; return a ``Summary``.
+
+    ``client``: an existing ``distributed.Client`` to use (it is not closed); otherwise
+    ``scheduler`` (address) or an embedded LocalCluster of ``workers`` processes.
+    ``interval``: seconds between status lines when ``out`` is not a terminal.
+    """
+    out = out or sys.stdout
+    store = Store(results_dir, sweep.name)
+    store.prepare(sweep)
+    store.clean_temporaries()
+    summary = Summary(sweep.name, len(sweep.runs))
+    display = Display(out, sweep, interval=interval)
+    display.event(f"sweep {sweep.name}: {len(sweep.runs)} runs, results in {store.root}")
+
+    todo = []
+    for r in sweep.runs:
+        rid = r.run_id
+        nc = store.nc_path(rid)
+        if nc.exists():
+            why = check_run_file(nc, rid)
+            if why is None:
+                summary.skipped += 1
+                continue
+            moved = store.quarantine(rid)
+            summary.corrupt += 1
+            display.event(f"corrupt  {rid} {display.label(r)}: {nc} is {why}; moved aside to "
+                          f"{moved.name}, recomputing")
+        src = store.find_elsewhere(rid)
+        if src is not None:
+            how = store.adopt(rid, src)
+            summary.shared += 1
+            display.event(f"shared   {rid} {display.label(r)}: {how} from sweep "
+                          f"{src.parent.parent.name}")
+            continue
+        if store.error_path(rid).exists():
+            display.event(f"retry    {rid} {display.label(r)}: failed before, running again")
+        todo.append(r)
+    if summary.skipped:
+        display.event(f"{summary.skipped} runs already complete, skipped")
+    if not todo:
+        summary.complete = len(sweep.runs)
+        display.event(f"all {len(sweep.runs)} runs complete")
+        display.close()
+        return summary
+
+    own_client = client is None
+    cluster = None
+    previous = {}
+    futures = {}
+    try:
+        previous[signal.SIGTERM] = signal.signal(signal.SIGTERM, _raise_interrupted)
+        if own_client:
+            client, cluster = _connect(scheduler, security, workers, len(todo))
+        display.dashboard = _dashboard(client)
+        display.event(f"cluster: {_describe_cluster(client, cluster)}; dashboard "
+                      f"{display.dashboard or 'not available'}")
+        ck = sweep.checkpoint
+        from distributed import Future  # noqa: F401  (import check: distributed is installed)
+        order = sorted(todo, key=lambda r: -estimate_cost(r.spec).atom_steps_low)
+        for r in order:
+            rid = r.run_id
+            futures[rid] = client.submit(
+                execute_run, r.spec.model_dump_json(), os.path.abspath(results_dir), sweep.name,
+                ck.every_states, ck.every_seconds, key=f"jamsweep-{sweep.name}-{rid}",
+                retries=retries, pure=False,
+                priority=int(min(estimate_cost(r.spec).atom_steps_low / 1e6, 2**31 - 1)))
+        display.start(todo, store)
+        _wait(futures, store, display, summary, {r.run_id: r for r in todo})
+    except (KeyboardInterrupt, Interrupted) as e:
+        name = e.signum if isinstance(e, Interrupted) else signal.SIGINT
+        summary.interrupted = signal.Signals(name).name
+        display.event(f"interrupted by {summary.interrupted}: stopping; finished runs are kept and "
+                      "the others resume from their checkpoints when the sweep is run again")
+    finally:
+        _shutdown(client if own_client else None, cluster, futures, store, previous,
+                  display, summary)
+    summary.complete = sum(1 for r in sweep.runs if store.nc_path(r.run_id).exists())
+    display.final(summary)
+    display.close()
+    return summary
+
+
+def _raise_interrupted(signum, frame):
+    raise Interrupted(signum)
+
+
+def _connect(scheduler, security, workers, n_todo):
+    import dask
+    from distributed import Client, LocalCluster
+    if scheduler:
+        kw = {"security": security} if security is not None else {}
+        return Client(scheduler, timeout="30s", **kw), None
+    n = workers or min(default_workers(), n_todo)
+    with dask.config.set({"distributed.scheduler.worker-ttl": "1h",
+                          "distributed.admin.tick.limit": "1h"}):
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               host="127.0.0.1", dashboard_address="127.0.0.1:0",
+                               env=dict(WORKER_ENV), silence_logs=logging.ERROR)
+    return Client(cluster), cluster
+
+
+def _dashboard(client):
+    with contextlib.suppress(Exception):
+        return client.dashboard_link
+    return None
+
+
+def _describe_cluster(client, cluster):
+    try:
+        n = len(client.scheduler_info(n_workers=-1).get("workers", {}))
+    except TypeError:
+        n = len(client.scheduler_info().get("workers", {}))
+    except Exception:
+        n = "?"
+    where = "embedded LocalCluster" if cluster is not None else "scheduler"
+    return f"{where} {client.scheduler.address}, {n} workers"
+
+
+def _wait(futures, store, display, summary, runs):
+    left = dict(futures)
+    while left:
+        for rid, f in list(left.items()):
+            st = f.status
+            if st == "finished":
+                res = f.result()
+                del left[rid]
+                if res["status"] == COMPLETE:
+                    if res.get("computed", True):
+                        summary.computed += 1
+                    if res.get("resumed_from"):
+                        summary.resumed += 1
+                    display.done(rid, res)
+                else:
+                    summary.failed.append((rid, res.get("error", "")))
+                    display.failed(rid, res.get("error", ""))
+            elif st == "error":
+                del left[rid]
+                exc = f.exception()
+                error = _task_error(exc)
+                store.write_failure(rid, runs[rid].spec.flat(), error,
+                                    "".join(traceback.format_exception(exc)))
+                summary.failed.append((rid, error))
+                display.failed(rid, error)
+            elif st in ("cancelled", "lost"):
+                del left[rid]
+                summary.lost += 1
+                display.event(f"lost     {rid}: the task was {st} (connection to the cluster "
+                              "lost?); run the sweep again to finish it")
+        display.tick(left)
+        if left:
+            time.sleep(0.25)
+
+
+def _task_error(exc):
+    name = type(exc).__name__
+    if name == "KilledWorker":
+        return (f"KilledWorker: every worker that ran this task died ({exc}); out of memory or "
+                "a crash in the worker process")
+    return f"{name}: {exc}"
+
+
+def _shutdown(client, cluster, futures, store, previous, display, summary):
+    """Cancel what is left and close what this call started; a second signal forces the exit."""
+    def force(signum, frame):
+        os._exit(128 + signum)
+    old_int = signal.signal(signal.SIGINT, force)
+    signal.signal(signal.SIGTERM, force)
+    try:
+        for f in futures.values():
+            if f.status not in ("finished", "error"):
+                with contextlib.suppress(Exception):
+                    f.cancel()
+        if client is not None:
+            with contextlib.suppress(Exception):
+                client.close(timeout=10)
+        if cluster is not None:
+            with contextlib.suppress(Exception):
+                cluster.close(timeout=20)
+            # the embedded workers are gone: their runs are no longer running
+            for rid in futures:
+                store.clear_progress(rid)
+    finally:
+        signal.signal(signal.SIGINT, old_int)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+# --- progress display -------------------------------------------------------------------------
+
+class Display:
+    """Live progress: runs done / running / failed, each running run's state, an ETA.
+
+    On a terminal a block of lines is redrawn in place about once a second; otherwise each
+    event (start, finish, failure) is one line and a status line follows every ``interval``
+    seconds.
+    """
+
+    MAX_RUNNING_LINES = 16
+
+    def __init__(self, out, sweep, interval=30.0):
+        self.out, self.sweep, self.interval = out, sweep, interval
+        self.tty = bool(getattr(out, "isatty", lambda: False)())
+        self.t0 = time.monotonic()
+        self.dashboard = None
+        self.block = 0
+        self.last_draw = 0.0
+        self.last_line = time.monotonic()
+        self.runs = {}
+        self.weights, self.frac, self.frac0 = {}, {}, {}
+        self.started, self.running = set(), {}
+        self.n_done = self.n_failed = 0
+        self.session_start = time.time()
+
+    def label(self, run):
+        vary = set(self.sweep.varying)
+        return " ".join(f"{k}={_fmt(v)}" for k, v in run.params.items() if k in vary)
+
+    def _stamp(self):
+        return str(_dt.timedelta(seconds=int(time.monotonic() - self.t0)))
+
+    def event(self, text):
+        self._erase()
+        print(f"[{self._stamp()}] {text}", file=self.out, flush=True)
+        self.block = 0
+
+    def start(self, todo, store):
+        self.store = store
+        for r in todo:
+            rid = r.run_id
+            self.runs[rid] = r
+            cost = estimate_cost(r.spec)
+            self.weights[rid] = max(cost.atom_steps_low, 1.0)
+            ck = store.checkpoint_state(rid)
+            self.frac[rid] = self.frac0[rid] = (ck / cost.states) if ck and cost.states else 0.0
+        self.tick({rid: None for rid in self.runs}, force=True)
+
+    def done(self, rid, res):
+        self.n_done += 1
+        self.frac[rid] = 1.0
+        self.running.pop(rid, None)
+        how = "computed" if res.get("computed", True) else "found complete"
+        extra = ""
+        if res.get("resumed_from"):
+            extra = f", resumed from state {res['resumed_from']}"
+        secs = f" in {res['seconds']:.1f} s" if "seconds" in res else ""
+        n = f"{res['n_states']} states " if "n_states" in res else ""
+        self.event(f"complete {rid} {self.label(self.runs[rid])}: {n}{how}{secs}{extra}")
+
+    def failed(self, rid, error):
+        self.n_failed += 1
+        self.frac[rid] = 1.0
+        self.running.pop(rid, None)
+        first = str(error).strip().splitlines()[0] if str(error).strip() else "(no message)"
+        self.event(f"FAILED   {rid} {self.label(self.runs[rid])}: {first}")
+
+    def _poll(self, left):
+        running = {}
+        for rid in left:
+            p = self.store.read_progress(rid)
+            if p is None or p["_mtime"] < self.session_start - 1:
+                continue
+            if time.time() - p["_mtime"] > PROGRESS_STALE_S:
+                continue
+            running[rid] = p
+            n = max(int(p.get("n_states") or 1), 1)
+            self.frac[rid] = max(self.frac.get(rid, 0.0), min(int(p.get("state") or 0) / n, 1.0))
+            if rid not in self.started:
+                self.started.add(rid)
+                resumed = p.get("resumed_from")
+                note = f", resuming from checkpoint at state {resumed}/{n}" if resumed else ""
+                self.event(f"started  {rid} {self.label(self.runs[rid])} on {p.get('host')} "
+                           f"pid {p.get('pid')}{note}")
+        self.running = running
+
+    def eta(self):
+        elapsed = time.monotonic() - self.t0
+        total = sum(self.weights.values())
+        made = sum(self.weights[r] * (self.frac[r] - self.frac0[r]) for r in self.weights)
+        left = sum(self.weights[r] * (1 - self.frac[r]) for r in self.weights)
+        if made <= 0 or elapsed < 5 or total <= 0:
+            return "ETA -"
+        return f"ETA ~{_dt.timedelta(seconds=int(left / (made / elapsed)))}"
+
+    def _status_lines(self, left):
+        n_run = len(self.running)
+        queued = len(left) - n_run
+        head = (f"{self.sweep.name}: {self.n_done}/{len(self.runs)} done, {n_run} running, "
+                f"{self.n_failed} failed, {queued} queued | {self._stamp()} elapsed, {self.eta()}")
+        if self.dashboard:
+            head += f" | dashboard {self.dashboard}"
+        lines = [head]
+        for rid, p in list(self.running.items())[: self.MAX_RUNNING_LINES]:
+            lines.append(f"  {rid} {self.label(self.runs[rid])}  {_progress_text(p)}")
+        if n_run > self.MAX_RUNNING_LINES:
+            lines.append(f"  ... and {n_run - self.MAX_RUNNING_LINES} more running")
+        return lines
+
+    def tick(self, left, force=False):
+        now = time.monotonic()
+        if not force and now - self.last_draw < 1.0:
+            return
+        self.last_draw = now
+        self._poll(left)
+        if self.tty:
+            self._erase()
+            lines = self._status_lines(left)
+            self.out.write("\n".join(lines) + "\n")
+            self.out.flush()
+            self.block = len(lines)
+        elif force or now - self.last_line >= self.interval:
+            self.last_line = now
+            lines = self._status_lines(left)
+            print(f"[{self._stamp()}] " + "; ".join(x.strip() for x in lines), file=self.out,
+                  flush=True)
+
+    def _erase(self):
+        if self.tty and self.block:
+            self.out.write("\x1b[1A\x1b[2K" * self.block)
+            self.block = 0
+
+    def final(self, s):
+        parts = [f"{s.complete}/{s.n_runs} complete ({s.computed} computed, {s.skipped} already "
+                 f"done, {s.shared} shared from other sweeps"]
+        if s.resumed:
+            parts[0] += f", {s.resumed} resumed from checkpoints"
+        parts[0] += ")"
+        if s.corrupt:
+            parts.append(f"{s.corrupt} corrupt files moved aside and recomputed")
+        if s.failed:
+            parts.append(f"{len(s.failed)} failed (runs/<run_id>.error.json)")
+        if s.lost:
+            parts.append(f"{s.lost} lost")
+        if s.interrupted:
+            parts.append(f"interrupted by {s.interrupted}")
+        self.event(f"sweep {s.sweep}: " + "; ".join(parts))
+
+    def close(self):
+        self._erase()
+        with contextlib.suppress(Exception):
+            self.out.flush()
+
+
+def _progress_text(p):
+    n = p.get("n_states") or "?"
+    text = f"state {p.get('state', 0)}/{n}"
+    if p.get("branch"):
+        text += f" {p['branch']}"
+    if p.get("p_target") is not None:
+        text += f" p_target={p['p_target']:.4g}"
+    elif p.get("phi") is not None:
+        text += f" phi={p['phi']:.4f}"
+    return text
+
+
+def _fmt(v):
+    if isinstance(v, float):
+        return f"{v:g}"
+    return str(v)
