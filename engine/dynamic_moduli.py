@@ -18,10 +18,11 @@ velocity v_i - v_j + gdot y_ij e_x, as the integrator does). sigma is sampled ev
 integrated with the trapezoid rule on the sample times. The residual stress of a finite packing
 (often larger than gamma0 G) integrates to zero over an exact cycle; the sampled window is a
 whole number of steps, within dt of a cycle, so sigma's mean over the window is subtracted
-first (identical to the seed's formula for an exact cycle, and free of the window error). ``value`` = G', ``residual`` = |G''/G'| (the loss tangent: it
-vanishes in the quasistatic limit Omega -> 0 and measures how far from it the measurement is).
+first (identical to the seed's formula for an exact cycle, and free of the window error).
+``value`` = G', ``residual`` = |G''/G'| (the loss tangent: it vanishes in the quasistatic limit
+Omega -> 0 and measures how far from it the measurement is).
 Cost: cycles 2 pi / (Omega dt) MD steps; the seed's Omega = 1e-4, dt = 0.05, four cycles are
-5.0e5 steps.
+5.0e6 steps (1.26e6 per cycle; ~80 s at N = 200 on one core).
 
 ``quasistatic``: affine simple-shear steps x -> x + gamma y (positions and the Lees–Edwards
 strain) of -gamma0, 0 and +gamma0 from the input, each relaxed at fixed strain with damped

@@ -1,0 +1,171 @@
+"""Linear-response G and K against an analytic crystal, finite differences and the dynamic methods."""
+
+import numpy as np
+import pytest
+
+import engine
+from engine import dynamic_moduli
+from engine.elasticity import shear_modulus_details
+
+FCC_PHI_CLOSE = np.pi / (3 * np.sqrt(2))  # FCC at contact: r0 = d
+
+
+def fcc(alpha, r0, cells=3):
+    """FCC crystal (cubic axes along the box) with nearest-neighbour distance r0."""
+    phi = FCC_PHI_CLOSE * ((1 - alpha) / r0) ** 3
+    pk = engine.lattice_packing("fcc", cells, phi, alpha)
+    return pk
+
+
+def fcc_analytic(alpha, r0):
+    """(C44, K, p) of a nearest-neighbour central-force FCC lattice with prestress.
+
+    Each site has 12 neighbours at R = r0 n with n in (+-1, +-1, 0)/sqrt2 and permutations;
+    second neighbours are at sqrt2 r0 > ell_c (no force). The pair Hessian block is
+    B = k_n n n + t (I - n n) with k_n = U''(r0) = s(r0) and t = U'(r0)/r0 = -f(r0)/r0.
+    Simple shear x -> x + gamma y changes R by dR = gamma R_y e_x, so per particle
+    (1/2) d2U/dgamma2 = (1/2) sum_nn dR.B.dR / gamma^2 = (1/2) r0^2 sum_nn n_y^2 [k_n n_x^2 + t (1 - n_x^2)].
+    Over the 12 neighbours sum n_x^2 n_y^2 = 4 (1/4) = 1 and sum n_y^2 = 8 (1/2) = 4, so the sum
+    is k_n + 3 t. A Bravais lattice is centrosymmetric: the force per unit affine strain,
+    Xi_i = sum_j B_ij dR_ij, cancels between R and -R, so there is no non-affine term, and with
+    the volume per particle v = a^3/4 = r0^3/sqrt2 (a = sqrt2 r0):
+
+        C44 = G_xy = (1/v) (1/2) r0^2 (k_n + 3 t) = (k_n + 3 t) / (sqrt2 r0).
+
+    Likewise isotropic strain dR = eps R gives sum_nn dR.B.dR = 12 k_n r0^2 eps^2, and with
+    p = (1/3v) (1/2) sum_nn f r0 = 2 sqrt2 f / r0^2 the engine's K = U''(eps)/(9V) + 2p/3 is
+    K = (2 sqrt2 / 3) (k_n / r0 + 2 f / r0^2), which is also -V dp/dV of p(r0) (r0^3 ~ V).
+    """
+    f = float(engine.pair_force(r0, alpha))
+    kn = float(engine.stiffness_sign(r0, alpha))
+    t = -f / r0
+    return ((kn + 3 * t) / (np.sqrt(2) * r0), 2 * np.sqrt(2) / 3 * (kn / r0 + 2 * f / r0**2),
+            2 * np.sqrt(2) * f / r0**2)
+
+
+@pytest.mark.parametrize("alpha, r0", [
+    (0.0, 0.97),      # repulsive, compressed (t < 0)
+    (0.0, 0.995),     # barely compressed
+    (0.01, 0.985),    # nearest neighbours in the stabilising attractive regime (t > 0)
+    (0.1, 0.85),      # same, wide regime
+    (0.1, 0.8),       # exactly at the force zero r0 = 1 - 2 alpha
+])
+def test_fcc_shear_and_bulk_moduli_are_analytic(alpha, r0):
+    pk = fcc(alpha, r0)
+    assert engine.contacts(pk).n_rattlers == 0
+    C44, K, p = fcc_analytic(alpha, r0)
+    assert engine.pressure(pk) == pytest.approx(p, rel=1e-9, abs=1e-14)
+    m = shear_modulus_details(pk)
+    assert m.value == pytest.approx(C44, rel=1e-10)
+    assert abs(m.value - m.affine) < 1e-12          # no non-affine correction
+    assert m.residual < 1e-8
+    # cubic symmetry: C44 in every plane
+    assert engine.shear_modulus(pk, planes="all") == pytest.approx(C44, rel=1e-10)
+    assert engine.bulk_modulus(pk) == pytest.approx(K, rel=1e-10)
+
+
+def test_fcc_modulus_tracks_prestress():
+    """The tension term matters: C44 of the compressed crystal is below k_n/(sqrt2 r0)."""
+    C44 = shear_modulus_details(fcc(0.0, 0.95)).value
+    assert C44 == pytest.approx((1 - 3 * 0.05 / 0.95) / (np.sqrt(2) * 0.95), rel=1e-10)
+    assert C44 < 1 / (np.sqrt(2) * 0.95) * 0.9
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.001])
+def test_linear_response_matches_quasistatic_shear(jammed, alpha):
+    """G = (1/V)[affine - Xi.M+.Xi] against sigma_xy(+g) - sigma_xy(-g) of re-relaxed states."""
+    pk = jammed(alpha=alpha)
+    lr = shear_modulus_details(pk)
+    qs = dynamic_moduli.measure(pk, "quasistatic", gamma0=1e-6, force_tol=1e-12)
+    assert lr.residual < 1e-8
+    assert qs.value == pytest.approx(lr.value, rel=0.02)
+    assert qs.residual < 1e-2                         # linear in the strain window
+    assert qs.affine == pytest.approx(lr.affine, rel=1e-4)
+    assert lr.value < 0.6 * lr.affine                 # the non-affine part is large here
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("alpha", [0.0, 0.001])
+def test_linear_response_matches_quasistatic_near_jamming(jammed, alpha):
+    """Closer to jamming (phi = 0.65, p ~ 7e-3) the non-affine relaxation dominates."""
+    pk = jammed(N=256, phi=0.65, alpha=alpha)
+    lr = shear_modulus_details(pk)
+    qs = dynamic_moduli.measure(pk, "quasistatic", gamma0=1e-7, force_tol=1e-13, time_max=1e6)
+    assert qs.value == pytest.approx(lr.value, rel=0.02)
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.001])
+def test_bulk_modulus_matches_pressure_finite_difference(jammed, alpha):
+    """K = -V dp/dV against relaxed packings rescaled by (1 +- eps) in volume."""
+    pk = jammed(alpha=alpha)
+    K = engine.bulk_modulus(pk)
+    eps = 1e-6
+    p, V = [], []
+    for s in (-1, 1):
+        phi = pk.phi / (1 + s * eps)
+        q = engine.relax(pk.rescaled(phi), force_tol=1e-13, time_max=1e4)
+        p.append(engine.pressure(q))
+        V.append(q.volume)
+    K_fd = -pk.volume * (p[1] - p[0]) / (V[1] - V[0])
+    assert K == pytest.approx(K_fd, rel=0.02)
+    assert K > 2 * shear_modulus_details(pk).value   # jammed: K >> G
+
+
+def test_oscillatory_storage_modulus_tends_to_linear_response(jammed):
+    """The seed's storage modulus approaches the quasistatic G as Omega decreases, and the loss
+    tangent (the residual) decreases ~ Omega."""
+    pk = jammed(alpha=0.0)
+    G = shear_modulus_details(pk).value
+    errs, tans = [], []
+    for omega in (0.1, 0.03, 0.01):
+        m = dynamic_moduli.measure(pk, "oscillatory", gamma0=1e-4, omega=omega, cycles=4)
+        errs.append(abs(m.value - G) / G)
+        tans.append(m.residual)
+        assert m.info["loss_modulus"] > 0
+    assert errs[0] > errs[1] > errs[2]
+    assert tans[0] > tans[1] > tans[2]
+    assert errs[-1] < 0.02
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("alpha", [0.0, 0.001])
+def test_oscillatory_seed_parameters_match_linear_response(jammed, alpha):
+    """gamma0 = 1e-4, Omega = 1e-4, four cycles (seed): 5e6 MD steps, ~80 s each."""
+    pk = jammed(alpha=alpha)
+    G = shear_modulus_details(pk).value
+    m = engine.elasticity.shear_modulus_details(pk, "oscillatory", gamma0=1e-4, omega=1e-4,
+                                                cycles=4)
+    assert m.method == "oscillatory"
+    assert m.value == pytest.approx(G, rel=0.02)
+    assert m.residual < 1e-3
+
+
+@pytest.mark.parametrize("method", ["oscillatory", "quasistatic"])
+def test_dynamic_methods_leave_the_input_alone(jammed, method):
+    pk = jammed(alpha=0.001)
+    x, v, L, g = pk.positions.copy(), pk.velocities.copy(), pk.L, pk.strain
+    G = engine.shear_modulus(pk, method, gamma0=1e-5, omega=0.1, cycles=1, force_tol=1e-11)
+    assert np.isfinite(G) and G > 0
+    assert np.array_equal(pk.positions, x) and np.array_equal(pk.velocities, v)
+    assert (pk.L, pk.strain) == (L, g)
+
+
+def test_dynamic_methods_validate_their_input(jammed):
+    pk = jammed(alpha=0.0)
+    with pytest.raises(ValueError, match="method"):
+        dynamic_moduli.measure(pk, "creep")
+    with pytest.raises(ValueError, match="gamma0"):
+        dynamic_moduli.measure(pk, "quasistatic", gamma0=-1.0)
+    with pytest.raises(ValueError, match="omega"):
+        dynamic_moduli.measure(pk, "oscillatory", omega=0.0)
+    with pytest.raises(ValueError, match="cycles"):
+        dynamic_moduli.measure(pk, "oscillatory", cycles=0)
+
+
+def test_relax_at_strain_respects_lees_edwards(jammed):
+    """Relaxing a strained packing with the sheared kernel reaches true (LE) force balance."""
+    pk = dynamic_moduli.sheared_copy(jammed(alpha=0.0), 0.01)
+    q = dynamic_moduli.relax_at_strain(pk, 1e-11)
+    F = engine.observables.net_forces(q)
+    assert np.max(np.abs(F)) < 1e-10
+    assert q.strain == pk.strain

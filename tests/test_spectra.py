@@ -1,0 +1,147 @@
+"""vDOS of M and M_un, the area S, and g(r)."""
+
+import numpy as np
+import pytest
+
+import engine
+from engine import spectra, structure
+from engine.box import min_image_array
+
+FCC_PHI_CLOSE = np.pi / (3 * np.sqrt(2))
+
+
+def fcc(alpha, r0, cells=3):
+    return engine.lattice_packing("fcc", cells, FCC_PHI_CLOSE * ((1 - alpha) / r0) ** 3, alpha)
+
+
+def labelled(ds):
+    for name in list(ds.data_vars) + list(ds.coords):
+        assert "units" in ds[name].attrs and "long_name" in ds[name].attrs, name
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.001])
+def test_vdos_is_normalised_and_counts_modes(jammed, alpha):
+    pk = jammed(alpha=alpha)
+    ds = engine.vdos(pk)
+    labelled(ds)
+    n = 3 * (pk.N - engine.contacts(pk).n_rattlers)
+    width = ds.omega_upper - ds.omega_lower
+    for m in ("M", "Mun"):
+        assert float((ds[f"D_{m}"] * width).sum()) == pytest.approx(1.0, abs=1e-12)
+        assert int(ds[f"n_zero_{m}"]) == 3
+        assert int(ds[f"n_negative_{m}"]) == 0
+        assert int(ds[f"n_outside_{m}"]) == 0
+        assert int(ds[f"n_modes_{m}"]) == n - 3
+    e = ds.omega_edges.values
+    assert np.allclose(np.diff(np.log(e)), np.log(e[1] / e[0]))
+    assert np.allclose(ds.omega, np.sqrt(e[:-1] * e[1:]))
+    assert ds.sizes["omega"] == 60
+
+
+def test_vdos_histogram_matches_the_eigenvalues(jammed):
+    pk = jammed(alpha=0.0)
+    lam = np.linalg.eigvalsh(engine.hessian(pk, remove_rattlers=True).toarray())
+    w = np.sqrt(lam[3:])
+    ds = engine.vdos(pk, bins=20, omega_min=w.min() * 0.99, omega_max=w.max() * 1.01)
+    counts = ds.D_M * (ds.omega_upper - ds.omega_lower) * int(ds.n_modes_M)
+    assert np.allclose(counts, np.histogram(w, ds.omega_edges.values)[0])
+
+
+def test_S_vanishes_for_identical_spectra():
+    lam = np.concatenate([[0.0, 1e-17, -1e-16], np.random.default_rng(0).uniform(1e-4, 10, 300)])
+    ds = spectra.from_eigenvalues(lam, lam)
+    assert float(ds.S) == 0.0 and float(ds.S_modes) == 0.0
+    assert int(ds.n_zero_M) == 3
+
+
+def test_S_vanishes_when_every_pair_force_is_zero():
+    """FCC at r0 = 1 - 2 alpha: twelve stiff contacts per particle, each carrying f = 0, so the
+    stress term of M vanishes and M = M_un (to round-off in r0)."""
+    pk = fcc(0.1, 0.8)
+    # the crystal's degenerate frequencies include omega = 1 exactly, an edge of the default
+    # bins (10^(k/12 - 4)): 47 bins keep every edge away from them
+    ds = engine.vdos(pk, bins=47, remove_rattlers=False)
+    assert np.allclose(ds.D_M, ds.D_Mun)
+    assert abs(float(ds.S)) < 1e-12 and abs(float(ds.S_modes)) < 1e-10
+    assert int(ds.n_zero_M) == 3 and int(ds.n_negative_M) == 0
+
+
+def test_S_sign_follows_the_prestress(jammed):
+    """Compression (f > 0) makes the stress term negative semi-definite, so every eigenvalue of M
+    is below that of M_un (Weyl) and S > 0 (the seed's excess of soft modes); tension (an FCC
+    crystal in the stabilising attractive regime) gives S < 0."""
+    pk = jammed(alpha=0.0)
+    lam = spectra.eigenvalues(pk, True)
+    lam_un = spectra.eigenvalues(pk, False)
+    assert np.all(lam[3:] <= lam_un[3:] + 1e-12)
+    ds = spectra.from_eigenvalues(lam, lam_un, bins=400)
+    assert float(ds.S) > 0 and float(ds.S_modes) > 0
+    assert float(ds.S) == pytest.approx(float(ds.S_modes), rel=0.05)
+    tense = engine.vdos(fcc(0.1, 0.85))
+    assert float(tense.S) < 0 and float(tense.S_modes) < 0
+
+
+def test_unstable_modes_are_counted():
+    """FCC in the locally destabilising regime (s = -1): negative eigenvalues."""
+    ds = engine.vdos(fcc(0.1, 0.95), remove_rattlers=False)
+    assert int(ds.n_negative_M) > 0
+    assert int(ds.n_modes_M) + int(ds.n_zero_M) + int(ds.n_negative_M) == 3 * 108
+
+
+def test_vdos_validates():
+    pk = fcc(0.0, 0.97)
+    with pytest.raises(ValueError, match="omega_min"):
+        engine.vdos(pk, omega_min=1.0, omega_max=0.5)
+    with pytest.raises(ValueError, match="bins"):
+        engine.vdos(pk, bins=0)
+
+
+# --- g(r) --------------------------------------------------------------------------------------
+
+def ideal_gas(N, L, strain=0.0, seed=0):
+    x = np.random.default_rng(seed).random((N, 3)) * L
+    return engine.Packing(x, L, 0.0, strain)
+
+
+@pytest.mark.parametrize("strain", [0.0, 0.3])
+def test_gr_of_ideal_gas_is_one(strain):
+    pk = ideal_gas(4000, 10.0, strain)
+    ds = engine.pair_distribution(pk, bins=30, r_max=3.0)
+    labelled(ds)
+    expected = 0.5 * pk.N * (pk.N - 1) * (
+        4 * np.pi / 3 * (ds.r_upper**3 - ds.r_lower**3) / pk.volume)
+    z = (ds.gr_counts - expected) / np.sqrt(expected)
+    assert float(np.abs(z).max()) < 5.0
+    far = ds.gr.where(ds.r > 1.0, drop=True)
+    assert float(far.mean()) == pytest.approx(1.0, abs=0.01)
+
+
+def test_gr_counts_agree_with_brute_force_under_lees_edwards():
+    pk = ideal_gas(600, 10.0, strain=0.41, seed=2)
+    i, j = np.triu_indices(pk.N, 1)
+    r = np.linalg.norm(min_image_array(pk.positions[i] - pk.positions[j], pk.L, pk.strain), axis=1)
+    ref = np.histogram(r[r < 3.0], bins=np.linspace(0, 3.0, 51))[0]
+    for method in ("cells", "all"):
+        ds = structure.pair_distribution(pk, bins=50, r_max=3.0, method=method)
+        assert np.array_equal(ds.gr_counts.values, ref)
+
+
+def test_gr_of_fcc_has_twelve_neighbours_and_regime_attributes():
+    alpha, r0 = 0.01, 0.985
+    pk = fcc(alpha, r0, cells=4)
+    ds = engine.pair_distribution(pk, bins=100, r_max=1.5)
+    k = int(np.searchsorted(ds.r_upper.values, r0))
+    # pairs i < j: 12/2 nearest neighbours at r0 and 6/2 second neighbours at sqrt2 r0 < 1.5
+    assert int(ds.gr_counts[k]) == 6 * pk.N and int(ds.gr_counts.sum()) == 9 * pk.N
+    assert int(ds.gr_counts.where(ds.r < 1.2).sum()) == 6 * pk.N
+    assert ds.attrs["r_repulsive"] == pytest.approx(1 - 2 * alpha)
+    assert ds.attrs["r_stabilising"] == pytest.approx(1 - alpha)
+    assert ds.attrs["r_cutoff"] == 1.0
+
+
+def test_gr_refuses_r_max_beyond_half_the_box():
+    pk = ideal_gas(100, 5.0)
+    with pytest.raises(ValueError, match="L/2"):
+        engine.pair_distribution(pk, r_max=2.5)
+    ds = engine.pair_distribution(pk, r_max=2.49, bins=10)
+    assert ds.sizes["r"] == 10
