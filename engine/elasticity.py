@@ -8,7 +8,9 @@ the xy plane, x -> x + gamma y), the pair blocks B_ij of the Hessian (``hessian`
 (the force on i per unit affine strain, with a minus sign), and M^+ the pseudo-inverse of M on
 the space orthogonal to its zero modes. Rattlers are removed (rows, columns and their pairs) and
 the three translations are removed by pinning one particle: Xi sums to zero, so the pinned
-solution solves M u = Xi exactly and Xi^T u is unchanged by translations. One sparse LU solve.
+solution solves M u = Xi exactly and Xi^T u is unchanged by translations. One sparse solve per
+deformation: SuperLU in symmetric mode up to ``DIRECT_MAX_DOF`` degrees of freedom, block-Jacobi
+preconditioned conjugate gradients above (``_solve``), each checked by its residual.
 """
 
 from dataclasses import dataclass, field
@@ -50,60 +52,155 @@ def _strain_derivative(sep, kind, plane):
     return d
 
 
-def _solve(M, Xi, scale=None):
-    """u with M u = Xi (particle 0 pinned) and ||M u - Xi|| / max(||Xi||, scale).
+#: Above this many degrees of freedom the non-affine solve uses conjugate gradients first: the
+#: fill of the sparse LU grows ~n^2 in 3D (N = 4000 near jamming: LU 6 s, CG 1 s; see docs).
+DIRECT_MAX_DOF = 6000
+#: A solution is accepted when ||M u - Xi|| / max(||Xi||, scale) is below this.
+RESIDUAL_TOL = 1e-8
 
-    ``scale`` is the size of the terms Xi is summed from (||B_ij dr_ij|| over pairs): for a
-    centrosymmetric packing Xi cancels to round-off and a residual relative to ||Xi|| alone
-    would be a ratio of round-off errors.
+
+def _residual(M, u, Xi, nb):
+    return float(np.linalg.norm(M @ u - Xi) / nb) if nb > 0 else 0.0
+
+
+def _block_jacobi(M):
+    """The inverse 3x3 diagonal blocks of M as a preconditioner (scalar Jacobi if singular)."""
+    n = M.shape[0] // 3
+    C = M.tocoo()
+    on = (C.row // 3) == (C.col // 3)
+    D = np.zeros((n, 3, 3))
+    np.add.at(D, (C.row[on] // 3, C.row[on] % 3, C.col[on] % 3), C.data[on])
+    try:
+        Dinv = np.linalg.inv(D)
+        return spla.LinearOperator(M.shape, dtype=float, matvec=lambda x: np.einsum(
+            "kab,kb->ka", Dinv, x.reshape(-1, 3)).ravel())
+    except np.linalg.LinAlgError:
+        d = M.diagonal()
+        dinv = np.where(d > 0, 1.0 / np.where(d > 0, d, 1.0), 1.0)
+        return spla.LinearOperator(M.shape, dtype=float, matvec=lambda x: dinv * x)
+
+
+def _solve_cg(M, Xi):
+    """Block-Jacobi preconditioned CG on the full (singular, consistent) M u = Xi.
+
+    Xi is orthogonal to the translations, so CG stays in the range of M; the translation part
+    of u is irrelevant (Xi^T u and M u do not see it). The error of Xi^T u is ||u - u*||_M^2,
+    quadratic in the CG error.
+    """
+    b = Xi.reshape(-1, 3)
+    b = (b - b.mean(axis=0)).ravel()
+    kw = dict(atol=0.0, M=_block_jacobi(M), maxiter=max(1000, 5 * M.shape[0]))
+    try:
+        u, info = spla.cg(M, b, rtol=1e-11, **kw)
+    except TypeError:  # scipy < 1.12
+        u, info = spla.cg(M, b, tol=1e-11, **kw)
+    return u if info == 0 and np.all(np.isfinite(u)) else None
+
+
+def _solve_direct(M, Xi, symmetric=True):
+    """Sparse LU of M with particle 0 pinned (removes the translations; exact since Xi sums to 0).
+
+    ``symmetric``: minimum-degree ordering of M + M^T and diagonal pivots (SuperLU's symmetric
+    mode, a Cholesky-like factorisation, 3-6x faster than COLAMD with partial pivoting here);
+    otherwise COLAMD with partial pivoting (for indefinite M). Exactly singular: least squares.
     """
     n = M.shape[0] // 3
-    if n < 2:
-        return np.zeros_like(Xi), 0.0
-    free = np.arange(3, 3 * n)  # pin particle 0
+    free = np.arange(3, 3 * n)
     A = M[free][:, free].tocsc()
     b = Xi[free]
     try:
-        u_free = spla.splu(A, permc_spec="COLAMD").solve(b)
+        if symmetric:
+            lu = spla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                           options=dict(SymmetricMode=True))
+        else:
+            lu = spla.splu(A, permc_spec="COLAMD")
+        u_free = lu.solve(b)
     except RuntimeError:  # exactly singular: extra zero modes; least squares on them
         u_free = spla.lsqr(A, b, atol=1e-14, btol=1e-14, iter_lim=20 * A.shape[0])[0]
     u = np.zeros_like(Xi)
     u[free] = u_free
+    return u
+
+
+def _solve(M, Xi, scale=None, solver="auto"):
+    """u with M u = Xi and the residual ||M u - Xi|| / max(||Xi||, scale).
+
+    ``scale`` is the size of the terms Xi is summed from (||B_ij dr_ij|| over pairs): for a
+    centrosymmetric packing Xi cancels to round-off and a residual relative to ||Xi|| alone
+    would be a ratio of round-off errors. ``solver``: "auto" (CG above ``DIRECT_MAX_DOF``
+    degrees of freedom, else direct), "cg" or "direct". Every solution is checked: one whose
+    residual exceeds ``RESIDUAL_TOL`` is replaced by the next method (CG -> symmetric LU ->
+    pivoting LU); the residual of the best one is returned.
+    """
+    n = M.shape[0] // 3
+    if n < 2:
+        return np.zeros_like(Xi), 0.0
+    if solver not in ("auto", "cg", "direct"):
+        raise ValueError(f"solver = {solver!r}: must be 'auto', 'cg' or 'direct'")
     nb = max(np.linalg.norm(Xi), 0.0 if scale is None else scale)
-    res = float(np.linalg.norm(M @ u - Xi) / nb) if nb > 0 else 0.0
-    return u, res
+    if solver == "auto":
+        solver = "cg" if M.shape[0] > DIRECT_MAX_DOF else "direct"
+    attempts = ([lambda: _solve_cg(M, Xi)] if solver == "cg" else []) + [
+        lambda: _solve_direct(M, Xi, True), lambda: _solve_direct(M, Xi, False)]
+    best = None
+    for attempt in attempts:
+        u = attempt()
+        if u is None or not np.all(np.isfinite(u)):
+            continue
+        res = _residual(M, u, Xi, nb)
+        if best is None or res < best[1]:
+            best = (u, res)
+        if res < RESIDUAL_TOL:
+            break
+    if best is None:
+        raise EngineError("non-affine solve failed: no finite solution of M u = Xi")
+    return best
 
 
-def elastic_constant(packing, kind="shear", plane="xy", equilibrium_tol=1e-6):
-    """(1/V)[affine - Xi^T M^+ Xi] for one deformation; see module docstring."""
+def _check_equilibrium(packing, equilibrium_tol):
     if equilibrium_tol is not None:
         F = net_forces(packing)
         fmax = float(np.sqrt(np.max(np.einsum("ij,ij->i", F, F))))
         if fmax > equilibrium_tol:
             raise ValueError(f"packing: not in mechanical equilibrium (max |F_i| = {fmax:.3g} > "
                              f"equilibrium_tol = {equilibrium_tol:g}); relax it first")
+
+
+def elastic_constants(packing, deformations, equilibrium_tol=1e-6, solver="auto"):
+    """(1/V)[affine - Xi^T M^+ Xi] for each (kind, plane) in ``deformations``, one Hessian."""
+    _check_equilibrium(packing, equilibrium_tol)
     M, pairs, B, keep, (i, j) = hessian_parts(packing, stressed=True, remove_rattlers=True)
     if pairs.r.size == 0:
-        return Modulus(0.0, 0.0, 0.0, "linear_response")
-    d = _strain_derivative(pairs.sep, kind, plane)
-    Bd = np.einsum("kab,kb->ka", B, d)
-    affine = float(np.einsum("ka,ka->", d, Bd))
-    Xi = np.zeros((keep.size, 3))
-    np.add.at(Xi, i, Bd)
-    np.add.at(Xi, j, -Bd)
-    Xi = Xi.ravel()
-    u, res = _solve(M, Xi, scale=float(np.linalg.norm(Bd)))
-    nonaffine = float(Xi @ u)
+        return [Modulus(0.0, 0.0, 0.0, "linear_response") for _ in deformations]
     V = packing.volume
-    if kind == "bulk":
-        # r -> (1 + eps) r, V = (1 + eps)^3 V0: K = -V dp/dV = U''(eps) / (9V) + 2p/3
-        from .observables import pressure
-        value = (affine - nonaffine) / (9.0 * V) + 2.0 * pressure(packing) / 3.0
-    else:
-        value = (affine - nonaffine) / V
-    if not np.isfinite(value):
-        raise EngineError("non-finite elastic constant from the Hessian solve")
-    return Modulus(float(value), res, affine / V, "linear_response")
+    out = []
+    for kind, plane in deformations:
+        d = _strain_derivative(pairs.sep, kind, plane)
+        Bd = np.einsum("kab,kb->ka", B, d)
+        affine = float(np.einsum("ka,ka->", d, Bd))
+        Xi = np.zeros((keep.size, 3))
+        np.add.at(Xi, i, Bd)
+        np.add.at(Xi, j, -Bd)
+        Xi = Xi.ravel()
+        u, res = _solve(M, Xi, scale=float(np.linalg.norm(Bd)), solver=solver)
+        nonaffine = float(Xi @ u)
+        if kind == "bulk":
+            # r -> (1 + eps) r, V = (1 + eps)^3 V0: K = -V dp/dV = U''(eps) / (9V) + 2p/3
+            from .observables import pressure
+            value = (affine - nonaffine) / (9.0 * V) + 2.0 * pressure(packing) / 3.0
+            aff = affine / (9.0 * V) + 2.0 * pressure(packing) / 3.0
+        else:
+            value = (affine - nonaffine) / V
+            aff = affine / V
+        if not np.isfinite(value):
+            raise EngineError("non-finite elastic constant from the Hessian solve")
+        out.append(Modulus(float(value), res, float(aff), "linear_response"))
+    return out
+
+
+def elastic_constant(packing, kind="shear", plane="xy", equilibrium_tol=1e-6, solver="auto"):
+    """(1/V)[affine - Xi^T M^+ Xi] for one deformation; see module docstring."""
+    return elastic_constants(packing, [(kind, plane)], equilibrium_tol, solver)[0]
 
 
 def shear_modulus(packing, method="linear_response", *, planes="xy", equilibrium_tol=1e-6,
@@ -119,12 +216,16 @@ def shear_modulus(packing, method="linear_response", *, planes="xy", equilibrium
 
 
 def shear_modulus_details(packing, method="linear_response", *, planes="xy",
-                          equilibrium_tol=1e-6, **options):
+                          equilibrium_tol=1e-6, solver="auto", **options):
+    """The ``Modulus`` record of ``shear_modulus`` (value, residual, affine part, method, info).
+
+    ``solver`` (linear response): "auto", "cg" or "direct" (see ``_solve``).
+    """
     if method == "linear_response":
         names = list(PLANES) if planes == "all" else [planes]
         if any(n not in PLANES for n in names):
             raise ValueError(f"planes = {planes!r}: must be one of 'xy', 'xz', 'yz', 'all'")
-        ms = [elastic_constant(packing, "shear", n, equilibrium_tol) for n in names]
+        ms = elastic_constants(packing, [("shear", n) for n in names], equilibrium_tol, solver)
         return Modulus(float(np.mean([m.value for m in ms])), max(m.residual for m in ms),
                        float(np.mean([m.affine for m in ms])), method)
     if method in ("oscillatory", "quasistatic"):
@@ -134,6 +235,6 @@ def shear_modulus_details(packing, method="linear_response", *, planes="xy",
                      "'quasistatic'")
 
 
-def bulk_modulus(packing, equilibrium_tol=1e-6):
+def bulk_modulus(packing, equilibrium_tol=1e-6, solver="auto"):
     """K = -V dp/dV from the same machinery (isotropic affine strain plus non-affine relaxation)."""
-    return elastic_constant(packing, "bulk", equilibrium_tol=equilibrium_tol).value
+    return elastic_constant(packing, "bulk", equilibrium_tol=equilibrium_tol, solver=solver).value

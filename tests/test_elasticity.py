@@ -169,3 +169,16 @@ def test_relax_at_strain_respects_lees_edwards(jammed):
     F = engine.observables.net_forces(q)
     assert np.max(np.abs(F)) < 1e-10
     assert q.strain == pk.strain
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.001])
+def test_cg_and_direct_solves_agree(jammed, alpha):
+    """The two non-affine solvers (CG is the default above elasticity.DIRECT_MAX_DOF)."""
+    pk = jammed(alpha=alpha)
+    cg = shear_modulus_details(pk, solver="cg")
+    lu = shear_modulus_details(pk, solver="direct")
+    assert cg.value == pytest.approx(lu.value, rel=1e-9)
+    assert cg.residual < 1e-8 and lu.residual < 1e-12
+    assert engine.bulk_modulus(pk, solver="cg") == pytest.approx(engine.bulk_modulus(pk), rel=1e-9)
+    with pytest.raises(ValueError, match="solver"):
+        shear_modulus_details(pk, solver="magic")
