@@ -16,7 +16,6 @@ sweep file or an option; nothing is written); 130 / 143 interrupted by SIGINT / 
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
 import importlib
 import os
 import re

@@ -255,7 +255,6 @@ def run_sweep(sweep, results_dir="results", *, workers=None, scheduler=None, sec
         display.event(f"cluster: {_describe_cluster(client, cluster)}; dashboard "
                       f"{display.dashboard or 'not available'}")
         ck = sweep.checkpoint
-        from distributed import Future  # noqa: F401  (import check: distributed is installed)
         order = sorted(todo, key=lambda r: -estimate_cost(r.spec).atom_steps_low)
         for r in order:
             rid = r.run_id
@@ -290,7 +289,7 @@ def _connect(scheduler, security, workers, n_todo):
     if scheduler:
         kw = {"security": security} if security is not None else {}
         return Client(scheduler, timeout="30s", **kw), None
-    n = workers or min(default_workers(), n_todo)
+    n = min(workers or default_workers(), n_todo)
     with dask.config.set({"distributed.scheduler.worker-ttl": "1h",
                           "distributed.admin.tick.limit": "1h"}):
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
@@ -370,6 +369,8 @@ def _shutdown(client, cluster, futures, store, previous, display, summary):
             if f.status not in ("finished", "error"):
                 with contextlib.suppress(Exception):
                     f.cancel()
+        if cluster is not None and summary.interrupted:
+            _kill_workers(cluster)
         if client is not None:
             with contextlib.suppress(Exception):
                 client.close(timeout=10)
@@ -383,6 +384,18 @@ def _shutdown(client, cluster, futures, store, previous, display, summary):
         signal.signal(signal.SIGINT, old_int)
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+
+
+def _kill_workers(cluster):
+    """SIGKILL the embedded cluster's worker processes (our children) so that an interrupted
+    sweep stops at once instead of when the running states end; every run keeps its last
+    atomic checkpoint, and a partial write is only a temporary file."""
+    import psutil
+    for nanny in list(getattr(cluster, "workers", {}).values()):
+        with contextlib.suppress(Exception):
+            pid = nanny.process.process.pid
+            if pid and psutil.Process(pid).ppid() == os.getpid():
+                os.kill(pid, signal.SIGKILL)
 
 
 # --- progress display -------------------------------------------------------------------------
@@ -407,8 +420,10 @@ class Display:
         self.last_line = time.monotonic()
         self.runs = {}
         self.weights, self.frac, self.frac0 = {}, {}, {}
-        self.started, self.running = set(), {}
+        self.started, self.running = {}, {}
         self.n_done = self.n_failed = 0
+        self.timed = []          # (weight, seconds) of runs computed from scratch here
+        self.parallel = 1        # most runs seen running at once
         self.session_start = time.time()
 
     def label(self, run):
@@ -436,6 +451,8 @@ class Display:
 
     def done(self, rid, res):
         self.n_done += 1
+        if res.get("computed", True) and not res.get("resumed_from") and res.get("seconds"):
+            self.timed.append((self.weights.get(rid, 1.0), res["seconds"]))
         self.frac[rid] = 1.0
         self.running.pop(rid, None)
         how = "computed" if res.get("computed", True) else "found complete"
@@ -464,20 +481,30 @@ class Display:
             running[rid] = p
             n = max(int(p.get("n_states") or 1), 1)
             self.frac[rid] = max(self.frac.get(rid, 0.0), min(int(p.get("state") or 0) / n, 1.0))
-            if rid not in self.started:
-                self.started.add(rid)
+            where = (p.get("host"), p.get("pid"), p.get("started"))
+            if self.started.get(rid) != where:
+                again = rid in self.started
+                self.started[rid] = where
                 resumed = p.get("resumed_from")
                 note = f", resuming from checkpoint at state {resumed}/{n}" if resumed else ""
-                self.event(f"started  {rid} {self.label(self.runs[rid])} on {p.get('host')} "
-                           f"pid {p.get('pid')}{note}")
+                verb = "restarted" if again else "started "
+                self.event(f"{verb} {rid} {self.label(self.runs[rid])} on {where[0]} "
+                           f"pid {where[1]}{note}" + (" (its previous worker was lost)"
+                                                      if again else ""))
         self.running = running
+        self.parallel = max(self.parallel, len(running))
 
     def eta(self):
-        elapsed = time.monotonic() - self.t0
-        total = sum(self.weights.values())
-        made = sum(self.weights[r] * (self.frac[r] - self.frac0[r]) for r in self.weights)
+        """Remaining work (estimated cost x fraction of states left) at the speed seen so far:
+        from the runs finished here when there are any (states differ widely in cost, so a
+        run's fraction of states done is a poor clock), else from the states done."""
         left = sum(self.weights[r] * (1 - self.frac[r]) for r in self.weights)
-        if made <= 0 or elapsed < 5 or total <= 0:
+        if self.timed:
+            per_weight = sum(s for _, s in self.timed) / sum(w for w, _ in self.timed)
+            return f"ETA ~{_dt.timedelta(seconds=int(left * per_weight / self.parallel))}"
+        elapsed = time.monotonic() - self.t0
+        made = sum(self.weights[r] * (self.frac[r] - self.frac0[r]) for r in self.weights)
+        if made <= 0 or elapsed < 5:
             return "ETA -"
         return f"ETA ~{_dt.timedelta(seconds=int(left / (made / elapsed)))}"
 

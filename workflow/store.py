@@ -46,6 +46,7 @@ import os
 import secrets
 import shutil
 import socket
+import threading
 import time
 from pathlib import Path
 
@@ -62,6 +63,11 @@ REQUIRED_ATTRS = ("run_id", "status")
 #: heartbeat thread can be held up while a Numba kernel holds the GIL, so this is generous).
 PROGRESS_STALE_S = 120.0
 HEARTBEAT_S = 5.0
+
+
+#: HDF5 (under netCDF4) is not thread-safe: every netCDF open/write in this process goes through
+#: this lock, so that workers with several threads (dask worker --nthreads 4) are safe too.
+NC_LOCK = threading.RLock()
 
 
 def utcnow():
@@ -103,7 +109,8 @@ def check_run_file(path, run_id=None, info=None):
     """
     import xarray as xr
     try:
-        with xr.open_dataset(path, engine="netcdf4", cache=False, decode_timedelta=False) as ds:
+        with NC_LOCK, xr.open_dataset(path, engine="netcdf4", cache=False,
+                                      decode_timedelta=False) as ds:
             missing = [a for a in REQUIRED_ATTRS if a not in ds.attrs]
             if missing:
                 return f"missing attributes {', '.join(missing)}"
@@ -280,7 +287,8 @@ class Store:
         dst = self.nc_path(run_id)
         tmp = dst.with_name(f"{dst.name}.tmp-{secrets.token_hex(4)}")
         try:
-            ds.to_netcdf(tmp, engine="netcdf4")
+            with NC_LOCK:
+                ds.to_netcdf(tmp, engine="netcdf4")
             with open(tmp, "rb+") as f:
                 os.fsync(f.fileno())
             why = check_run_file(tmp, run_id)

@@ -57,7 +57,6 @@ import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import pydantic
 from pydantic import BaseModel
@@ -179,7 +178,7 @@ def parse_sweep(data: dict, label: str = "<sweep>", text: str = "") -> Sweep:
 
     for key in data:
         if key not in TOP_LEVEL:
-            hint = (f"; RunSpec fields go in [grid] or [defaults]" if key in FLAT
+            hint = ("; RunSpec fields go in [grid] or [defaults]" if key in FLAT
                     else _suggest(key, TOP_LEVEL))
             err(f"{label}: {key}: unknown top-level key{hint}; allowed: {', '.join(TOP_LEVEL)}")
 

@@ -1,0 +1,221 @@
+"""The jamsweep command line: validate, status, option checks, delegated subcommands."""
+
+import json
+import os
+import subprocess
+import sys
+import time
+import types
+
+import numpy as np
+import pytest
+
+from engine.spec import RunSpec
+from workflow import cli
+from workflow.store import Store
+from workflow.sweep import THROUGHPUT_ATOM_STEPS_PER_S, load_sweep
+
+SWEEP = """\
+name = "c"
+description = "cli test"
+[grid]
+alpha = [0.0, 0.001]
+N = [80]
+seed = [1, 2, 3]
+[phi]
+phi_initial = 0.3
+phi_max = 0.62
+phi_min = 0.5
+dphi = 0.02
+[relax]
+mode = "converged"
+time = 10.0
+time_max = 50.0
+[measure]
+G = { method = "none" }
+"""
+
+
+@pytest.fixture
+def sweep_file(tmp_path):
+    p = tmp_path / "c.toml"
+    p.write_text(SWEEP)
+    return p
+
+
+def test_validate_prints_plan_runs_nothing(sweep_file, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["validate", str(sweep_file), "--workers", "2"]) == 0
+    out = capsys.readouterr().out
+    sw = load_sweep(sweep_file)
+    assert f"sweep c ({sweep_file}): 6 runs - cli test" in out
+    for rid in sw.run_ids:
+        assert rid in out
+    assert "varies: alpha = [0.0, 0.001]" in out and "varies: seed = [1, 2, 3]" in out
+    assert "single-valued axes: N = 80" in out
+    assert 'relax_mode = "converged"' in out
+    # cost: 23 states x (10 .. 50)/0.05 steps x 80 atoms per run
+    lo, hi = 6 * 23 * 200 * 80, 6 * 23 * 1000 * 80
+    assert f"estimated cost: {lo:.3g}-{hi:.3g} atom-steps" in out
+    assert f"{THROUGHPUT_ATOM_STEPS_PER_S:.3g} atom-steps/s" in out and "on 2 workers" in out
+    assert "nothing was run" in out
+    assert not (tmp_path / "results").exists()
+
+
+def _complete_run(spec, store):
+    from workflow.runner import _engine
+    _, run = _engine()
+    ds = run(spec, sweep=store.sweep)
+    store.write_dataset(ds, spec.run_id)
+    return ds
+
+
+def test_status_table(sweep_file, tmp_path, capsys):
+    """One run in each state: complete, failed, corrupt, running, pending (with checkpoint)."""
+    sw = load_sweep(sweep_file)
+    results = tmp_path / "results"
+    store = Store(results, sw.name)
+    store.prepare(sw)
+    ids = sw.run_ids
+    _complete_run(sw.specs[0], store)
+    store.write_failure(ids[1], sw.specs[1].flat(), "EngineError: blew up (run=x, phi=0.5)")
+    store.nc_path(ids[2]).write_bytes(b"\x89HDF\r\n\x1a\n truncated")
+    store.write_progress(ids[3], {"run_id": ids[3], "state": 7, "n_states": 23,
+                                  "branch": "compression", "phi": 0.44, "p_target": None,
+                                  "host": "h", "pid": 123})
+    np.savez(store.checkpoint_path(ids[4]), next=np.array(11))
+    # a stale progress file (its process is gone) is not "running"
+    store.write_progress(ids[5], {"run_id": ids[5], "state": 3, "n_states": 23})
+    old = time.time() - 3600
+    os.utime(store.progress_path(ids[5]), (old, old))
+
+    assert cli.main(["status", "--results", str(results)]) == 0
+    out = capsys.readouterr().out
+    rows = {line.split()[1]: line for line in out.splitlines()[1:] if line.startswith("c ")}
+    assert "complete" in rows[ids[0]] and "23 states" in rows[ids[0]]
+    assert "failed" in rows[ids[1]] and "EngineError: blew up" in rows[ids[1]]
+    assert "corrupt" in rows[ids[2]] and "unreadable" in rows[ids[2]]
+    assert "running" in rows[ids[3]] and "state 7/23 compression phi=0.4400" in rows[ids[3]]
+    assert "pending" in rows[ids[4]] and "checkpoint at state 11" in rows[ids[4]]
+    assert "pending" in rows[ids[5]]
+    assert "alpha=0.0 seed=1" in rows[ids[0]]
+    assert "6 runs: 1 complete, 1 running, 2 pending, 1 failed, 1 corrupt" in out
+
+    assert cli.main(["status", "--results", str(results), "--sweep", "nope"]) == 2
+    assert "no such sweep" in capsys.readouterr().err
+
+
+def test_status_empty_and_missing(tmp_path, capsys):
+    assert cli.main(["status", "--results", str(tmp_path)]) == 0
+    assert "no sweeps in" in capsys.readouterr().out
+    assert cli.main(["status", "--results", str(tmp_path / "none")]) == 2
+    assert "no such directory" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("args,fragment", [
+    (["run", "{s}", "--workers", "0"], "argument --workers: must be an integer in [1, 4096]"),
+    (["run", "{s}", "--workers", "two"], "argument --workers: must be an integer >= 1"),
+    (["run", "{s}", "--scheduler", "not an address"], "is not a scheduler address"),
+    (["run", "{s}", "--scheduler", "tcp://127.0.0.1:99999"], "is not a scheduler address"),
+    (["run", "{s}", "--workers", "2", "--scheduler", "tcp://127.0.0.1:8786"],
+     "not allowed with argument"),
+    (["run", "{s}", "--retries", "-1"], "argument --retries"),
+    (["run", "{s}", "--results", "{f}"], "exists and is not a directory"),
+    (["run", "{s}", "--scheduler-file", "{t}/missing.json"], "no such file"),
+    (["run", "{s}", "--tls-ca-file", "{f}"], "go together"),
+    (["run", "{s}", "--status-interval", "0"], "--status-interval 0.0: must be > 0"),
+    (["validate", "{s}", "--results", "{t}/none"], "no such directory"),
+    (["nonsense"], "invalid choice"),
+])
+def test_bad_options_exit_2(sweep_file, tmp_path, capsys, args, fragment):
+    afile = tmp_path / "a-file"
+    afile.write_text("x")
+    argv = [a.format(s=sweep_file, f=afile, t=tmp_path) for a in args]
+    assert cli.main(argv) == 2
+    assert fragment in capsys.readouterr().err
+    assert not (tmp_path / "results").exists()
+
+
+def test_no_command(capsys):
+    assert cli.main([]) == 2
+    assert "COMMAND" in capsys.readouterr().err
+
+
+def test_delegated_missing_module(monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "workflow.figures", None)   # import raises ImportError
+    assert cli.main(["figures", "--results", "r"]) == 1
+    err = capsys.readouterr().err
+    assert "jamsweep figures: not available: workflow.figures cannot be imported" in err
+
+
+def test_delegated_calls_main_with_argv(monkeypatch):
+    seen = {}
+    fake = types.ModuleType("workflow.cost")
+    fake.main = lambda argv: seen.setdefault("argv", argv) and 3
+    monkeypatch.setitem(sys.modules, "workflow.cost", fake)
+    assert cli.main(["cost", "--quick", "x"]) == 3
+    assert seen["argv"] == ["--quick", "x"]
+    fake.main = lambda argv: None
+    assert cli.main(["cost"]) == 0
+
+
+def test_catalog_rebuild(sweep_file, tmp_path, capsys, monkeypatch):
+    results = tmp_path / "results"
+    assert cli.main(["catalog", "rebuild", "--results", str(results)]) == 2
+    capsys.readouterr()
+    sw = load_sweep(sweep_file)
+    store = Store(results, sw.name)
+    store.prepare(sw)
+    seen = {}
+    fake = types.ModuleType("catalog")
+    fake.cli_rebuild = lambda d: seen.setdefault("dir", d) and "rebuilt 0 runs"
+    monkeypatch.setitem(sys.modules, "catalog", fake)
+    assert cli.main(["catalog", "rebuild", "--results", str(results)]) == 0
+    assert seen["dir"] == str(results) and "rebuilt 0 runs" in capsys.readouterr().out
+    monkeypatch.setitem(sys.modules, "catalog", None)
+    assert cli.main(["catalog", "rebuild", "--results", str(results)]) == 1
+    assert "catalog package is not available" in capsys.readouterr().err
+
+
+def test_catalog_rebuild_real(tmp_path, capsys):
+    """With the real catalog package (when it is importable), on one stored run."""
+    pytest.importorskip("catalog")
+    import catalog
+    if not hasattr(catalog, "cli_rebuild"):
+        pytest.skip("catalog.cli_rebuild not there yet")
+    text = SWEEP.replace("seed = [1, 2, 3]", "seed = [1]").replace("alpha = [0.0, 0.001]",
+                                                                  "alpha = [0.0]")
+    p = tmp_path / "one.toml"
+    p.write_text(text)
+    sw = load_sweep(p)
+    results = tmp_path / "results"
+    store = Store(results, sw.name)
+    store.prepare(sw)
+    _complete_run(sw.specs[0], store)
+    assert cli.main(["catalog", "rebuild", "--results", str(results)]) == 0
+    out = capsys.readouterr().out
+    assert "1 complete" in out
+
+
+def test_help_via_console_script():
+    exe = os.path.join(os.path.dirname(sys.executable), "jamsweep")
+    r = subprocess.run([exe, "--help"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0
+    for word in ("run", "validate", "status", "figures", "bench", "cost", "catalog"):
+        assert word in r.stdout
+
+
+def test_run_cli_in_process_small(tmp_path, capsys):
+    """`jamsweep run` end to end on one tiny run (embedded cluster, 1 worker)."""
+    text = SWEEP.replace("seed = [1, 2, 3]", "seed = [1]").replace("alpha = [0.0, 0.001]",
+                                                                  "alpha = [0.0]")
+    p = tmp_path / "one.toml"
+    p.write_text(text)
+    results = tmp_path / "results"
+    assert cli.main(["run", str(p), "--results", str(results), "--workers", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "1/1 complete (1 computed" in out
+    rid = load_sweep(p).run_ids[0]
+    assert Store(results, "c").is_complete(rid)
+    plan = json.loads((results / "c" / "plan.json").read_text())
+    assert RunSpec.from_flat(plan["runs"][0]["spec"]).run_id == rid
