@@ -102,6 +102,11 @@ INVALID = [
     ("bad-name", GOOD.replace('name = "t"', 'name = "../up"'), 'name = "../up": must be'),
     ("no-N", GOOD.replace("N = [100]\n", ""), "N: not set"),
     ("toml-syntax", GOOD.replace("seed = [1, 2]", "seed = [1, 2"), "not valid TOML"),
+    ("pressure-axis-unused", edit("seed = [1, 2]", "seed = [1, 2]\np_max = [0.01, 0.02]"),
+     "grid.p_max: a pressure-protocol axis, but no run uses the pressure protocol"),
+    ("pressure-axis-bad-value", edit("seed = [1, 2]", 'seed = [1, 2]\nprotocol = ["phi", '
+                                     '"pressure"]\np_max = [0.01, nan]'),
+     "grid.p_max[1] = nan: p_max must be a finite number"),
     ("checkpoint", GOOD + "[checkpoint]\nevery_states = 0\n",
      "checkpoint.every_states = 0: every_states must be in [1, 1000000]"),
     ("checkpoint-key", GOOD + "[checkpoint]\nevery = 3\n", "checkpoint.every: unknown key"),
@@ -296,3 +301,62 @@ def test_parse_sweep_dict():
     data = {"name": "d", "grid": {"N": [100], "seed": [1]}, "phi": {"phi_max": 0.62}}
     sw = parse_sweep(data, "dict")
     assert len(sw.runs) == 1 and sw.specs[0].phi.phi_max == 0.62
+
+
+# --- property: any out-of-range or non-finite value is rejected, naming key and field ---------------
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+from workflow.sweep import _field_at  # noqa: E402
+
+BOUNDED = []
+for _name, _path in flat_paths().items():
+    _info = _field_at(_path)
+    _b = {a: getattr(m, a) for m in _info.metadata for a in ("ge", "gt", "le", "lt")
+          if getattr(m, a, None) is not None}
+    if _b:
+        BOUNDED.append((_name, _path, _b))
+
+
+@st.composite
+def bad_value(draw):
+    name, path, b = draw(st.sampled_from(BOUNDED))
+    choices = [float("nan"), float("inf"), float("-inf")]
+    if "ge" in b:
+        choices.append(b["ge"] - draw(st.floats(1e-6, 1e3)) * max(1.0, abs(b["ge"])))
+    if "gt" in b:
+        choices.append(b["gt"] - draw(st.floats(0, 1e3)) * max(1.0, abs(b["gt"])))
+    if "le" in b:
+        choices.append(b["le"] + draw(st.floats(1e-6, 1e3)) * max(1.0, abs(b["le"])))
+    if "lt" in b:
+        choices.append(b["lt"] + draw(st.floats(0, 1e3)) * max(1.0, abs(b["lt"])))
+    v = draw(st.sampled_from(choices))
+    ann = _field_at(path).annotation
+    if ann is int and v == v and abs(v) != float("inf"):
+        v = int(v) - 1 if ("ge" in b and v < b["ge"]) or ("gt" in b and v <= b["gt"]) else int(v) + 1
+    return name, v
+
+
+@settings(max_examples=150, deadline=None)
+@given(bad_value(), st.booleans())
+def test_bad_values_rejected_naming_key(bad, as_axis):
+    name, value = bad
+    data = {"name": "h", "grid": {"N": [200], "seed": [1]},
+            "phi": {"phi_initial": 0.3, "phi_max": 0.62, "phi_min": 0.5, "dphi": 0.02}}
+    path = flat_paths()[name]
+    if name in data["grid"] or as_axis:
+        data["grid"][name] = [value]
+        for block in list(data):
+            if isinstance(data[block], dict) and path[-1] in data[block] and block == path[0]:
+                del data[block][path[-1]]
+        key = f"grid.{name}[0]"
+    else:
+        data.setdefault("defaults", {})[name] = value
+        for block in list(data):
+            if isinstance(data[block], dict) and path[-1] in data[block] and block == path[0]:
+                del data[block][path[-1]]
+        key = f"defaults.{name}"
+    with pytest.raises(SweepError) as e:
+        parse_sweep(data, "h.toml")
+    assert any(m.startswith(f"h.toml: {key} = ") and name in m for m in e.value.messages), \
+        e.value.messages

@@ -269,6 +269,26 @@ def parse_sweep(data: dict, label: str = "<sweep>", text: str = "") -> Sweep:
         raise SweepError([f"{label}: grid: {n} combinations; at most {MAX_RUNS} runs per sweep "
                           f"({' x '.join(f'{k}: {len(v)}' for k, v in axes.items())})"])
 
+    # Pressure-block axes are not applied to phi runs (module docstring); check each of their
+    # values on its own so that no bad value is ever skipped, and refuse an axis no run uses.
+    protocols = set(axes.get("protocol", [fixed.get("protocol", "phi")]))
+    for k in axes:
+        if k not in PRESSURE_FLAT:
+            continue
+        if "pressure" not in protocols:
+            err(f"{label}: grid.{k}: a pressure-protocol axis, but no run uses the pressure "
+                f"protocol; remove it or add \"pressure\" to grid.protocol")
+        for i, v in enumerate(axes[k]):
+            path = FLAT[k]
+            try:
+                _model_at(path[:-1]).model_validate({path[-1]: v})
+            except pydantic.ValidationError as e:
+                for d in e.errors():
+                    d = {**d, "loc": path[:-1] + tuple(d["loc"])}
+                    err(_translate(d, label, {k: f"grid.{k}[{i}]"}, {})[1])
+    if errors:
+        raise SweepError(errors)
+
     runs, ids = [], set()
     model_errors = {}    # core message -> [count, first combination]
     names = list(axes)
