@@ -1,0 +1,335 @@
+"""jamsweep figures: every figure renders from a tiny catalog, and the data saved beside each
+figure is the catalog's (no pixel comparisons)."""
+
+import contextlib
+import io
+import json
+import math
+import shutil
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import xarray as xr
+
+import engine
+from workflow import figures
+from workflow.analysis import emt, hysteresis
+from workflow.analysis import figures_data as fd
+
+ROOT = Path(__file__).resolve().parents[1]
+SWEEP = "tiny"
+N = 128
+
+
+def _phi_spec(alpha, seed):
+    return engine.RunSpec(
+        N=N, alpha=alpha, seed=seed,
+        phi=dict(phi_initial=0.30, phi_max=0.68, phi_min=0.50, dphi=0.02),
+        relax=dict(mode="converged", time=50.0),
+        measure=dict(vdos=dict(phi=[0.60, 0.66], branch="both"),
+                     gr=dict(phi=[0.60], branch="compression", bins=600, r_max=1.2)))
+
+
+def _pressure_spec(alpha):
+    return engine.RunSpec(
+        N=N, alpha=alpha, seed=1, protocol="pressure", phi=dict(phi_initial=0.30),
+        pressure=dict(p_max=0.008, dp=0.002, A=10.0), relax=dict(mode="converged", time=50.0))
+
+
+def _run(argv):
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        rc = figures.main(argv)
+    return rc, out.getvalue(), err.getvalue()
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """A results directory with 4 phi-protocol runs (alpha 0, 1e-3 x seeds 1, 2) and 2
+    pressure-protocol runs, and the figures drawn from it."""
+    root = tmp_path_factory.mktemp("figures")
+    results = root / "results"
+    runs_dir = results / SWEEP / "runs"
+    runs_dir.mkdir(parents=True)
+    specs = [_phi_spec(a, s) for a in (0.0, 0.001) for s in (1, 2)]
+    specs += [_pressure_spec(a) for a in (0.0, 0.001)]
+    datasets = {}
+    for spec in specs:
+        ds = engine.run(spec, sweep=SWEEP)
+        ds.to_netcdf(runs_dir / f"{spec.run_id}.nc")
+        datasets[spec.run_id] = (spec, ds)
+    out = root / "figures"
+    rc, stdout, stderr = _run(["--results", str(results), "--out", str(out)])
+    return dict(results=results, out=out, rc=rc, stdout=stdout, stderr=stderr, runs=datasets)
+
+
+def _phi_runs(tiny, alpha, protocol="phi"):
+    return [ds for spec, ds in tiny["runs"].values()
+            if spec.alpha == alpha and spec.protocol == protocol]
+
+
+def _csv(tiny, name):
+    return pd.read_csv(tiny["out"] / f"{name}.csv")
+
+
+def test_every_figure_is_drawn_with_its_data(tiny):
+    assert tiny["rc"] == 0, tiny["stdout"] + tiny["stderr"]
+    n = len(figures.FIGURE_NAMES)
+    assert f"{n} drawn, 0 skipped, 0 failed" in tiny["stdout"], tiny["stdout"] + tiny["stderr"]
+    for name in figures.FIGURE_NAMES:
+        for ext in ("png", "pdf", "csv"):
+            path = tiny["out"] / f"{name}.{ext}"
+            assert path.is_file() and path.stat().st_size > 0, path
+        assert (tiny["out"] / f"{name}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert (tiny["out"] / f"{name}.pdf").read_bytes()[:5] == b"%PDF-"
+        assert len(_csv(tiny, name)) > 0, name
+    assert not list(tiny["out"].glob(".tmp-*")), "temporary files left behind"
+
+
+def test_p_and_G_of_phi_are_the_seed_averages(tiny):
+    for name, var in (("fig1a_p_phi", "p"), ("fig1b_G_phi", "G")):
+        t = _csv(tiny, name)
+        for alpha in (0.0, 0.001):
+            runs = _phi_runs(tiny, alpha)
+            for branch in fd.BRANCHES:
+                ref = hysteresis.seed_average(runs, var, branch)
+                got = t[(t["alpha"] == alpha) & (t["branch"] == branch)].sort_values("phi")
+                np.testing.assert_allclose(got["phi"], ref["phi"].values, rtol=0, atol=1e-12)
+                np.testing.assert_allclose(got[f"{var}_mean"], ref[f"{var}_mean"].values,
+                                           rtol=1e-12, atol=0)
+                np.testing.assert_allclose(got[f"{var}_sem"], ref[f"{var}_sem"].values,
+                                           rtol=1e-10, atol=1e-300, equal_nan=True)
+                assert (got[f"{var}_n"].to_numpy() == ref["n"].values).all()
+
+
+def test_zero_pressure_states_are_marked_and_left_out_of_fig1a(tiny):
+    t = _csv(tiny, "fig1a_p_phi")
+    zero = np.abs(t["p_mean"]) < 1e-7
+    assert (t["zero_pressure"] == zero).all()
+    assert not t.loc[zero, "plotted"].any()
+
+
+def test_phi_p0_is_hysteresis_phi_p0_of_the_runs(tiny):
+    per_run = pd.read_csv(tiny["out"] / "phi_p0.csv")
+    pent = pd.read_csv(tiny["out"] / "fig1a_p_phi.pentagons.csv")
+    assert len(per_run) == 8
+    for (spec, ds) in tiny["runs"].values():
+        if spec.protocol != "phi":
+            continue
+        for branch in fd.BRANCHES:
+            row = per_run[(per_run["run_id"] == spec.run_id) & (per_run["branch"] == branch)]
+            want = hysteresis.phi_p0(ds, branch, p_tol=spec.p_tol)
+            got = float(row["phi_p0"].iloc[0])
+            assert (math.isnan(want) and math.isnan(got)) or got == pytest.approx(want, abs=1e-12)
+    for alpha in (0.0, 0.001):
+        for branch in fd.BRANCHES:
+            vals = np.array([hysteresis.phi_p0(ds, branch) for ds in _phi_runs(tiny, alpha)])
+            vals = vals[np.isfinite(vals)]
+            row = pent[(pent["alpha"] == alpha) & (pent["branch"] == branch)]
+            if vals.size:
+                assert float(row["phi_p0_mean"].iloc[0]) == pytest.approx(vals.mean(), abs=1e-12)
+                assert int(row["n"].iloc[0]) == vals.size
+            assert (row["y"] == 0.0).all()   # drawn on p = 0
+
+
+def test_emt_fit_and_collapse_numbers(tiny):
+    meta = json.loads((tiny["out"] / "fig3c_collapse.json").read_text())
+    comp = [ds.isel(state=np.flatnonzero(ds["branch"].values == "compression"))
+            for ds in _phi_runs(tiny, 0.0)]
+    Pi0, E0, info = emt.fit_marginal(np.concatenate([d["Z"].values for d in comp]),
+                                     np.concatenate([d["p"].values for d in comp]),
+                                     np.concatenate([d["G"].values for d in comp]))
+    assert meta["Pi0"] == pytest.approx(Pi0, rel=1e-12)
+    assert meta["E0"] == pytest.approx(E0, rel=1e-12)
+    assert (meta["n_p"], meta["n_G"]) == (info["n_p"], info["n_G"])
+    assert f"Pi0/E = {Pi0:.4g}" in tiny["stdout"]
+    t = _csv(tiny, "fig3c_collapse")
+    assert set(t["alpha"]) == {0.001}          # cohesive packings only
+    shown = t[t["plotted"]]
+    rms, n = emt.collapse_quality(shown["x_mean"], shown["y_mean"])
+    assert meta["collapse_rms"] == pytest.approx(rms, rel=1e-12) and meta["collapse_n"] == n
+    # x and y of each plotted point: per-run excess rigidity, then the mean over the seeds
+    runs = _phi_runs(tiny, 0.001)
+    for row in shown.itertuples():
+        xs, ys = [], []
+        for ds in runs:
+            k = np.flatnonzero((ds["branch"].values == row.branch)
+                               & np.isclose(ds["phi"].values, row.phi, atol=1e-12, rtol=0))
+            x, y = emt.excess_rigidity(ds["G"].values[k], ds["Z"].values[k], ds["p"].values[k],
+                                       Pi0, E0)
+            xs.append(float(x[0]))
+            ys.append(float(y[0]))
+        assert row.x_mean == pytest.approx(np.mean(xs), rel=1e-10)
+        assert row.y_mean == pytest.approx(np.mean(ys), rel=1e-10)
+
+
+def test_stability_diagram_points_and_line(tiny):
+    t = _csv(tiny, "fig3a_p_dZ")
+    line = pd.read_csv(tiny["out"] / "fig3a_p_dZ.pc_line.csv")
+    meta = json.loads((tiny["out"] / "fig3a_p_dZ.json").read_text())
+    np.testing.assert_allclose(line["p_c"], meta["Pi0"] * line["dZ"] ** 2, rtol=1e-12)
+    shown = t[t["plotted"]]
+    assert len(shown) > 0
+    assert (shown["dZ_n"] == shown["n_runs"]).all()
+    for row in shown.itertuples():
+        Z = [float(ds["Z"].values[(ds["branch"].values == row.branch)
+                                  & np.isclose(ds["phi"].values, row.phi, atol=1e-12)][0])
+             for ds in _phi_runs(tiny, row.alpha)]
+        assert row.dZ_mean == pytest.approx(np.mean(Z) - 6.0, rel=1e-10, abs=1e-12)
+    assert isinstance(meta["inset"], dict) and meta["inset"]["alpha"] == 0.001
+    inset = pd.read_csv(tiny["out"] / "fig3a_p_dZ.inset.csv")
+    assert (inset["phi"] == 0.6).all() and (inset["branch"] == "compression").all()
+
+
+def test_force_law_schematic_data(tiny):
+    t = _csv(tiny, "fig2_force_law")
+    assert (t["alpha"] == figures.FORCE_LAW_ALPHA).all()
+    np.testing.assert_array_equal(t["f"], engine.pair_force(t["r"].to_numpy(), 0.1))
+    a = 0.1
+    assert set(t["regime"]) == {"i", "ii", "iii", "none"}
+    assert (t.loc[t["regime"] == "i", "f"] >= 0).all()
+    assert (t.loc[t["regime"] == "ii", "r"] < 1 - a).all()
+    assert (t.loc[t["regime"] == "iii", "s"] == -1).all()
+
+
+def test_spectra_and_gr_data_are_the_run_blocks(tiny):
+    v = _csv(tiny, "figS7_vdos_cohesive")
+    runs = _phi_runs(tiny, 0.001)
+    for phi, rows in v.groupby("phi"):
+        blocks = [ds.isel(vdos_state=int(np.flatnonzero(
+            (ds["vdos_branch"].values == "compression") & np.isclose(ds["vdos_phi"].values, phi))[0]))
+            for ds in runs]
+        np.testing.assert_allclose(rows["D_M_mean"], np.mean([b["D_M"].values for b in blocks], 0),
+                                   rtol=1e-12)
+        np.testing.assert_allclose(rows["D_Mun_mean"],
+                                   np.mean([b["D_Mun"].values for b in blocks], 0), rtol=1e-12)
+    g = _csv(tiny, "figS4_gr")
+    assert set(g["alpha"]) == {0.001}
+    np.testing.assert_allclose(g["gr_mean"], np.mean([ds["gr"].values[0] for ds in runs], 0),
+                               rtol=1e-12)
+    assert g["r_repulsive"].iloc[0] == pytest.approx(0.998)
+    s = _csv(tiny, "figS8_area_S")
+    for row in s.itertuples():
+        vals = [float(ds["S"].values[(ds["vdos_branch"].values == row.branch)
+                                     & np.isclose(ds["vdos_phi"].values, row.phi)][0])
+                for ds in _phi_runs(tiny, row.alpha)]
+        assert row.S_mean == pytest.approx(np.mean(vals), rel=1e-12, abs=1e-15)
+
+
+def test_pressure_collapse_data(tiny):
+    t = _csv(tiny, "figS9_pressure_collapse")
+    meta = json.loads((tiny["out"] / "figS9_pressure_collapse.json").read_text())
+    assert set(t["alpha"]) == {0.0, 0.001}
+    for alpha in (0.0, 0.001):
+        (ds,) = _phi_runs(tiny, alpha, protocol="pressure")
+        x, _ = emt.excess_rigidity(ds["G"].values, ds["Z"].values, ds["p"].values, meta["Pi0"],
+                                   meta["E0"])
+        got = t[t["alpha"] == alpha]
+        for row in got.itertuples():
+            k = np.flatnonzero((ds["branch"].values == row.branch)
+                               & np.isclose(ds["p_target"].values, row.p_target, rtol=1e-10))
+            assert k.size == 1
+            assert (math.isnan(row.x_mean) and math.isnan(x[k[0]])) or \
+                row.x_mean == pytest.approx(x[k[0]], rel=1e-12)
+
+
+def test_reader_without_the_catalog_finds_the_same_runs(tiny):
+    direct = fd.scan_run_files(tiny["results"])
+    via = fd.load_runs(tiny["results"])
+    assert sorted(r.run_id for r in direct) == sorted(r.run_id for r in via) \
+        == sorted(tiny["runs"])
+
+
+def test_missing_blocks_and_runs_skip_figures_with_a_reason(tiny, tmp_path):
+    """Only one repulsive run, without vDOS and g(r): the cohesive, spectral and pressure
+    figures are skipped, one line each, and the command still succeeds."""
+    spec, ds = next(v for v in tiny["runs"].values()
+                    if v[0].protocol == "phi" and v[0].alpha == 0.0)
+    keep = [v for v in ds.data_vars if ds[v].dims == ("state",)]
+    runs = tmp_path / "results" / "one" / "runs"
+    runs.mkdir(parents=True)
+    ds[keep].to_netcdf(runs / f"{spec.run_id}.nc")
+    rc, out, err = _run(["--results", str(tmp_path / "results"), "--out", str(tmp_path / "f")])
+    assert rc == 0, out + err
+    skipped = {line.split()[1].rstrip(":") for line in out.splitlines()
+               if line.startswith("skipped")}
+    assert {"fig3c_collapse", "figS1_p_phi_zoom", "figS2_G_p", "figS4_gr", "figS5_psi_p",
+            "figS6_vdos_repulsive", "figS7_vdos_cohesive", "figS8_area_S",
+            "figS9_pressure_collapse"} <= skipped
+    assert {"fig1a_p_phi", "fig1b_G_phi", "fig2_force_law"}.isdisjoint(skipped)
+    assert (tmp_path / "f" / "fig1a_p_phi.png").is_file()
+    assert "failed" not in err
+
+
+def test_empty_results_dir_exits_1_with_a_clear_message(tmp_path):
+    (tmp_path / "empty").mkdir()
+    rc, out, err = _run(["--results", str(tmp_path / "empty")])
+    assert rc == 1
+    assert "no complete run" in err and "no figure drawn" in err
+    rc, out, err = _run(["--results", str(tmp_path / "nowhere")])
+    assert rc == 1 and "does not exist" in err
+    assert not (tmp_path / "empty" / "figures").exists()
+
+
+def test_cli_delegates_to_figures(tmp_path):
+    cli = pytest.importorskip("workflow.cli")
+    with contextlib.redirect_stderr(io.StringIO()) as err:
+        assert cli.main(["figures", "--results", str(tmp_path)]) == 1
+    assert "no complete run" in err.getvalue()
+
+
+def test_bad_options(tmp_path):
+    rc, out, err = _run(["--results", str(tmp_path), "--only", "fig99"])
+    assert rc == 2 and "unknown figure" in err
+
+
+# --- sweep files ---------------------------------------------------------------------------------
+
+def _specs(path):
+    try:
+        from workflow.sweep import load_sweep
+    except ImportError:   # the sweep module is not there: expand the grid here
+        return _expand(path)
+    return [r.spec for r in load_sweep(path).runs]
+
+
+def _expand(path):
+    import itertools
+    data = tomllib.loads(Path(path).read_text())
+    grid = data["grid"]
+    blocks = {k: v for k, v in data.items() if k in ("phi", "pressure", "relax", "measure",
+                                                      "engine")}
+    out = []
+    for combo in itertools.product(*grid.values()):
+        flat = dict(zip(grid, combo))
+        nested = {k: dict(v) for k, v in blocks.items()}
+        nested.update(flat)
+        out.append(engine.RunSpec(**nested))
+    return out
+
+
+@pytest.mark.parametrize("name", ["paper", "paper-pressure", "quick-paper", "quick-paper-pressure"])
+def test_sweep_files_are_valid(name):
+    specs = _specs(ROOT / "sweeps" / f"{name}.toml")
+    assert specs
+    assert all(isinstance(s, engine.RunSpec) for s in specs)
+    assert len({s.run_id for s in specs}) == len(specs)
+    protocol = "pressure" if name.endswith("pressure") else "phi"
+    assert {s.protocol for s in specs} == {protocol}
+    alphas = {s.alpha for s in specs}
+    assert alphas == ({0.0, 1e-4, 1e-3} if protocol == "pressure" else {0.0, 1e-3})
+    assert len({s.seed for s in specs}) >= 2
+    if name == "paper":
+        assert {s.N for s in specs} == {4000, 1000}
+        s = specs[0]
+        assert (s.phi.dphi, s.relax.mode, s.relax.time, s.phi.phi_max) == (1e-4, "fixed", 100.0,
+                                                                           0.68)
+    if name == "paper-pressure":
+        s = specs[0]
+        assert (s.pressure.dp, s.pressure.p_max, s.pressure.A, s.relax.time) == (1e-5, 0.017, 10.0,
+                                                                                 400.0)
+    if name.startswith("quick"):
+        assert {s.N for s in specs} <= set(range(400, 601))
