@@ -41,7 +41,9 @@ def assemble(N, i, j, B):
 
 
 def hessian_parts(packing, stressed=True, remove_rattlers=False):
-    """(M, pairs, blocks, keep) with keep the particle indices that the matrix rows refer to."""
+    """(M, pairs, blocks, keep, (i, j)): ``keep`` the particle indices the matrix rows refer to
+    (row block k is particle keep[k]), ``pairs`` and ``blocks`` the pairs kept and their B_ij,
+    (i, j) those pairs' row-block indices in M."""
     pairs = pairs_within_cutoff(packing)
     if pairs.r.size and pairs.r.min() == 0.0:
         raise ValueError("positions: two particles coincide (r = 0): the Hessian is undefined")
