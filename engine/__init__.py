@@ -4,7 +4,7 @@ phi- and pressure-controlled protocols and the measurements of p, G, Z, Psi, the
 vibrational spectra and g(r). Units k = m = ell_c = 1. Imports nothing from workflow or catalog.
 """
 
-from .errors import EngineError
+from .errors import EnergyDriftWarning, EngineError
 from .forces import from_koeze, pair_energy, pair_force, stiffness_sign, to_koeze
 from .packing import Packing, lattice_packing, random_packing
 from .observables import contacts, potential_energy, pressure, shear_stress, stress_tensor
@@ -47,7 +47,7 @@ def pair_distribution(packing, **options):
     return _pd(packing, **options)
 
 
-__all__ = ["Checkpoint", "EngineError", "Packing", "RunSpec", "bulk_modulus", "contacts", "from_koeze",
+__all__ = ["Checkpoint", "EnergyDriftWarning", "EngineError", "Packing", "RunSpec", "bulk_modulus", "contacts", "from_koeze",
            "hessian", "lattice_packing", "pair_distribution", "pair_energy", "pair_force",
            "potential_energy", "pressure", "random_packing", "relax", "run", "shear_modulus",
            "shear_stress", "stiffness_sign", "stress_tensor", "to_koeze", "vdos"]

@@ -14,3 +14,7 @@ class EngineError(RuntimeError):
             f"{k}={v}" for k, v in (("run", run_id), ("step", step), ("phi", phi)) if v is not None
         )
         super().__init__(f"{message} ({where})" if where else message)
+
+
+class EnergyDriftWarning(RuntimeWarning):
+    """The total energy of an undriven run grew: the integration is drifting toward instability."""

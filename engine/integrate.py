@@ -27,8 +27,10 @@ from numba import njit
 
 from .box import le_offset, min_image, wrap
 
-# status codes returned by a kernel call (FREE: no pair interacts; never with check_every < 0)
-DONE, REBUILD, CONVERGED, FREE, NONFINITE = 0, 1, 2, 3, 4
+# status codes returned by a kernel call (FREE: no pair interacts; never with check_every < 0;
+# UNSTABLE: a particle moved more than half the skin in one step — the list could miss a
+# contact and leapfrog is past its stability limit — raised before anything becomes NaN)
+DONE, REBUILD, CONVERGED, FREE, NONFINITE, UNSTABLE = 0, 1, 2, 3, 4, 5
 
 # layout of the float64 ``box`` array shared with the kernels (mutated in place)
 B_L, B_GAMMA, B_T, B_L0, B_GAMMA0 = 0, 1, 2, 3, 4
@@ -118,6 +120,7 @@ def _make(cohesive, damped, sheared, rated):
                         if r2 >= d * d:
                             continue
                     r = np.sqrt(r2)
+                    inv_r = 1.0 / r
                     ninter += 1
                     if cohesive:
                         f = sig - r if r < d else r - 1.0
@@ -135,10 +138,10 @@ def _make(cohesive, damped, sheared, rated):
                                 rvx += edot * dx
                                 rvy += edot * dy
                                 rvz += edot * dz
-                            fd = -eta * (rvx * dx + rvy * dy + rvz * dz) / r
+                            fd = -eta * (rvx * dx + rvy * dy + rvz * dz) * inv_r
                             virial += fd * r
                             f += fd
-                    f /= r
+                    f *= inv_r
                     fx += f * dx
                     fy += f * dy
                     fz += f * dz
@@ -186,6 +189,7 @@ def _make(cohesive, damped, sheared, rated):
                 elif edot < -em:
                     edot = -em
                 out[O_EDOT] = edot
+            maxstep2 = 0.0
             for i in range(N):
                 vx = v[i, 0] + dt * F[i, 0]
                 vy = v[i, 1] + dt * F[i, 1]
@@ -202,6 +206,9 @@ def _make(cohesive, damped, sheared, rated):
                 ux = dt * vx
                 uy = dt * vy
                 uz = dt * vz
+                step2 = ux * ux + uy * uy + uz * uz
+                if step2 > maxstep2:
+                    maxstep2 = step2
                 disp[i, 0] += ux
                 disp[i, 1] += uy
                 disp[i, 2] += uz
@@ -217,6 +224,8 @@ def _make(cohesive, damped, sheared, rated):
                 x[i, 0] += ux
                 x[i, 1] += uy
                 x[i, 2] += uz
+            if maxstep2 > 0.25 * skin * skin or not np.isfinite(maxstep2):
+                return n + 1, UNSTABLE
             if rated:
                 box[B_L] = L * (1.0 + edot * dt)
             if sheared:

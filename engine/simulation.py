@@ -14,10 +14,14 @@ import numpy as np
 from . import integrate as ig
 from . import neighbours
 from .box import wrap, le_offset
-from .errors import EngineError
+import warnings
+
+from .errors import EnergyDriftWarning, EngineError
 from .packing import Packing, box_length
 
 DEFAULT_SKIN = 0.2
+MONITOR_EVERY = 2000   # steps between energy-drift checks of undriven runs
+DRIFT_TOL = 1e-4       # allowed growth of U + K between checks, relative to max(|U + K|, 1e-12 N)
 
 
 def max_stable_dt(eta, m=1.0, k=1.0, lam_max=16.0):
@@ -136,18 +140,29 @@ class Simulation:
         run = self._kernel(sheared, rated)
         done = skipped = 0
         converged = False
+        monitor = not sheared and not rated
+        energy = self.energy() if monitor else 0.0
         while done + skipped < nsteps:
             left = nsteps - done - skipped
+            if monitor:
+                left = min(left, MONITOR_EVERY)
             n, status = run(self.x, self.v, self.F, self.disp, self.start, self.nbr, self.box,
                             par, left, check_every if ftol > 0 else 0, self.out, self.kemask)
             done += n
             if on_chunk is not None:
                 on_chunk(n)
+            if status == ig.UNSTABLE:
+                raise EngineError("a particle moved more than half the skin in one step: the "
+                                  f"integration is unstable (dt = {self.dt} too large?)",
+                                  step=done, phi=self.phi_label or round(float(self.phi), 6),
+                                  run_id=self.run_id)
             if status == ig.NONFINITE or not np.isfinite(self.box[ig.B_L]):
                 raise EngineError("non-finite force or velocity: the integration blew up "
                                   f"(dt = {self.dt} too large?)", step=done,
                                   phi=self.phi_label or round(float(self.phi), 6),
                                   run_id=self.run_id)
+            if monitor and n > 0:
+                energy = self._check_drift(energy, done)
             if status == ig.CONVERGED:
                 converged = True
                 break
@@ -176,6 +191,21 @@ class Simulation:
                     if st == ig.REBUILD:
                         self.rebuild()
         return done, skipped, converged
+
+    def energy(self):
+        """U + K (kinetic energy from the half-step velocities)."""
+        from .observables import potential_energy
+        return potential_energy(self.packing()) + 0.5 * float(np.sum(self.v * self.v))
+
+    def _check_drift(self, previous, step):
+        """Energy-drift monitor: without driving, damped or not, U + K must not grow."""
+        now = self.energy()
+        if now - previous > DRIFT_TOL * max(abs(previous), 1e-12 * self.N):
+            warnings.warn(EnergyDriftWarning(
+                f"total energy grew from {previous:.6g} to {now:.6g} without driving "
+                f"(run {self.run_id}, step {step}, phi {self.phi:.6g}, dt {self.dt}): "
+                "the integration is drifting toward instability"), stacklevel=3)
+        return now
 
     def _free_flight(self, left):
         budget = 0.5 * self.skin - self._max_disp()

@@ -59,10 +59,17 @@ def test_jammed_at_top_with_positive_modulus(runs):
         assert float(top.p) > 1e-3 and float(top.Z) > 6.0 and float(top.G) > 0
 
 
-def test_cohesive_holds_tension_on_decompression(runs):
-    ds = runs[0.001]
+def test_cohesive_holds_tension_on_decompression(spec_factory):
+    """Decompression steps stretch contacts by ~dphi/(3 phi): alpha must exceed that to hold.
+
+    With dphi = 0.02 a step stretches by ~1%, so alpha = 0.03 (not the seed's 1e-3, which needs
+    the seed's dphi = 1e-4) keeps the network and lets the packing go into tension.
+    """
+    ds = engine.run(spec_factory(alpha=0.03, measure=dict(G=dict(method="none"))))
     dec = ds.where(ds.branch == "decompression", drop=True)
     assert dec.p.min() < -ds.attrs["p_tol"]  # negative pressure: cohesive packings hold tension
+    tense = dec.where(dec.p < -ds.attrs["p_tol"], drop=True)
+    assert np.all(tense.n_contacts > 0)  # ... through a contact network
 
 
 def test_same_spec_bitwise_identical(spec_factory):
