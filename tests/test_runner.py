@@ -421,3 +421,19 @@ def test_unreadable_checkpoint_starts_over(tmp_path, thread_client):
     # a second call finds the result and computes nothing
     assert runner.execute_run(sweep.runs[0].spec.model_dump_json(), str(results),
                               "tiny")["computed"] is False
+
+
+def test_checkpoint_of_another_engine_is_not_resumed(tmp_path):
+    sweep = load_sweep(write_sweep(tmp_path, TINY, "tiny", seeds="[1]"))
+    results = tmp_path / "results"
+    store = Store(results, "tiny")
+    store.checkpoints.mkdir(parents=True)
+    rid = sweep.run_ids[0]
+    np.savez(store.checkpoint_path(rid), next=np.array(3))
+    store.write_engine_stamp(rid, {"sources": "an older engine", "version": "0", "git_commit": "x"})
+    res = runner.execute_run(sweep.runs[0].spec.model_dump_json(), str(results), "tiny")
+    assert res["status"] == "complete" and res["resumed_from"] is None
+    assert "written by a different engine" in res["note"]
+    assert (store.checkpoints / f"{rid}.npz.stale-engine").exists()
+    assert not store.engine_stamp_path(rid).exists()
+    assert physics(store.nc_path(rid)).sizes["state"] == 23

@@ -72,6 +72,33 @@ def _engine():
 
 # --- the task ---------------------------------------------------------------------------------
 
+_STAMP = None
+
+
+def engine_stamp():
+    """Identity of the engine code in this process: SHA-256 of engine/*.py, version, commit.
+
+    A checkpoint is resumed only by the engine that wrote it (a resumed run must be identical to
+    an uninterrupted one); the run id names the parameters only.
+    """
+    global _STAMP
+    if _STAMP is None:
+        import hashlib
+        import engine
+        here = os.path.dirname(os.path.abspath(engine.__file__))
+        h = hashlib.sha256()
+        for name in sorted(os.listdir(here)):
+            if name.endswith(".py"):
+                with open(os.path.join(here, name), "rb") as f:
+                    h.update(name.encode() + b"\0" + f.read() + b"\0")
+        try:
+            from engine.driver import VERSION, git_commit
+        except ImportError:
+            VERSION, git_commit = "unknown", (lambda: "unknown")
+        _STAMP = {"sources": h.hexdigest(), "version": VERSION, "git_commit": git_commit()}
+    return _STAMP
+
+
 class _Reporter:
     """The engine's progress callback: keeps ``<run_id>.progress.json`` current."""
 
@@ -143,12 +170,22 @@ def execute_run(spec_json, results_dir, sweep, every_states=10, every_seconds=60
         ck = Checkpoint(store.checkpoint_path(run_id), every_states=every_states,
                         every_seconds=every_seconds)
         resumed_from, note = None, ""
+        stamp = engine_stamp()
         if os.path.exists(ck.path):
             try:
                 resumed_from = int(ck.load()["next"])
             except Exception as e:
                 moved = store.quarantine_checkpoint(run_id)
                 note = f"unreadable checkpoint moved to {moved.name} ({type(e).__name__}: {e})"
+            else:
+                old = store.read_engine_stamp(run_id)
+                if old is None or old.get("sources") != stamp["sources"]:
+                    moved = store.quarantine_checkpoint(run_id, ".stale-engine")
+                    resumed_from = None
+                    note = (f"checkpoint written by a different engine moved to {moved.name}; "
+                            "the run starts over")
+        if resumed_from is None:
+            store.write_engine_stamp(run_id, stamp)
         n_states = len(plan(spec))
         try:
             with _Reporter(store, run_id, n_states, resumed_from) as reporter:
@@ -160,6 +197,8 @@ def execute_run(spec_json, results_dir, sweep, every_states=10, every_seconds=60
                     "resumed_from": resumed_from, "seconds": time.perf_counter() - t0}
         store.write_dataset(ds, run_id)
         ck.remove()
+        with contextlib.suppress(FileNotFoundError):
+            os.remove(store.engine_stamp_path(run_id))
         store.remove_lock(run_id)   # while holding it: waiters on this inode find the result
         return {"run_id": run_id, "status": COMPLETE, "computed": True,
                 "resumed_from": resumed_from, "n_states": int(ds.sizes["state"]),

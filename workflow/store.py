@@ -17,6 +17,11 @@ Layout (the catalog reads exactly this)::
                                                "sweep", "state", "n_states", "branch", "phi",
                                                "p_target", "host", "pid", "started", "updated"},
                                                rewritten at every state and every 5 s (heartbeat)
+    RESULTS/<sweep>/checkpoints/<run_id>.engine.json   which engine code writes the checkpoint
+                                               ({"sources": SHA-256 of engine/*.py, "version",
+                                               "git_commit"}); a checkpoint is resumed only by
+                                               the same engine code, else moved aside
+                                               (.npz.stale-engine) and the run starts over
     RESULTS/<sweep>/checkpoints/<run_id>.lock  held (flock) by the process computing the run
 
 Every file is written to a temporary name in the same directory (``<name>.tmp-<random>``) and
@@ -240,11 +245,25 @@ class Store:
         os.replace(src, dst)
         return dst
 
-    def quarantine_checkpoint(self, run_id):
+    def quarantine_checkpoint(self, run_id, suffix=".corrupt"):
         src = self.checkpoint_path(run_id)
-        dst = src.with_name(src.name + ".corrupt")
+        dst = src.with_name(src.name + suffix)
         os.replace(src, dst)
         return dst
+
+    def engine_stamp_path(self, run_id):
+        return self.checkpoints / f"{run_id}.engine.json"
+
+    def write_engine_stamp(self, run_id, stamp):
+        """Record which engine code writes this run's checkpoints (see runner.engine_stamp)."""
+        self.checkpoints.mkdir(parents=True, exist_ok=True)
+        atomic_write_json(self.engine_stamp_path(run_id), stamp)
+
+    def read_engine_stamp(self, run_id):
+        try:
+            return json.loads(self.engine_stamp_path(run_id).read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return None
 
     def find_elsewhere(self, run_id):
         """A complete ``<run_id>.nc`` of another sweep in the same results directory, or None."""
