@@ -5,7 +5,6 @@ import contextlib
 import io
 import json
 import math
-import shutil
 import tomllib
 from pathlib import Path
 
@@ -333,3 +332,44 @@ def test_sweep_files_are_valid(name):
                                                                                  400.0)
     if name.startswith("quick"):
         assert {s.N for s in specs} <= set(range(400, 601))
+
+
+# --- tidy-data builders on synthetic runs ---------------------------------------------------------
+
+def _synthetic(seed, G, Z, p=None):
+    phi = np.array([0.60, 0.62, 0.64, 0.64, 0.62])
+    branch = ["compression"] * 3 + ["decompression"] * 2
+    p = np.array([1e-3, 2e-3, 3e-3, 2.5e-3, 1.5e-3]) * (1 + 0.1 * seed) if p is None else p
+    ds = xr.Dataset({"p": ("state", p), "G": ("state", np.asarray(G, float)),
+                     "Z": ("state", np.asarray(Z, float)), "psi": ("state", np.zeros(5))},
+                    coords={"phi": ("state", phi), "branch": ("state", branch)},
+                    attrs=dict(protocol="phi", alpha=0.0, N=100, seed=seed, p_tol=1e-7))
+    return fd._run_from_dataset(ds, f"run{seed}", "syn")
+
+
+def test_seed_means_never_fill_unmeasured_states():
+    runs = [_synthetic(1, [0.1, np.nan, 0.3, 0.2, np.nan], [6.5, 6.6, 6.7, 6.6, 6.5]),
+            _synthetic(2, [0.2, np.nan, 0.5, 0.4, np.nan], [6.4, 0.0, 6.9, 6.8, 6.3])]
+    t = fd.hysteresis_frame({(0.0, 100): runs}, ["p", "G", "dZ"])
+    c = t[t["branch"] == "compression"].set_index("phi")
+    assert math.isnan(c.loc[0.62, "G_mean"]) and c.loc[0.62, "G_n"] == 0
+    assert c.loc[0.60, "G_mean"] == pytest.approx(0.15) and c.loc[0.64, "G_mean"] == pytest.approx(0.4)
+    # Z = 0 (no contact network) is left out of Z - Z_iso, not averaged in as -6
+    assert c.loc[0.62, "dZ_mean"] == pytest.approx(0.6) and c.loc[0.62, "dZ_n"] == 1
+    # where nothing is missing, the mean is hysteresis.seed_average's
+    ref = hysteresis.seed_average([r.ds for r in runs], "p", "compression")
+    np.testing.assert_allclose(c["p_mean"].to_numpy(), ref["p_mean"].values, rtol=1e-14)
+    np.testing.assert_allclose(c["p_sem"].to_numpy(), ref["p_sem"].values, rtol=1e-10)
+
+
+def test_emt_fit_recovers_synthetic_coefficients():
+    dZ = np.linspace(0.05, 1.5, 30)
+    Pi0, E0 = 0.0067, 0.0435
+    ds = xr.Dataset({"p": ("state", Pi0 * dZ**2), "G": ("state", E0 * dZ),
+                     "Z": ("state", 6.0 + dZ)},
+                    coords={"phi": ("state", np.linspace(0.64, 0.68, 30)),
+                            "branch": ("state", ["compression"] * 30)},
+                    attrs=dict(protocol="phi", alpha=0.0, N=100, seed=1, p_tol=1e-7))
+    fit = fd.emt_fit([fd._run_from_dataset(ds, "r", "s")])
+    assert fit["Pi0"] == pytest.approx(Pi0, rel=1e-12) and fit["E0"] == pytest.approx(E0, rel=1e-12)
+    assert fit["n_p"] == int(np.sum(dZ < 1.0))

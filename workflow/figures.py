@@ -28,6 +28,10 @@ figS8_area_S               area S against p^{1/2} (Fig. S8)
 figS9_pressure_collapse    EMT collapse of pressure-protocol runs, all alpha (Fig. S9)
 =========================  ======================================================================
 
+The inset D(omega) of M and M_un (cohesive, the vDOS state nearest phi = 0.60 on compression)
+is drawn in Fig. 3(a), where the seed's caption puts it (issue 7 lists it under 3(c)).
+Output goes to ``--out`` (default ``<results>/figures``); files are written atomically.
+
 Conventions: units E = k/l_c for stress, tau = sqrt(m/k) for time, l_c for length; Z_iso = 6.
 Open symbols are compression and closed symbols decompression everywhere (the seed's Fig. 3
 caption states the opposite of its Fig. 1; one convention is kept here). Black pentagons

@@ -236,7 +236,8 @@ def hysteresis_frame(groups, variables, Pi0=None, E0=None):
     there, never interpolated: where no run measured v (G not measured, or x, y undefined at
     Z <= Z_iso), v_mean is NaN.  On a shared grid without gaps this is exactly
     :func:`workflow.analysis.hysteresis.seed_average`.  Derived variables (``dZ``, ``x``,
-    ``y``) may be asked for; ``x`` and ``y`` need Pi0 and E0.
+    ``y``) may be asked for; ``x`` and ``y`` need Pi0 and E0.  A variable a run does not
+    have counts as not measured (NaN) there.
     """
     return _exact_mean(groups, variables, "phi", lambda v: np.round(v, 10), Pi0, E0)
 
@@ -259,7 +260,9 @@ def _exact_mean(groups, variables, coord, rounding, Pi0, E0):
             d = derived(r.ds, Pi0, E0)
             t = pd.DataFrame({"branch": d["branch"].values.astype(str),
                               coord: rounding(d[coord].values.astype(float)),
-                              **{v: d[v].values.astype(float) for v in variables}})
+                              **{v: (d[v].values.astype(float) if v in d
+                                     else np.full(d.sizes["state"], np.nan))
+                                 for v in variables}})
             t["run_id"] = r.run_id
             rows.append(t)
         t = pd.concat(rows, ignore_index=True)
