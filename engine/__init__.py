@@ -4,6 +4,8 @@ phi- and pressure-controlled protocols and the measurements of p, G, Z, Psi, the
 vibrational spectra and g(r). Units k = m = ell_c = 1. Imports nothing from workflow or catalog.
 """
 
+import numpy as np
+
 from .errors import EnergyDriftWarning, EngineError
 from .forces import from_koeze, pair_energy, pair_force, stiffness_sign, to_koeze
 from .packing import Packing, lattice_packing, random_packing
@@ -14,21 +16,22 @@ from .elasticity import bulk_modulus, shear_modulus
 from .driver import Checkpoint
 
 
-def relax(packing, force_tol=1e-12, *, eta=1.0, dt=0.05, time_max=1e5, ke_tol=None):
-    """Damped-dynamics relaxation to mechanical equilibrium (max |F_i| < force_tol).
+def relax(packing, force_tol=1e-12, *, dt=0.05, time_max=1e5):
+    """FIRE minimisation to mechanical equilibrium (max |F_i| < force_tol) at fixed box.
 
-    Returns the relaxed Packing (velocities zeroed). Raises EngineError if not converged within
-    ``time_max``.
+    Returns the relaxed Packing (velocities zero). Raises EngineError if not converged within
+    ``time_max`` of FIRE time. See ``engine.minimize``.
     """
     from .simulation import Simulation
-    sim = Simulation(packing, eta=eta, dt=dt)
-    ke = (force_tol**2) if ke_tol is None else ke_tol
-    r = sim.relax(time_max, mode="converged", force_tol=force_tol, ke_tol=ke, time_max=time_max)
-    if not r.converged:
-        raise EngineError(f"relax: not converged after {time_max} tau (max force "
-                          f"{r.max_force:.3g} > {force_tol:g})", phi=round(packing.phi, 6))
-    pk = sim.packing()
-    return pk.with_(velocities=None)
+    sim = Simulation(packing, eta=0.0, dt=dt)
+    _, ok = sim.minimize(force_tol, time_max)
+    if not ok:
+        from .observables import net_forces
+        F = net_forces(sim.packing())
+        raise EngineError(f"relax: not converged after {time_max} tau of FIRE (max force "
+                          f"{np.sqrt((F * F).sum(1).max()):.3g} > {force_tol:g})",
+                          phi=round(packing.phi, 6))
+    return sim.packing().with_(velocities=None)
 
 
 def run(spec, **options):

@@ -125,11 +125,13 @@ class Simulation:
 
     # --- advancing ---------------------------------------------------------------------------
     def advance(self, nsteps, *, gdot=0.0, omega=0.0, barostat=None, ftol=0.0, ketol=0.0,
-                check_every=0, sheared=None, on_chunk=None):
+                check_every=0, sheared=None, on_chunk=None, kemask_rattlers=False):
         """Integrate up to ``nsteps`` steps; stop early when converged (if ftol > 0).
 
         ``barostat`` = (p_target, A, edot_max, p_tol) switches on the box-rate terms. ``on_chunk`` is
-        called with the steps done after each kernel call (for the energy-drift monitor).
+        called with the steps done after each kernel call. ``kemask_rattlers`` leaves the rattlers
+        of a rigid packing out of the at-rest kinetic-energy criterion (refreshed every chunk of
+        ``MONITOR_EVERY`` steps, the energy-drift monitor's interval).
         Returns (steps integrated, steps skipped exactly, converged).
         """
         sheared = (gdot != 0.0) if sheared is None else sheared
@@ -146,6 +148,8 @@ class Simulation:
             left = nsteps - done - skipped
             if monitor:
                 left = min(left, MONITOR_EVERY)
+            if kemask_rattlers:
+                self.update_kemask()  # rattlers may change as contacts form: refresh per chunk
             n, status = run(self.x, self.v, self.F, self.disp, self.start, self.nbr, self.box,
                             par, left, check_every if ftol > 0 else 0, self.out, self.kemask)
             done += n
@@ -190,6 +194,8 @@ class Simulation:
                     done += n1
                     if st == ig.REBUILD:
                         self.rebuild()
+        if kemask_rattlers:
+            self.kemask[:] = 1.0
         return done, skipped, converged
 
     def energy(self):
@@ -228,11 +234,13 @@ class Simulation:
         """Damped relaxation at fixed box (seed: run T_R = ``time``).
 
         ``fixed``: integrate exactly ``time`` (with exact shortcuts where nothing interacts).
-        ``converged``: stop as soon as the packing is at rest — max |F_i| < force_tol and kinetic
-        energy per particle < ke_tol (default force_tol^2), checked every ``check_every`` steps.
-        A granular gas that still moves at ``time`` is not cut short and not prolonged: it stops
-        at ``time`` like the fixed mode (unconverged). A packing with a rigid (non-rattler)
-        contact network that is not yet at rest continues up to ``time_max`` (default 10 time).
+        ``converged``: the seed's damped dynamics for at most ``time``, stopped as soon as the
+        packing is at rest — max |F_i| < force_tol and kinetic energy per particle (rattlers of a
+        rigid packing excluded) < ke_tol (default force_tol^2), checked every ``check_every``
+        steps. A granular gas that still moves at ``time`` is not cut short and not prolonged: it
+        stops at ``time`` like the fixed mode (unconverged). A packing with a rigid (non-rattler)
+        contact network not yet at rest is then brought to mechanical equilibrium by FIRE
+        (``minimize``), for at most ``time_max - time`` of FIRE time (default time_max 10 time).
         """
         ke_tol = force_tol**2 if ke_tol is None else ke_tol
         nsteps = int(round(time / self.dt))
@@ -240,23 +248,42 @@ class Simulation:
             done, skipped, _ = self.advance(nsteps)
             conv = self.is_at_rest(force_tol, ke_tol)
         else:
-            tmax = 10 * time if time_max is None else time_max
-            total = max(int(round(tmax / self.dt)), nsteps)
-            done = skipped = 0
-            conv = False
-            while done + skipped < total and not conv:
-                if done + skipped >= nsteps and not self.rigid():
-                    break  # a gas runs T_R like the fixed mode, no longer
-                chunk = min(total - done - skipped, max(200, check_every),
-                            max(nsteps - done - skipped, 200))
-                self.update_kemask()
-                d2, s2, conv = self.advance(chunk, ftol=force_tol, ketol=ke_tol,
-                                            check_every=check_every)
-                done, skipped = done + d2, skipped + s2
-            self.kemask[:] = 1.0
+            done, skipped, conv = self.advance(nsteps, ftol=force_tol, ketol=ke_tol,
+                                               check_every=check_every, kemask_rattlers=True)
+            if not conv and self.rigid():
+                tmax = 10 * time if time_max is None else time_max
+                steps, conv = self.minimize(force_tol, max(tmax - time, 0.0))
+                done += steps
         self._forces_now()
         return Relaxation((done + skipped) * self.dt, done, skipped, conv,
                           float(np.sqrt(self.out[ig.O_MAXF2])), float(self.out[ig.O_KE] / self.N))
+
+    def minimize(self, force_tol, time_max):
+        """FIRE to max |F_i| < force_tol at fixed box (``engine.minimize``); velocities end at 0.
+
+        Returns (FIRE steps, converged).
+        """
+        from .minimize import FIRE_CONVERGED, FIRE_NONFINITE, FIRE_REBUILD, fire_steps
+        self.rebuild()
+        state = np.array([self.dt, 4.0 * self.dt, 0.1, 0.0, 0.0])
+        self.v[:] = 0.0
+        steps = 0
+        while state[4] < time_max:
+            n, status = fire_steps(self.x, self.v, self.F, self.disp, self.start, self.nbr,
+                                   self.L, self.gamma, self.alpha, state, force_tol, self.skin,
+                                   2000)
+            steps += n
+            if status == FIRE_NONFINITE:
+                raise EngineError("non-finite force during FIRE minimisation", step=steps,
+                                  phi=self.phi_label or round(float(self.phi), 6),
+                                  run_id=self.run_id)
+            if status == FIRE_CONVERGED:
+                self.v[:] = 0.0
+                return steps, True
+            if status == FIRE_REBUILD:
+                self.rebuild()
+        self.v[:] = 0.0
+        return steps, False
 
     def update_kemask(self):
         """Exclude the rattlers of a rigid packing from the at-rest kinetic-energy criterion."""

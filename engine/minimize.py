@@ -1,0 +1,113 @@
+"""FIRE energy minimisation (Bitzek et al., PRL 97, 170201 (2006); Guénolé et al. 2020's FIRE 2.0
+variant with the half-step back-up) to mechanical equilibrium at fixed box.
+
+Damped DEM dynamics (seed Eq. S5) relaxes a mode of stiffness lambda at a rate ~ eta lambda,
+because the contact damping acts on normal relative velocities, which the soft modes near
+jamming barely have; FIRE relaxes it at a rate ~ sqrt(lambda), orders of magnitude faster near
+jamming. The converged relaxation mode uses FIRE to finish what the seed's dynamics started
+(``Simulation.relax``); the path to the minimum is then not the damped trajectory, but the
+minimum reached is the one the trajectory was descending into, to within the force tolerance.
+"""
+
+import numpy as np
+from numba import njit
+
+from .box import le_offset, min_image
+
+FIRE_DONE, FIRE_CONVERGED, FIRE_REBUILD, FIRE_NONFINITE = 0, 1, 2, 3
+
+
+@njit(cache=True, error_model="numpy")
+def elastic_forces(x, start, nbr, L, gamma, alpha, F):
+    """Net elastic forces (seed Eq. 1, no damping) from a half Verlet list; returns max |F_i|^2."""
+    off = le_offset(L, gamma)
+    d = 1.0 - alpha
+    sig = 1.0 - 2.0 * alpha
+    F[:, :] = 0.0
+    for i in range(x.shape[0]):
+        for k in range(start[i], start[i + 1]):
+            j = nbr[k]
+            dx, dy, dz = min_image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], L, off)
+            r2 = dx * dx + dy * dy + dz * dz
+            if r2 >= 1.0:
+                continue
+            r = np.sqrt(r2)
+            f = (sig - r if r < d else r - 1.0) / r
+            F[i, 0] += f * dx
+            F[i, 1] += f * dy
+            F[i, 2] += f * dz
+            F[j, 0] -= f * dx
+            F[j, 1] -= f * dy
+            F[j, 2] -= f * dz
+    m = 0.0
+    for i in range(x.shape[0]):
+        f2 = F[i, 0] ** 2 + F[i, 1] ** 2 + F[i, 2] ** 2
+        if f2 > m:
+            m = f2
+    return m
+
+
+@njit(cache=True, error_model="numpy")
+def fire_steps(x, v, F, disp, start, nbr, L, gamma, alpha, state, ftol, skin, nsteps):
+    """Up to ``nsteps`` FIRE steps. ``state`` = [dt, dt_max, a, n_positive, time] is updated.
+
+    Returns (steps, status). Positions move by dt v; ``disp`` accumulates the moves for the
+    Verlet-list drift bound (rebuild requested when 2 max|disp| >= skin).
+    """
+    N = x.shape[0]
+    dt, dt_max, a, npos = state[0], state[1], state[2], state[3]
+    maxd2 = 0.0
+    for i in range(N):
+        u2 = disp[i, 0] ** 2 + disp[i, 1] ** 2 + disp[i, 2] ** 2
+        if u2 > maxd2:
+            maxd2 = u2
+    for n in range(nsteps):
+        m = elastic_forces(x, start, nbr, L, gamma, alpha, F)
+        if not np.isfinite(m):
+            return n, FIRE_NONFINITE
+        if m < ftol * ftol:
+            v[:, :] = 0.0
+            state[0], state[2], state[3] = dt, a, npos
+            return n, FIRE_CONVERGED
+        P = 0.0
+        for i in range(N):
+            P += F[i, 0] * v[i, 0] + F[i, 1] * v[i, 1] + F[i, 2] * v[i, 2]
+        if P > 0.0:
+            npos += 1
+            if npos > 5:
+                dt = min(dt * 1.1, dt_max)
+                a *= 0.99
+        else:
+            npos = 0
+            dt = max(0.5 * dt, 1e-3 * dt_max)
+            a = 0.1
+            for i in range(N):  # FIRE 2.0: step back half a step, stop
+                for c in range(3):
+                    x[i, c] -= 0.5 * dt * v[i, c]
+                    disp[i, c] -= 0.5 * dt * v[i, c]
+                    v[i, c] = 0.0
+        vv = 0.0
+        ff = 0.0
+        for i in range(N):  # semi-implicit Euler velocity update, then the FIRE mixing
+            for c in range(3):
+                v[i, c] += dt * F[i, c]
+                vv += v[i, c] * v[i, c]
+                ff += F[i, c] * F[i, c]
+        mix = a * np.sqrt(vv / ff) if ff > 0 else 0.0
+        for i in range(N):
+            for c in range(3):
+                v[i, c] = (1.0 - a) * v[i, c] + mix * F[i, c]
+        for i in range(N):
+            for c in range(3):
+                u = dt * v[i, c]
+                x[i, c] += u
+                disp[i, c] += u
+            u2 = disp[i, 0] ** 2 + disp[i, 1] ** 2 + disp[i, 2] ** 2
+            if u2 > maxd2:
+                maxd2 = u2
+        state[4] += dt
+        if 2.0 * np.sqrt(maxd2) >= skin:
+            state[0], state[2], state[3] = dt, a, npos
+            return n + 1, FIRE_REBUILD
+    state[0], state[2], state[3] = dt, a, npos
+    return nsteps, FIRE_DONE
