@@ -24,7 +24,7 @@ def relax(packing, force_tol=1e-12, *, dt=0.05, time_max=1e5):
     """
     from .simulation import Simulation
     sim = Simulation(packing, eta=0.0, dt=dt)
-    _, ok = sim.minimize(force_tol, time_max)
+    _, ok, _ = sim.minimize(force_tol, time_max)
     if not ok:
         from .observables import net_forces
         F = net_forces(sim.packing())

@@ -252,8 +252,10 @@ class Simulation:
                                                check_every=check_every, kemask_rattlers=True)
             if not conv and self.rigid():
                 tmax = 10 * time if time_max is None else time_max
-                steps, conv = self.minimize(force_tol, max(tmax - time, 0.0))
-                done += steps
+                steps, conv, t_fire = self.minimize(force_tol, max(tmax - time, 0.0))
+                self._forces_now()
+                return Relaxation((done + skipped) * self.dt + t_fire, done + steps, skipped,
+                                  conv, float(np.sqrt(self.out[ig.O_MAXF2])), 0.0)
         self._forces_now()
         return Relaxation((done + skipped) * self.dt, done, skipped, conv,
                           float(np.sqrt(self.out[ig.O_MAXF2])), float(self.out[ig.O_KE] / self.N))
@@ -261,7 +263,7 @@ class Simulation:
     def minimize(self, force_tol, time_max):
         """FIRE to max |F_i| < force_tol at fixed box (``engine.minimize``); velocities end at 0.
 
-        Returns (FIRE steps, converged).
+        Returns (FIRE steps, converged, FIRE time).
         """
         from .minimize import FIRE_CONVERGED, FIRE_NONFINITE, FIRE_REBUILD, fire_steps
         self.rebuild()
@@ -279,11 +281,11 @@ class Simulation:
                                   run_id=self.run_id)
             if status == FIRE_CONVERGED:
                 self.v[:] = 0.0
-                return steps, True
+                return steps, True, float(state[4])
             if status == FIRE_REBUILD:
                 self.rebuild()
         self.v[:] = 0.0
-        return steps, False
+        return steps, False, float(state[4])
 
     def update_kemask(self):
         """Exclude the rattlers of a rigid packing from the at-rest kinetic-energy criterion."""
