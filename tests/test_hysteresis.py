@@ -195,3 +195,17 @@ def test_seed_average_default_grid(offsets):
     else:
         np.testing.assert_allclose(out.p_sem.values,
                                    np.std(offsets, ddof=1) / np.sqrt(len(offsets)), atol=1e-9)
+
+
+def test_phi_p0_ignores_kinetic_pressure_of_gas_states():
+    import xarray as xr
+    phi = np.array([0.50, 0.55, 0.60, 0.62, 0.64, 0.66])
+    p = np.array([3e-6, 2e-6, 1e-6, 1e-6, 1e-3, 2e-3])     # hot gas below jamming
+    nc = np.array([0, 0, 0, 0, 500, 600])
+    ds = xr.Dataset({"p": ("state", p), "n_contacts": ("state", nc)},
+                    coords={"phi": ("state", phi), "branch": ("state", ["compression"] * 6)})
+    from workflow.analysis.hysteresis import phi_p0
+    expected = 0.62 + (1e-7 - 0.0) * 0.02 / (1e-3 - 0.0)
+    assert phi_p0(ds, "compression") == pytest.approx(expected)
+    # without the contact count every state has p >= p_tol: no crossing is found at all
+    assert np.isnan(phi_p0(ds.drop_vars("n_contacts"), "compression"))

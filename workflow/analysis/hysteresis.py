@@ -71,6 +71,10 @@ def phi_p0(ds: xr.Dataset, branch: str, p_tol=P_TOL) -> float:
       negative, and the crossing is that of p through (practically) zero: level p_tol
       instead of 0 shifts it by p_tol / |dp/dphi|, far below a phi step.
 
+    States without a non-rattler contact network (``n_contacts == 0``, when the dataset has
+    that variable) are granular-gas states whose pressure is purely kinetic; they count as
+    zero pressure.
+
     The level p_tol rather than 0 is used because states with |p| < p_tol count as zero
     pressure: p(phi) need not cross 0 between an unjammed and a jammed state.  Using only
     the contiguous top run makes the result insensitive to an isolated state with
@@ -84,6 +88,10 @@ def phi_p0(ds: xr.Dataset, branch: str, p_tol=P_TOL) -> float:
         pressure, e.g. a decompression stopped early or a pressure-controlled run).  NaN
         here is a result "not found", not a numerical failure.
     """
+    if "n_contacts" in ds:
+        # a state without a non-rattler contact network is a granular gas: its only pressure is
+        # kinetic, so it counts as zero pressure here (the seed's states are at rest)
+        ds = ds.assign(p=ds["p"].where(ds["n_contacts"] > 0, 0.0))
     phi, p = _curve(ds, "p", branch)
     if phi.size == 0:
         raise ValueError(f"no finite pressure on the {branch} branch")
