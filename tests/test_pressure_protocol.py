@@ -58,3 +58,25 @@ def test_target_jump_of_100_dp_is_stable_and_misses_no_contact():
     assert max(phis) < 0.74  # no runaway compression
     assert abs(sim.out[ig.O_PRESSURE] - 1e-2) < 1e-4  # the target is reached
     assert abs(phis[-1] - phis[-2]) < 1e-4  # and held
+
+
+@pytest.mark.slow
+def test_repulsive_G_of_p_agrees_between_protocols():
+    """G(p) of the pressure protocol matches the phi protocol's at the same p, within the
+    seed-to-seed spread (N = 128, seeds 1-3, compression branch, linear-response G)."""
+    targets = np.array([2e-3, 4e-3, 6e-3])
+    g_phi, g_p = [], []
+    for seed in (1, 2, 3):
+        ph = engine.run(engine.RunSpec(
+            N=128, alpha=0.0, seed=seed, phi=dict(phi_initial=0.3, phi_max=0.68, phi_min=0.6,
+                                                  dphi=0.004),
+            relax=dict(mode="converged", time=100.0, time_max=2000.0, force_tol=1e-9)))
+        comp = ph.where((ph.branch == "compression") & (ph.n_contacts > 0), drop=True)
+        g_phi.append(np.interp(targets, comp.p.values, comp.G.values))
+        pr = engine.run(pressure_spec(seed=seed, measure=dict(G=dict(method="linear_response"))))
+        up = pr.where(pr.branch == "compression", drop=True)
+        g_p.append(up.G.values)
+    g_phi, g_p = np.array(g_phi), np.array(g_p)
+    spread = np.std(np.concatenate([g_phi, g_p]), axis=0, ddof=1)
+    diff = np.abs(g_phi.mean(0) - g_p.mean(0))
+    assert np.all(diff < 2 * spread + 1e-12), (g_phi, g_p)
