@@ -219,3 +219,16 @@ def test_run_cli_in_process_small(tmp_path, capsys):
     assert Store(results, "c").is_complete(rid)
     plan = json.loads((results / "c" / "plan.json").read_text())
     assert RunSpec.from_flat(plan["runs"][0]["spec"]).run_id == rid
+
+
+def test_unreachable_scheduler_exit_1(sweep_file, tmp_path, capsys, monkeypatch):
+    from workflow import runner
+
+    def refuse(*a, **k):
+        raise OSError("Timed out trying to connect to tcp://127.0.0.1:1 after 30 s")
+
+    monkeypatch.setattr(runner, "_connect", refuse)
+    rc = cli.main(["run", str(sweep_file), "--results", str(tmp_path / "r"), "--scheduler",
+                   "tcp://127.0.0.1:1"])
+    assert rc == 1
+    assert "cannot connect to the scheduler at tcp://127.0.0.1:1" in capsys.readouterr().err

@@ -39,7 +39,7 @@ phi_min = 0.5
 dphi = 0.005
 [relax]
 mode = "fixed"
-time = 500.0
+time = 250.0
 [measure]
 G = {{ method = "linear_response" }}
 [checkpoint]

@@ -197,7 +197,7 @@ def cmd_run(args):
     sweep = _load(args.sweep)
     if sweep is None:
         return EXIT_USAGE
-    from .runner import DEFAULT_RETRIES, run_sweep
+    from .runner import DEFAULT_RETRIES, ClusterError, run_sweep
     security = None
     if all(tls):
         from distributed.security import Security
@@ -206,10 +206,14 @@ def cmd_run(args):
     scheduler = args.scheduler
     if args.scheduler_file:
         scheduler = _address_from_file(args.scheduler_file)
-    summary = run_sweep(sweep, results, workers=args.workers, scheduler=scheduler,
-                        security=security,
-                        retries=DEFAULT_RETRIES if args.retries is None else args.retries,
-                        interval=args.status_interval)
+    try:
+        summary = run_sweep(sweep, results, workers=args.workers, scheduler=scheduler,
+                            security=security,
+                            retries=DEFAULT_RETRIES if args.retries is None else args.retries,
+                            interval=args.status_interval)
+    except ClusterError as e:
+        print(f"jamsweep run: {e}", file=sys.stderr)
+        return EXIT_FAILED
     return summary.exit_code
 
 

@@ -287,9 +287,14 @@ def run_sweep(sweep, results_dir="results", *, workers=None, scheduler=None, sec
     previous = {}
     futures = {}
     try:
-        previous[signal.SIGTERM] = signal.signal(signal.SIGTERM, _raise_interrupted)
+        if _main_thread():
+            previous[signal.SIGTERM] = signal.signal(signal.SIGTERM, _raise_interrupted)
         if own_client:
-            client, cluster = _connect(scheduler, security, workers, len(todo))
+            try:
+                client, cluster = _connect(scheduler, security, workers, len(todo))
+            except (OSError, TimeoutError, ValueError) as e:
+                where = f"the scheduler at {scheduler}" if scheduler else "a LocalCluster"
+                raise ClusterError(f"cannot connect to {where}: {type(e).__name__}: {e}") from e
         display.dashboard = _dashboard(client)
         display.event(f"cluster: {_describe_cluster(client, cluster)}; dashboard "
                       f"{display.dashboard or 'not available'}")
@@ -316,6 +321,14 @@ def run_sweep(sweep, results_dir="results", *, workers=None, scheduler=None, sec
     display.final(summary)
     display.close()
     return summary
+
+
+class ClusterError(RuntimeError):
+    """The cluster could not be started or reached."""
+
+
+def _main_thread():
+    return threading.current_thread() is threading.main_thread()
 
 
 def _raise_interrupted(signum, frame):
@@ -401,8 +414,10 @@ def _shutdown(client, cluster, futures, store, previous, display, summary):
     """Cancel what is left and close what this call started; a second signal forces the exit."""
     def force(signum, frame):
         os._exit(128 + signum)
-    old_int = signal.signal(signal.SIGINT, force)
-    signal.signal(signal.SIGTERM, force)
+    main = _main_thread()
+    if main:
+        old_int = signal.signal(signal.SIGINT, force)
+        signal.signal(signal.SIGTERM, force)
     try:
         for f in futures.values():
             if f.status not in ("finished", "error"):
@@ -420,9 +435,10 @@ def _shutdown(client, cluster, futures, store, previous, display, summary):
             for rid in futures:
                 store.clear_progress(rid)
     finally:
-        signal.signal(signal.SIGINT, old_int)
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        if main:
+            signal.signal(signal.SIGINT, old_int)
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
 
 
 def _kill_workers(cluster):
