@@ -293,7 +293,8 @@ def test_demo_sweep_is_valid():
     assert sw.name == "demo" and len(sw.runs) == 4
     assert set(sw.varying) == {"alpha", "seed"}
     s = sw.specs[0]
-    assert s.N == 256 and s.phi.dphi == 0.005 and s.relax.mode == "converged"
+    assert s.N == 256 and s.protocol == "phi" and s.relax.mode == "converged"
+    assert {sp.alpha for sp in sw.specs} == {0.0, 0.001} and {sp.seed for sp in sw.specs} == {1, 2}
     assert s.measure.vdos.phi == [0.6] and s.measure.G.method == "linear_response"
 
 
