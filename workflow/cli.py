@@ -269,7 +269,10 @@ def cmd_validate(args):
                     + [str(c.states), _span(lo, hi)] + (["complete"] if r.run_id in done else []))
     if done:
         cols.append("in results")
-    _table(out, cols, rows)
+    limit = 200
+    _table(out, cols, rows[:limit])
+    if len(rows) > limit:
+        print(f"... and {len(rows) - limit} more runs", file=out)
     lo = sum(c.atom_steps_low for c in costs)
     hi = sum(c.atom_steps_high for c in costs)
     t_lo, t_hi = lo / THROUGHPUT_ATOM_STEPS_PER_S, hi / THROUGHPUT_ATOM_STEPS_PER_S
