@@ -1,0 +1,309 @@
+"""Bad input: every invalid RunSpec is rejected on construction with a ValueError whose message
+names the offending field (nested path such as ``phi.dphi`` or its flat name ``dphi``).
+
+A hypothesis property test draws one leaf field and an invalid value for it (NaN, +-inf,
+negative or zero sizes, out-of-range numbers, wrong types, bad literals, unknown keys) and checks
+both entry points, ``RunSpec(**nested)`` and ``RunSpec.from_flat(flat)``; an explicit table adds
+the cross-field cases (impossible phi / p ranges, dt beyond the stability bound, inconsistent
+branches). Gaps found are strict xfails at the end.
+"""
+
+import math
+import re
+
+import pytest
+from hypothesis import given, settings, strategies as st
+
+import engine
+from engine import protocols
+from engine.spec import flat_paths
+
+NAN, INF = math.nan, math.inf
+
+# leaf path -> (kind, lower, lower_open, upper, upper_open, optional)
+FLOAT, INT, LIT, LIST = "float", "int", "literal", "list"
+FIELDS = {
+    ("N",): (INT, 2, False, 10_000_000, False, False),
+    ("alpha",): (FLOAT, 0.0, False, 0.5, True, False),
+    ("seed",): (INT, 0, False, None, False, False),
+    ("protocol",): (LIT, ("phi", "pressure")),
+    ("phi", "phi_initial"): (FLOAT, 0.0, True, 0.30, False, False),
+    ("phi", "phi_max"): (FLOAT, 0.0, True, 0.9, True, False),
+    ("phi", "phi_min"): (FLOAT, 0.0, True, 0.9, True, False),
+    ("phi", "dphi"): (FLOAT, 0.0, True, 0.1, False, False),
+    ("phi", "stop_after_unjammed"): (INT, 1, False, None, False, True),
+    ("pressure", "p_max"): (FLOAT, 0.0, True, 1.0, False, False),
+    ("pressure", "dp"): (FLOAT, 0.0, True, 0.1, False, False),
+    ("pressure", "p_min"): (FLOAT, -1.0, False, 1.0, False, True),
+    ("pressure", "A"): (FLOAT, 0.0, True, None, False, False),
+    ("pressure", "pressure_tol"): (FLOAT, 0.0, True, None, False, False),
+    ("relax", "mode"): (LIT, ("fixed", "converged")),
+    ("relax", "time"): (FLOAT, 0.0, True, 1e7, False, False),
+    ("relax", "time_max"): (FLOAT, 0.0, True, 1e8, False, True),
+    ("relax", "force_tol"): (FLOAT, 0.0, True, 1.0, True, False),
+    ("relax", "ke_tol"): (FLOAT, 0.0, True, 1.0, True, True),
+    ("measure", "G", "method"): (LIT, ("linear_response", "oscillatory", "quasistatic", "none")),
+    ("measure", "G", "every"): (INT, 1, False, None, False, False),
+    ("measure", "G", "gamma0"): (FLOAT, 0.0, True, 0.1, False, False),
+    ("measure", "G", "omega"): (FLOAT, 0.0, True, 10.0, False, False),
+    ("measure", "G", "cycles"): (INT, 1, False, 1000, False, False),
+    ("measure", "vdos", "phi"): (LIST,),
+    ("measure", "vdos", "branch"): (LIT, ("compression", "decompression", "both")),
+    ("measure", "vdos", "bins"): (INT, 4, False, 10000, False, False),
+    ("measure", "gr", "phi"): (LIST,),
+    ("measure", "gr", "branch"): (LIT, ("compression", "decompression", "both")),
+    ("measure", "gr", "bins"): (INT, 4, False, 100000, False, False),
+    ("measure", "gr", "r_max"): (FLOAT, 0.0, True, None, False, False),
+    ("measure", "snapshot", "phi"): (LIST,),
+    ("measure", "snapshot", "branch"): (LIT, ("compression", "decompression", "both")),
+    ("engine", "dt"): (FLOAT, 0.0, True, None, False, False),
+    ("engine", "eta"): (FLOAT, 0.0, False, 100.0, False, False),
+    ("engine", "skin"): (FLOAT, 0.0, True, 1.0, False, False),
+    ("p_tol",): (FLOAT, 0.0, True, None, False, False),
+}
+
+FLAT = {path: name for name, path in flat_paths().items()}
+
+
+def test_catalogue_covers_every_runspec_leaf():
+    assert set(FIELDS) == set(FLAT)
+
+
+def names_for(path):
+    """Acceptable mentions of a field: its dotted path, its flat name, its leaf name."""
+    return {".".join(path), FLAT[path], path[-1]}
+
+
+def mentions(msg, names):
+    return any(re.search(r"(?<![A-Za-z0-9_])" + re.escape(n) + r"(?![A-Za-z0-9_])", msg)
+               for n in names)
+
+
+def nested(path, value, base=None):
+    d = dict(base or {"N": 200})
+    cur = d
+    for k in path[:-1]:
+        cur[k] = dict(cur.get(k, {}))
+        cur = cur[k]
+    cur[path[-1]] = value
+    return d
+
+
+WRONG_TYPES = st.sampled_from(["abc", "0.1", [0.1], {"x": 1}, (1, 2), b"1", object()])
+
+
+@st.composite
+def invalid_value(draw, path):
+    spec = FIELDS[path]
+    kind = spec[0]
+    if kind == LIT:
+        good = spec[1]
+        return draw(st.one_of(st.text(max_size=12).filter(lambda s: s not in good),
+                              st.integers(), st.none(), st.just(True), WRONG_TYPES))
+    if kind == LIST:
+        bad_item = st.one_of(st.just(NAN), st.just(INF), st.just(-INF),
+                             st.floats(max_value=0.0), st.floats(min_value=0.9, allow_infinity=False,
+                                                                 allow_nan=False),
+                             st.text(max_size=3), st.none())
+        return draw(st.one_of(
+            st.lists(st.floats(0.05, 0.85), max_size=3).flatmap(
+                lambda ok: bad_item.map(lambda b: ok + [b])),
+            st.floats(0.1, 0.8), st.text(min_size=1, max_size=5)))
+    _, lo, lo_open, hi, hi_open, optional = spec
+    options = [WRONG_TYPES, st.just(True), st.just(False)]
+    if not optional:
+        options.append(st.none())
+    if kind == FLOAT:
+        options += [st.just(NAN), st.just(INF), st.just(-INF)]
+        if lo is not None:
+            options.append(st.floats(max_value=lo, exclude_max=not lo_open, allow_nan=False,
+                                     allow_infinity=False, width=64).filter(lambda v: v < lo or lo_open and v == lo))
+        if hi is not None:
+            options.append(st.floats(min_value=hi, exclude_min=not hi_open, allow_nan=False,
+                                     allow_infinity=False).filter(lambda v: v > hi or hi_open and v == hi))
+    else:
+        options += [st.floats(allow_nan=True, allow_infinity=True).filter(lambda v: v != int(v) if math.isfinite(v) else True),
+                    st.just(3.0)]  # strict: 3.0 is not an int
+        options.append(st.integers(max_value=lo - 1))
+        if hi is not None:
+            options.append(st.integers(min_value=hi + 1))
+    return draw(st.one_of(options))
+
+
+@st.composite
+def bad_spec(draw):
+    path = draw(st.sampled_from(sorted(FIELDS)))
+    return path, draw(invalid_value(path))
+
+
+@settings(max_examples=300, deadline=None)
+@given(case=bad_spec(), flat=st.booleans())
+def test_invalid_field_rejected_naming_the_field(case, flat):
+    path, value = case
+    with pytest.raises(ValueError) as err:
+        if flat:
+            engine.RunSpec.from_flat({"N": 200, FLAT[path]: value} if path != ("N",)
+                                     else {"N": value})
+        else:
+            engine.RunSpec(**nested(path, value))
+    msg = str(err.value)
+    assert mentions(msg, names_for(path)), (path, value, msg)
+
+
+@settings(max_examples=60, deadline=None)
+@given(key=st.text(alphabet="abcdefghijklmnopqrstuvwxyz_", min_size=1, max_size=12),
+       block=st.sampled_from([(), ("phi",), ("pressure",), ("relax",), ("measure",),
+                              ("measure", "G"), ("measure", "vdos"), ("engine",)]),
+       flat=st.booleans())
+def test_unknown_keys_rejected_naming_the_key(key, block, flat):
+    known = {p[len(block)] for p in FIELDS if p[:len(block)] == block and len(p) > len(block)}
+    if key in known or (not block and key in FLAT.values()) or key in ("phi", "pressure", "relax",
+                                                                       "measure", "engine"):
+        return
+    with pytest.raises(ValueError) as err:
+        if flat:
+            engine.RunSpec.from_flat({"N": 200, key: 1})
+        else:
+            engine.RunSpec(**nested(block + (key,), 1))
+    assert key in str(err.value)
+
+
+@settings(max_examples=40, deadline=None)
+@given(block=st.sampled_from(["phi", "pressure", "relax", "measure", "engine"]),
+       value=st.one_of(st.integers(), st.text(max_size=4), st.none(), st.lists(st.integers(), max_size=2)))
+def test_wrong_type_for_a_whole_block(block, value):
+    with pytest.raises(ValueError) as err:
+        engine.RunSpec(N=200, **{block: value})
+    assert mentions(str(err.value), {block})
+
+
+# --- explicit cases, including cross-field consistency ---------------------------------------
+
+CASES = [
+    # (nested kwargs, names one of which the message must contain)
+    (dict(N=2), {"N"}),
+    (dict(N=0), {"N"}),
+    (dict(N=-5), {"N"}),
+    (dict(N=200.0), {"N"}),
+    (dict(N="200"), {"N"}),
+    (dict(N=200, alpha=NAN), {"alpha"}),
+    (dict(N=200, alpha=-1e-9), {"alpha"}),
+    (dict(N=200, alpha=0.5), {"alpha"}),
+    (dict(N=200, seed=-1), {"seed"}),
+    (dict(N=200, protocol="volume"), {"protocol"}),
+    (dict(N=200, phi=dict(phi_initial=0.0)), {"phi.phi_initial", "phi_initial"}),
+    (dict(N=200, phi=dict(phi_initial=0.35)), {"phi.phi_initial"}),
+    (dict(N=200, phi=dict(phi_max=INF)), {"phi.phi_max"}),
+    (dict(N=200, phi=dict(dphi=0.0)), {"phi.dphi"}),
+    (dict(N=200, phi=dict(dphi=-1e-4)), {"phi.dphi"}),
+    # impossible phi ranges
+    (dict(N=200, phi=dict(phi_initial=0.3, phi_max=0.2)), {"phi.phi_max", "phi_max"}),
+    (dict(N=200, phi=dict(phi_initial=0.3, phi_max=0.3)), {"phi.phi_max"}),
+    (dict(N=200, phi=dict(phi_min=0.68, phi_max=0.68)), {"phi.phi_min"}),
+    (dict(N=200, phi=dict(phi_min=0.7, phi_max=0.6)), {"phi.phi_min"}),
+    (dict(N=200, phi=dict(phi_initial=0.3, phi_max=0.35, phi_min=0.3, dphi=0.08)), {"phi.dphi"}),
+    (dict(N=200, phi=dict(stop_after_unjammed=0)), {"phi.stop_after_unjammed"}),
+    # impossible p ranges
+    (dict(N=200, protocol="pressure", pressure=dict(p_max=0.0)), {"pressure.p_max"}),
+    (dict(N=200, protocol="pressure", pressure=dict(p_max=1e-5, dp=1e-5)), {"pressure.p_min"}),
+    (dict(N=200, protocol="pressure", pressure=dict(p_max=0.01, p_min=0.02)), {"pressure.p_min"}),
+    (dict(N=200, protocol="pressure", pressure=dict(p_min=-0.01)), {"pressure.p_min"}),
+    (dict(N=200, protocol="pressure", pressure=dict(dp=NAN)), {"pressure.dp"}),
+    (dict(N=200, protocol="pressure", pressure=dict(A=0.0)), {"pressure.A"}),
+    (dict(N=200, protocol="pressure", pressure=dict(A=-INF)), {"pressure.A"}),
+    # relaxation
+    (dict(N=200, relax=dict(time=0.0)), {"relax.time"}),
+    (dict(N=200, relax=dict(time=100.0, time_max=50.0)), {"relax.time_max"}),
+    (dict(N=200, relax=dict(force_tol=0.0)), {"relax.force_tol"}),
+    (dict(N=200, relax=dict(mode="forever")), {"relax.mode"}),
+    # measurements and branches
+    (dict(N=200, measure=dict(G=dict(method="oscillating"))), {"measure.G.method"}),
+    (dict(N=200, measure=dict(G=dict(every=0))), {"measure.G.every"}),
+    (dict(N=200, measure=dict(vdos=dict(phi=[0.6, NAN]))), {"measure.vdos.phi"}),
+    (dict(N=200, measure=dict(vdos=dict(phi=[0.95]))), {"measure.vdos.phi"}),
+    (dict(N=200, measure=dict(gr=dict(phi=[0.0]))), {"measure.gr.phi"}),
+    (dict(N=200, measure=dict(vdos=dict(branch="up"))), {"measure.vdos.branch"}),
+    (dict(N=200, measure=dict(snapshot=dict(branch=None))), {"measure.snapshot.branch"}),
+    (dict(N=200, measure=dict(gr=dict(r_max=-1.0))), {"measure.gr.r_max"}),
+    # engine: the stability bound names engine.dt and its range
+    (dict(N=200, engine=dict(dt=0.2)), {"engine.dt"}),
+    (dict(N=200, engine=dict(dt=0.0)), {"engine.dt"}),
+    (dict(N=200, engine=dict(eta=100.0)), {"engine.dt"}),
+    (dict(N=200, engine=dict(eta=-1.0)), {"engine.eta"}),
+    (dict(N=200, engine=dict(skin=0.0)), {"engine.skin"}),
+    (dict(N=200, engine=dict(skin=0.9)), {"N"}),          # skin too big for the box
+    (dict(N=200, p_tol=NAN), {"p_tol"}),
+]
+
+
+@pytest.mark.parametrize("kwargs, names", CASES, ids=[str(i) for i in range(len(CASES))])
+def test_explicit_invalid_case(kwargs, names):
+    with pytest.raises(ValueError) as err:
+        engine.RunSpec(**kwargs)
+    msg = str(err.value)
+    assert mentions(msg, names), msg
+
+
+def test_dt_message_gives_the_allowed_range():
+    with pytest.raises(ValueError, match=r"engine\.dt = 0\.2: must be in \(0, 0\.1180\)"):
+        engine.RunSpec(N=200, engine=dict(dt=0.2))
+
+
+def test_size_message_gives_the_smallest_N():
+    with pytest.raises(ValueError, match=r"N = 10: .*N must be >= \d+"):
+        engine.RunSpec(N=10)
+
+
+def test_valid_base_and_boundary_values_accepted():
+    engine.RunSpec(N=200)
+    engine.RunSpec(N=200, alpha=0.0, phi=dict(phi_initial=0.30, dphi=0.1))
+    engine.RunSpec(N=200, engine=dict(eta=0.0, dt=0.49))   # bound 0.5 without damping
+    engine.RunSpec(N=200, protocol="pressure", alpha=0.01, pressure=dict(p_min=-0.01))
+
+
+# --- gaps: specs accepted that cannot run as specified ------------------------------------------
+
+@pytest.mark.xfail(strict=True, reason="engine bug: RunSpec accepts pressure.dp > pressure.p_max "
+                   "(with p_min given); protocols.pressure_targets then raises IndexError")
+def test_pressure_step_larger_than_range_rejected():
+    with pytest.raises(ValueError, match="pressure.dp"):
+        spec = engine.RunSpec(N=200, protocol="pressure",
+                              pressure=dict(dp=0.05, p_max=0.017, p_min=0.0))
+        protocols.plan(spec)  # what engine.run does first
+
+
+@pytest.mark.xfail(strict=True, reason="engine bug: RunSpec accepts phi.dphi > phi_max - phi_min, "
+                   "which leaves the decompression branch empty")
+def test_empty_decompression_branch_rejected():
+    with pytest.raises(ValueError, match="phi.dphi"):
+        engine.RunSpec(N=200, phi=dict(phi_initial=0.3, phi_max=0.68, phi_min=0.62, dphi=0.1))
+
+
+@pytest.mark.xfail(strict=True, reason="engine bug: measurement selections by phi that the "
+                   "protocol never visits on their branch are accepted and silently measure nothing")
+@pytest.mark.parametrize("kw", [
+    dict(measure=dict(vdos=dict(phi=[0.85]))),                                # above phi_max
+    dict(measure=dict(gr=dict(phi=[0.30], branch="decompression"))),          # below phi_min
+    dict(protocol="pressure", measure=dict(vdos=dict(phi=[0.6]))),            # no phi grid
+], ids=["above_phi_max", "below_phi_min_on_decompression", "pressure_protocol"])
+def test_unreachable_selection_rejected(kw):
+    with pytest.raises(ValueError, match="measure"):
+        engine.RunSpec(N=200, **kw)
+
+
+@pytest.mark.xfail(strict=True, reason="engine bug: the pressure protocol's N check assumes "
+                   "phi <= 0.74, but p_max up to 1 compresses further; neighbours.build then "
+                   "raises a bare ValueError mid-run (no step, phi or run id)")
+def test_pressure_protocol_too_dense_for_the_box_fails_early_or_as_engine_error():
+    try:
+        spec = engine.RunSpec(N=66, protocol="pressure",
+                              pressure=dict(p_max=0.3, dp=0.1, A=1.0),
+                              relax=dict(mode="fixed", time=100.0),
+                              measure=dict(G=dict(method="none")))
+    except ValueError as e:   # rejected up front: fine
+        assert "N" in str(e)
+        return
+    try:
+        engine.run(spec)
+    except engine.EngineError as e:
+        assert e.run_id == spec.run_id
