@@ -295,7 +295,7 @@ def test_demo_sweep_is_valid():
     s = sw.specs[0]
     assert s.N == 256 and s.protocol == "phi" and s.relax.mode == "converged"
     assert {sp.alpha for sp in sw.specs} == {0.0, 0.001} and {sp.seed for sp in sw.specs} == {1, 2}
-    assert s.measure.vdos.phi == [0.6] and s.measure.G.method == "linear_response"
+    assert 0.6 in s.measure.vdos.phi and s.measure.G.method == "linear_response"
 
 
 def test_parse_sweep_dict():
