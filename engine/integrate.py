@@ -54,7 +54,7 @@ def kernel(cohesive, damped, sheared, rated):
 
 
 def _make(cohesive, damped, sheared, rated):
-    @njit(cache=True, error_model="numpy")
+    @njit(cache=True, error_model="numpy", nogil=True)
     def run_steps(x, v, F, disp, start, nbr, box, par, nsteps, check_every, out, kemask):
         N = x.shape[0]
         alpha = par[P_ALPHA]
@@ -242,7 +242,7 @@ def _make(cohesive, damped, sheared, rated):
     return run_steps
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def free_flight_steps(x, v, start, nbr, L, dt, budget, kmax):
     """Whole steps that can be skipped exactly: no listed pair reaches r = ell_c at any of them.
 

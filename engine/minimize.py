@@ -17,7 +17,7 @@ from .box import le_offset, min_image
 FIRE_DONE, FIRE_CONVERGED, FIRE_REBUILD, FIRE_NONFINITE = 0, 1, 2, 3
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def elastic_forces(x, start, nbr, L, gamma, alpha, F):
     """Net elastic forces (seed Eq. 1, no damping) from a half Verlet list; returns max |F_i|^2."""
     off = le_offset(L, gamma)
@@ -47,7 +47,7 @@ def elastic_forces(x, start, nbr, L, gamma, alpha, F):
     return m
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", nogil=True)
 def fire_steps(x, v, F, disp, start, nbr, L, gamma, alpha, state, ftol, skin, nsteps):
     """Up to ``nsteps`` FIRE steps. ``state`` = [dt, dt_max, a, n_positive, time] is updated.
 

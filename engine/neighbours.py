@@ -18,7 +18,7 @@ from numba import njit
 from .box import le_offset, min_image
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _build(x, L, gamma, r_list, start, nbr):
     N = x.shape[0]
     off = le_offset(L, gamma)
@@ -88,7 +88,7 @@ def _build(x, L, gamma, r_list, start, nbr):
     return npairs
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _sort_rows(start, nbr):
     # order within a row independent of cell traversal, so the list depends only on positions
     for i in range(start.shape[0] - 1):
