@@ -6,6 +6,12 @@ are exercised; the timed part is ``Simulation.advance`` (forces, damping, leapfr
 and rebuilds) at eta = 1, dt = 0.05. One thread: NUMBA_NUM_THREADS=1 (the kernels are serial;
 "all threads" runs one independent simulation per core in separate processes and reports the
 aggregate). Output: JSON on stdout.
+
+``--compare`` adds the side-by-side with LAMMPS on the same configuration and model
+(``benchmarks/lammps_compare.py``: pair_style granular hooke with velocity damping, plus a
+``table`` pair for the cohesive part when alpha > 0; a two-particle trajectory check and a
+force/pressure check before the timings) under the key ``lammps_compare``, when ``lammps`` is
+importable; otherwise it says how to install it (``pip install 'jamsweep[bench]'``).
 """
 
 import json
@@ -81,14 +87,52 @@ def run_bench(quick=False, alphas=(0.001,)):
     return out
 
 
+def _benchmarks_dir():
+    from pathlib import Path
+    d = Path(__file__).resolve().parent.parent / "benchmarks"
+    return d if (d / "lammps_compare.py").exists() else None
+
+
+def compare(quick=False, alphas=(0.0, 0.001)):
+    """The LAMMPS side-by-side (``benchmarks/lammps_compare.py``), or why it cannot run."""
+    d = _benchmarks_dir()
+    if d is None:
+        return {"error": "benchmarks/lammps_compare.py not found: --compare needs a source "
+                         "checkout of jamsweep (pip install -e '.[bench]')"}
+    if str(d) not in sys.path:
+        sys.path.insert(0, str(d))
+    import lammps_compare
+    import _common
+    ok, detail = _common.lammps_status()
+    if not ok:
+        return {"error": detail}
+    N, steps = (500, 500) if quick else (4000, 2000)
+    return lammps_compare.run_compare(N, 0.66, alphas, steps, repeats=3,
+                                      ranks=0 if quick else 2, checks=True)
+
+
 def main(args=None):
     import argparse
     ap = argparse.ArgumentParser(prog="jamsweep bench", description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="N = 500, a few seconds")
     ap.add_argument("--alpha", type=float, action="append", help="alpha values (default 0.001)")
+    ap.add_argument("--compare", action="store_true",
+                    help="also time LAMMPS on the same configuration (needs jamsweep[bench])")
     ns = ap.parse_args(args)
-    print(json.dumps(run_bench(ns.quick, tuple(ns.alpha or [0.001])), indent=2))
-    return 0
+    out = run_bench(ns.quick, tuple(ns.alpha or [0.001]))
+    code = 0
+    if ns.compare:
+        out["lammps_compare"] = compare(ns.quick, tuple(ns.alpha or [0.0, 0.001]))
+    print(json.dumps(out, indent=2, default=float))
+    if ns.compare:
+        cmp = out["lammps_compare"]
+        if "error" in cmp:
+            print(f"jamsweep bench --compare: {cmp['error']}", file=sys.stderr)
+            code = 1
+        else:
+            import lammps_compare
+            print(lammps_compare.summary(cmp), file=sys.stderr)
+    return code
 
 
 if __name__ == "__main__":

@@ -1,0 +1,586 @@
+"""Where the time of a step and of a protocol state goes (issue 10, "Profile").
+
+    python benchmarks/profile_kernel.py               # N = 4000, phi = 0.66, alpha 0 and 1e-3
+    python benchmarks/profile_kernel.py --pyspy       # plus py-spy profiles of a bench run and
+                                                      # of protocol windows (Python-level split)
+
+Numba kernels cannot be profiled line by line, so the step is split into its phases by timing
+copies of the kernel's loops (``_zero``, ``_pairs``, ``_pairs_geometry``, ``_integrate``; the
+same arithmetic as ``engine.integrate`` for the unsheared, unrated kernel) and the engine's own
+``box.wrap``, each over the same number of repetitions as the full kernel, on the same
+configuration and neighbour list. Their sum is compared with the full kernel.
+
+Also timed: the full kernel called directly vs ``Simulation.advance`` (the Python wrapper with
+its energy-drift monitor), the fixed cost of one kernel call (dispatch, N = 2), a Verlet-list
+rebuild (``neighbours.build``) in units of steps, the per-state measurements
+(``protocols.measure_state``, ``contacts``, ``Simulation.energy``, the linear-response G), and
+the kernel rate with the particles relabelled in cell order (a locality experiment).
+Times are best of ``--repeats`` of the thread's CPU time (the machine is shared; see
+``_common``), with the wall time and load beside them.
+"""
+
+import argparse
+import collections
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np
+from numba import njit
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _common as C  # noqa: E402
+
+
+# --- phase copies of the unsheared, unrated kernel (engine/integrate.py) -------------------------
+
+@njit(cache=True)
+def _zero(F, reps):
+    s = 0.0
+    for k in range(reps):
+        F[k % F.shape[0], 0] = 1.0  # keep LLVM from hoisting the repeated zeroing
+        F[:, :] = 0.0
+        s += F[(7 * k) % F.shape[0], 1]
+    return s
+
+
+@njit(cache=True, error_model="numpy")
+def _pairs_variant(x, v, F, start, nbr, L, alpha, eta, reps, min_image, virial_on, newton):
+    """``_pairs`` for alpha > 0 with parts switched off, to price them (timing only: without
+    the minimum image, pairs across the boundary get wrong forces). ``newton`` False expects a
+    full list (each pair twice) and writes only F[i]."""
+    N = x.shape[0]
+    d = 1.0 - alpha
+    sig = 1.0 - 2.0 * alpha
+    halfL = 0.5 * L
+    virial = 0.0
+    for _ in range(reps):
+        for i in range(N):
+            xi0 = x[i, 0]
+            xi1 = x[i, 1]
+            xi2 = x[i, 2]
+            fx = 0.0
+            fy = 0.0
+            fz = 0.0
+            for k in range(start[i], start[i + 1]):
+                j = nbr[k]
+                dx = xi0 - x[j, 0]
+                dy = xi1 - x[j, 1]
+                dz = xi2 - x[j, 2]
+                if min_image:
+                    if dx > halfL:
+                        dx -= L
+                    elif dx < -halfL:
+                        dx += L
+                    if dy > halfL:
+                        dy -= L
+                    elif dy < -halfL:
+                        dy += L
+                    if dz > halfL:
+                        dz -= L
+                    elif dz < -halfL:
+                        dz += L
+                r2 = dx * dx + dy * dy + dz * dz
+                if r2 >= 1.0:
+                    continue
+                r = np.sqrt(r2)
+                inv_r = 1.0 / r
+                f = sig - r if r < d else r - 1.0
+                if virial_on:
+                    virial += f * r
+                if r < d:
+                    rvx = v[i, 0] - v[j, 0]
+                    rvy = v[i, 1] - v[j, 1]
+                    rvz = v[i, 2] - v[j, 2]
+                    fd = -eta * (rvx * dx + rvy * dy + rvz * dz) * inv_r
+                    if virial_on:
+                        virial += fd * r
+                    f += fd
+                f *= inv_r
+                fx += f * dx
+                fy += f * dy
+                fz += f * dz
+                if newton:
+                    F[j, 0] -= f * dx
+                    F[j, 1] -= f * dy
+                    F[j, 2] -= f * dz
+            F[i, 0] += fx
+            F[i, 1] += fy
+            F[i, 2] += fz
+    return virial
+
+
+def full_list(start, nbr):
+    """The full CSR list (each pair under both particles) of a half list."""
+    N = start.size - 1
+    i = np.repeat(np.arange(N), np.diff(start))
+    a = np.concatenate([i, nbr])
+    b = np.concatenate([nbr, i])
+    order = np.lexsort((b, a))
+    a, b = a[order], b[order]
+    fstart = np.zeros(N + 1, np.int64)
+    np.add.at(fstart, a + 1, 1)
+    return np.cumsum(fstart), b.astype(np.int64)
+
+
+@njit(cache=True, error_model="numpy")
+def _pairs(x, v, F, start, nbr, L, alpha, eta, cohesive, damped, reps):
+    """The pair loop: minimum image by one conditional shift, force law, damping, both sides."""
+    N = x.shape[0]
+    d = 1.0 - alpha
+    sig = 1.0 - 2.0 * alpha
+    halfL = 0.5 * L
+    cut2 = 1.0 if cohesive else d * d
+    virial = 0.0
+    for _ in range(reps):
+        for i in range(N):
+            xi0 = x[i, 0]
+            xi1 = x[i, 1]
+            xi2 = x[i, 2]
+            fx = 0.0
+            fy = 0.0
+            fz = 0.0
+            for k in range(start[i], start[i + 1]):
+                j = nbr[k]
+                dx = xi0 - x[j, 0]
+                dy = xi1 - x[j, 1]
+                dz = xi2 - x[j, 2]
+                if dx > halfL:
+                    dx -= L
+                elif dx < -halfL:
+                    dx += L
+                if dy > halfL:
+                    dy -= L
+                elif dy < -halfL:
+                    dy += L
+                if dz > halfL:
+                    dz -= L
+                elif dz < -halfL:
+                    dz += L
+                r2 = dx * dx + dy * dy + dz * dz
+                if r2 >= cut2:
+                    continue
+                r = np.sqrt(r2)
+                inv_r = 1.0 / r
+                if cohesive:
+                    f = sig - r if r < d else r - 1.0
+                else:
+                    f = sig - r
+                virial += f * r
+                if damped and r < d:
+                    rvx = v[i, 0] - v[j, 0]
+                    rvy = v[i, 1] - v[j, 1]
+                    rvz = v[i, 2] - v[j, 2]
+                    fd = -eta * (rvx * dx + rvy * dy + rvz * dz) * inv_r
+                    virial += fd * r
+                    f += fd
+                f *= inv_r
+                fx += f * dx
+                fy += f * dy
+                fz += f * dz
+                F[j, 0] -= f * dx
+                F[j, 1] -= f * dy
+                F[j, 2] -= f * dz
+            F[i, 0] += fx
+            F[i, 1] += fy
+            F[i, 2] += fz
+    return virial
+
+
+@njit(cache=True)
+def _pairs_geometry(x, start, nbr, L, reps):
+    """Only the list traversal and the distances (no force, no scatter): the memory cost."""
+    N = x.shape[0]
+    halfL = 0.5 * L
+    n_in = 0
+    for _ in range(reps):
+        for i in range(N):
+            xi0 = x[i, 0]
+            xi1 = x[i, 1]
+            xi2 = x[i, 2]
+            for k in range(start[i], start[i + 1]):
+                j = nbr[k]
+                dx = xi0 - x[j, 0]
+                dy = xi1 - x[j, 1]
+                dz = xi2 - x[j, 2]
+                if dx > halfL:
+                    dx -= L
+                elif dx < -halfL:
+                    dx += L
+                if dy > halfL:
+                    dy -= L
+                elif dy < -halfL:
+                    dy += L
+                if dz > halfL:
+                    dz -= L
+                elif dz < -halfL:
+                    dz += L
+                if dx * dx + dy * dy + dz * dz < 1.0:
+                    n_in += 1
+    return n_in
+
+
+@njit(cache=True)
+def _integrate(x, v, F, disp, dt, reps):
+    """Leapfrog kick and drift with the displacement bookkeeping (no wrap), F fixed."""
+    N = x.shape[0]
+    maxd2 = 0.0
+    maxstep2 = 0.0
+    for _ in range(reps):
+        for i in range(N):
+            vx = v[i, 0] + dt * F[i, 0]
+            vy = v[i, 1] + dt * F[i, 1]
+            vz = v[i, 2] + dt * F[i, 2]
+            v[i, 0] = vx
+            v[i, 1] = vy
+            v[i, 2] = vz
+            ux = dt * vx
+            uy = dt * vy
+            uz = dt * vz
+            step2 = ux * ux + uy * uy + uz * uz
+            if step2 > maxstep2:
+                maxstep2 = step2
+            disp[i, 0] += ux
+            disp[i, 1] += uy
+            disp[i, 2] += uz
+            u2 = disp[i, 0] ** 2 + disp[i, 1] ** 2 + disp[i, 2] ** 2
+            if u2 > maxd2:
+                maxd2 = u2
+            x[i, 0] += ux
+            x[i, 1] += uy
+            x[i, 2] += uz
+    return maxd2 + maxstep2
+
+
+def _wrap_reps(x, L, reps):
+    from engine.box import wrap
+    for _ in range(reps):
+        wrap(x, L, 0.0)
+
+
+# --- timing helpers ---------------------------------------------------------------------------
+
+def timed(fn, repeats):
+    """(best CPU s, best wall s) of ``fn()`` over ``repeats`` calls."""
+    cpu, wall = [], []
+    for _ in range(repeats):
+        w0, c0 = time.perf_counter(), time.thread_time()
+        fn()
+        cpu.append(time.thread_time() - c0)
+        wall.append(time.perf_counter() - w0)
+    return min(cpu), min(wall)
+
+
+def kernel_phases(pk, steps, repeats):
+    """Per-step cost of each phase and of the full kernel (module docstring)."""
+    from engine import integrate as ig
+    from engine.simulation import Simulation
+    sim = Simulation(pk, eta=1.0, dt=0.05)
+    cohesive, damped = pk.alpha > 0, True
+    run = ig.kernel(cohesive, damped, False, False)
+    par = sim._par()
+    N = pk.N
+    x0, v0 = sim.x.copy(), sim.v.copy()
+
+    def full():
+        x, v, F, disp = x0.copy(), v0.copy(), np.zeros_like(x0), np.zeros_like(x0)
+        box = sim.box.copy()
+        n, status = run(x, v, F, disp, sim.start, sim.nbr, box, par, steps, 0, sim.out,
+                        sim.kemask)
+        assert n == steps, (n, status)
+
+    def advance():
+        s = Simulation(pk, eta=1.0, dt=0.05)
+        s.advance(steps)
+
+    F = np.zeros_like(x0)
+    xs, vs, ds = x0.copy(), v0.copy(), np.zeros_like(x0)
+    # warm up (compile or load from cache)
+    _zero(F, 1)
+    _pairs(x0, v0, F, sim.start, sim.nbr, sim.L, pk.alpha, 1.0, cohesive, damped, 1)
+    _pairs_geometry(x0, sim.start, sim.nbr, sim.L, 1)
+    _integrate(xs, vs, F, ds, 0.05, 1)
+    _wrap_reps(xs, sim.L, 1)
+    full()
+    F[:] = 0.0
+    _pairs(x0, v0, F, sim.start, sim.nbr, sim.L, pk.alpha, 1.0, cohesive, damped, 1)
+    Fstep = F.copy()
+    res = {}
+    with C.Load() as ld:
+        res["full_kernel"] = timed(full, repeats)
+        res["Simulation.advance"] = timed(advance, repeats)
+        res["zero_F"] = timed(lambda: _zero(F, steps), repeats)
+        res["pair_forces"] = timed(lambda: _pairs(x0, v0, F, sim.start, sim.nbr, sim.L,
+                                                  pk.alpha, 1.0, cohesive, damped, steps),
+                                   repeats)
+        res["pair_list_traversal"] = timed(lambda: _pairs_geometry(x0, sim.start, sim.nbr,
+                                                                   sim.L, steps), repeats)
+        # the integration with a tiny force so that nothing drifts far over the repetitions
+        Ftiny = 1e-9 * Fstep
+        res["integrate"] = timed(lambda: _integrate(xs, np.zeros_like(v0), Ftiny, ds, 0.05,
+                                                    steps), repeats)
+        xw = x0.copy()
+        res["wrap"] = timed(lambda: _wrap_reps(xw, sim.L, steps), repeats)
+        if cohesive:
+            a, L = pk.alpha, sim.L
+            fs, fn = full_list(sim.start, sim.nbr)
+            for name, args in (("variant: as kernel", (sim.start, sim.nbr, True, True, True)),
+                               ("variant: no minimum image", (sim.start, sim.nbr, False, True,
+                                                              True)),
+                               ("variant: no virial sum", (sim.start, sim.nbr, True, False,
+                                                           True)),
+                               ("variant: full list, no scatter to j", (fs, fn, True, True,
+                                                                        False))):
+                st, nb, mi, vi, nw = args
+                _pairs_variant(x0, v0, F, st, nb, L, a, 1.0, 1, mi, vi, nw)
+                res[name] = timed(lambda: _pairs_variant(x0, v0, F, st, nb, L, a, 1.0, steps,
+                                                         mi, vi, nw), repeats)
+    per_step = {k: {"cpu_us": 1e6 * c / steps, "wall_us": 1e6 * w / steps}
+                for k, (c, w) in res.items()}
+    parts = ("zero_F", "pair_forces", "integrate", "wrap")
+    total = sum(per_step[k]["cpu_us"] for k in parts)
+    full_us = per_step["full_kernel"]["cpu_us"]
+    geo = per_step["pair_list_traversal"]["cpu_us"]
+    nlist = int(sim.nbr.size)
+    ninter = int(_pairs_geometry(x0, sim.start, sim.nbr, sim.L, 1))
+    return {"N": N, "alpha": pk.alpha, "steps": steps, "repeats": repeats, **ld.record,
+            "per_step": per_step,
+            "fraction_of_full_kernel": {k: per_step[k]["cpu_us"] / full_us for k in parts},
+            "sum_of_parts_over_full": total / full_us,
+            "pair_list_traversal_over_pair_forces": geo / per_step["pair_forces"]["cpu_us"],
+            "advance_overhead_fraction": per_step["Simulation.advance"]["cpu_us"] / full_us - 1,
+            "atom_steps_per_cpu_s_kernel": N / (full_us * 1e-6),
+            "atom_steps_per_cpu_s_advance": N / (per_step["Simulation.advance"]["cpu_us"] * 1e-6),
+            "list_pairs_per_particle": nlist / N,
+            "pairs_within_ell_c_per_particle": ninter / N,
+            "ns_per_listed_pair_per_step": 1e3 * per_step["pair_forces"]["cpu_us"] / nlist}
+
+
+def call_overhead(repeats=5, calls=2000):
+    """Fixed cost of one kernel call and of one ``Simulation.advance`` call (N = 2, 1 step)."""
+    import engine
+    from engine import integrate as ig
+    from engine.simulation import Simulation
+    pk = engine.Packing(np.array([[1.0, 1.0, 1.0], [3.0, 3.0, 3.0]]), 10.0, 0.001, 0.0,
+                        np.array([[1e-3, 0, 0], [-1e-3, 0, 0]]))
+    sim = Simulation(pk)
+    run = ig.kernel(True, True, False, False)
+    par = sim._par()
+    args = (sim.x, sim.v, sim.F, sim.disp, sim.start, sim.nbr, sim.box, par, 1, -1, sim.out,
+            sim.kemask)
+    run(*args)
+
+    def kern():
+        for _ in range(calls):
+            run(*args)
+
+    def adv():
+        for _ in range(calls // 10):
+            sim.advance(1)
+
+    ck, _ = timed(kern, repeats)
+    ca, _ = timed(adv, repeats)
+    return {"kernel_call_us": 1e6 * ck / calls, "advance_call_us": 1e6 * ca / (calls // 10)}
+
+
+def rebuild_cost(pk, repeats):
+    from engine import neighbours
+    from engine.simulation import Simulation
+    sim = Simulation(pk)
+    c, w = timed(lambda: neighbours.build(sim.x, sim.L, 0.0, sim.r_list), repeats)
+    return {"rebuild_ms_cpu": 1e3 * c, "rebuild_ms_wall": 1e3 * w}
+
+
+def measurement_costs(pk, repeats):
+    """Per-state measurement costs on a relaxed configuration (ms, best CPU)."""
+    from engine import protocols
+    from engine.observables import contacts, pairs_within_cutoff
+    from engine.simulation import Simulation
+    from engine.elasticity import shear_modulus_details
+    sim = Simulation(pk.with_(velocities=None))
+    out = {}
+    out["measure_state"] = timed(lambda: protocols.measure_state(sim, 1.0), repeats)
+    out["pairs_within_cutoff"] = timed(lambda: pairs_within_cutoff(sim.packing()), repeats)
+    out["contacts"] = timed(lambda: contacts(sim.packing()), repeats)
+    out["update_kemask"] = timed(sim.update_kemask, repeats)
+    out["Simulation.energy (drift monitor)"] = timed(sim.energy, repeats)
+    out["rebuild+forces_now"] = timed(lambda: (sim.rebuild(), sim._forces_now()), repeats)
+    out["G linear_response"] = timed(
+        lambda: shear_modulus_details(sim.packing(), "linear_response",
+                                      equilibrium_tol=None), max(1, repeats // 2))
+    return {k: {"ms_cpu": 1e3 * c, "ms_wall": 1e3 * w} for k, (c, w) in out.items()}
+
+
+def skin_experiment(pk, steps, repeats, skins=(0.05, 0.1, 0.2, 0.3)):
+    """Kernel rate and rebuilds vs the Verlet skin on this (nearly static) configuration."""
+    from engine.simulation import Simulation
+    out = {}
+    for skin in skins:
+        Simulation(pk, skin=skin).advance(10)
+        sims = []
+
+        def go():
+            s = Simulation(pk, skin=skin)
+            s.advance(steps)
+            sims.append(s)
+        c, w = timed(go, repeats)
+        out[str(skin)] = {"atom_steps_per_cpu_s": pk.N * steps / c,
+                          "atom_steps_per_s": pk.N * steps / w,
+                          "list_pairs_per_particle": sims[-1].nbr.size / pk.N,
+                          "rebuilds": sims[-1].n_builds - 1}
+    return out
+
+
+def cell_order(pk, h=1.2):
+    """A permutation listing particles cell by cell (cells of side ~h, lexicographic)."""
+    n = max(1, int(pk.L / h))
+    c = np.minimum((pk.positions / pk.L * n).astype(int), n - 1)
+    return np.lexsort((c[:, 2], c[:, 1], c[:, 0]))
+
+
+def morton_order(pk, bits=10):
+    n = 1 << bits
+    c = np.minimum((pk.positions / pk.L * n).astype(np.uint64), n - 1)
+    code = np.zeros(pk.N, np.uint64)
+    for b in range(bits):
+        for a in range(3):
+            code |= ((c[:, a] >> np.uint64(b)) & np.uint64(1)) << np.uint64(3 * b + a)
+    return np.argsort(code, kind="stable")
+
+
+def ordering_experiment(pk, steps, repeats):
+    from engine.simulation import Simulation
+    out = {}
+    for name, order in (("as_given", np.arange(pk.N)), ("cell_lexicographic", cell_order(pk)),
+                        ("morton", morton_order(pk)),
+                        ("random", np.random.default_rng(0).permutation(pk.N))):
+        q = pk.relabelled(order)
+        Simulation(q).advance(10)
+        c, w = timed(lambda: Simulation(q).advance(steps), repeats)
+        out[name] = {"atom_steps_per_cpu_s": pk.N * steps / c,
+                     "atom_steps_per_s": pk.N * steps / w}
+    return out
+
+
+# --- py-spy -------------------------------------------------------------------------------------
+
+def pyspy(target_args, seconds=None, rate=200):
+    """Run ``python target_args`` under py-spy; inclusive sample share per function."""
+    exe = Path(sys.prefix) / "bin" / "py-spy"
+    if not exe.exists():
+        return {"error": "py-spy not installed (pip install py-spy)"}
+    with tempfile.TemporaryDirectory() as td:
+        raw = Path(td) / "raw.txt"
+        cmd = [str(exe), "record", "-r", str(rate), "-f", "raw", "-o", str(raw), "--",
+               sys.executable, *target_args]
+        p = subprocess.run(cmd, capture_output=True, text=True, env=C.single_thread_env())
+        if not raw.exists():
+            return {"error": p.stderr[-2000:]}
+        lines = raw.read_text().splitlines()
+    total = 0
+    incl = collections.Counter()
+    leaf = collections.Counter()
+    for line in lines:
+        stack, _, n = line.rpartition(" ")
+        n = int(n)
+        total += n
+        frames = stack.split(";")
+        names = {f.split(" (")[0] + " (" + f.split(" (")[1].split(":")[0] + ")"
+                 for f in frames if " (" in f}
+        for name in names:
+            incl[name] += n
+        if frames and " (" in frames[-1]:
+            f = frames[-1]
+            leaf[f.split(" (")[0] + " (" + f.split(" (")[1].rstrip(")") + ")"] += n
+    return {"samples": total,
+            "inclusive_top": [(k, round(v / total, 4)) for k, v in incl.most_common(40)],
+            "self_top": [(k, round(v / total, 4)) for k, v in leaf.most_common(25)]}
+
+
+PYSPY_WINDOW = """
+import sys
+sys.path.insert(0, {here!r})
+import _common as C
+import protocol_end_to_end as P
+pk = C.load_packing({path!r})
+spec = P.make_spec(pk.N, pk.alpha, {mode!r})
+P.window(pk, spec, {branch!r}, {phi0!r}, 0, {states})
+"""
+
+PYSPY_BENCH = """
+import sys
+sys.path.insert(0, {here!r})
+import _common as C
+from engine.simulation import Simulation
+pk = C.load_packing({path!r})
+Simulation(pk).advance(10)
+for _ in range(3):
+    Simulation(pk).advance({steps})
+"""
+
+
+def pyspy_profiles(N, alpha, states=6):
+    here = str(Path(__file__).resolve().parent)
+    out = {}
+    C.bench_configuration(N, 0.66, alpha)
+    bench_path = C.OUT / "configs" / f"bench_N{N}_phi0.66_a{alpha}_s1.npz"
+    with tempfile.TemporaryDirectory() as td:
+        script = Path(td) / "bench.py"
+        script.write_text(PYSPY_BENCH.format(here=here, path=str(bench_path), steps=2000))
+        out["bench_advance"] = pyspy([str(script)])
+        lad = C.OUT / "protocol" / f"ladder_N{N}_a{alpha}_s1_d0.002"
+        for branch, phi0, mode in (("compression", 0.30, "fixed"), ("compression", 0.64, "fixed"),
+                                   ("compression", 0.64, "converged"),
+                                   ("compression", 0.55, "converged")):
+            path = lad / f"{branch}_{phi0:.4f}.npz"
+            if not path.exists():
+                out[f"window {branch} {phi0} {mode}"] = {"error": f"{path} missing: run "
+                                                         "protocol_end_to_end.py first"}
+                continue
+            script = Path(td) / "win.py"
+            script.write_text(PYSPY_WINDOW.format(here=here, path=str(path), mode=mode,
+                                                  branch=branch, phi0=phi0, states=states))
+            out[f"window {branch} {phi0} {mode}"] = pyspy([str(script)])
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--N", type=int, default=4000)
+    ap.add_argument("--steps", type=int, default=1000)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--alpha", type=float, action="append")
+    ap.add_argument("--pyspy", action="store_true")
+    ap.add_argument("--pyspy-only", action="store_true")
+    ap.add_argument("--json")
+    ns = ap.parse_args(argv)
+    alphas = tuple(ns.alpha or (0.0, 0.001))
+    out = {"machine": C.machine(), "provenance": C.provenance(), "command": " ".join(sys.argv)}
+    if not ns.pyspy_only:
+        out["call_overhead"] = call_overhead()
+        for a in alphas:
+            pk = C.bench_configuration(ns.N, 0.66, a)
+            out[f"alpha={a}"] = {
+                "phases": kernel_phases(pk, ns.steps, ns.repeats),
+                "rebuild": rebuild_cost(pk, ns.repeats),
+                "measurements": measurement_costs(pk, ns.repeats),
+                "ordering": ordering_experiment(pk, ns.steps, max(3, ns.repeats // 2)),
+                "skin": skin_experiment(pk, 2 * ns.steps, max(3, ns.repeats // 2)),
+            }
+    if ns.pyspy or ns.pyspy_only:
+        out["pyspy"] = {f"alpha={a}": pyspy_profiles(ns.N, a) for a in alphas}
+    out["load_at_end"] = C.loadavg()
+    path = ns.json or C.OUT / f"profile_N{ns.N}.json"
+    print(C.dump(out, path))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,380 @@
+"""The seed's phi protocol end to end: fixed vs converged relaxation, measured in windows (issue 10).
+
+    python benchmarks/protocol_end_to_end.py --alpha 0.0            # N = 4000, windows, ~1 h
+    python benchmarks/protocol_end_to_end.py --alpha 0.001 --G 10   # plus linear-response G
+    python benchmarks/protocol_end_to_end.py --quick                # N = 500, a few minutes
+    python benchmarks/protocol_end_to_end.py --full --N 1000        # the whole protocol, for real
+
+The protocol (``sweeps/paper.toml``): N = 4000, eta = 1, dt = 0.05, states at phi = 0.01 + k 1e-4
+up to 0.68 (6701 states), then down by 1e-4 to phi_min = 0.50 (1800 states), T_R = 100 tau per
+state. ``fixed``: every state runs T_R (the seed; the engine's exact free-flight shortcuts still
+skip whole steps where no pair interacts). ``converged``: the same damped dynamics, stopped as
+soon as the packing is at rest (max |F_i| < force_tol = 1e-10, kinetic energy per non-rattler
+< force_tol^2), a moving gas runs T_R like the fixed mode, a rigid packing not at rest after T_R
+is finished by FIRE (``Simulation.relax``). A fixed-mode run is hours of compute, so the script
+measures windows and extrapolates:
+
+1. **Ladder** (not timed): from ``random_packing(N, 0.01)`` the same protocol with a coarse step
+   ``--ladder-dphi`` (2e-3) in converged mode up to 0.68 and down to 0.50, keeping the state
+   (positions, velocities, L) at the start of every window.
+2. **Windows**: from each kept state, in each mode, ``--burn`` states at dphi = 1e-4 (not
+   timed: they turn the coarse ladder's state into one of the fine protocol), then ``--states``
+   timed states. Each state is exactly the driver's state body (``engine.driver.run``): rescale,
+   rebuild, ``Simulation.relax``, ``protocols.measure_state``; with ``--G k`` also
+   ``mechanics.measure_G_at`` (linear response) at every timed state where the packing is rigid,
+   timed separately, to estimate the cost of G every k states. Per state: wall and CPU time of
+   each part, MD steps integrated and skipped, p, Z.
+3. **Extrapolation**: per branch, the mean per-state cost of each window is assigned to the
+   window's mid phi; the cost of every state of the real protocol (``protocols.plan``) is the
+   linear interpolation in phi between window mids (constant beyond the outermost windows);
+   the total is the sum. The same for the CPU time (what an idle core would take, up to cache
+   contention) and for the G cost (interpolated the same way, times the fraction of states
+   that get G, at states where the packing is rigid, else G = 0 costs nothing).
+4. Agreement of the modes: p and Z of the two modes at the same phi within each window
+   (both start from the same state; after the burn-in they have diverged by as much as their
+   relaxations differ).
+
+``--full`` instead runs ``engine.run`` on the whole protocol in the given modes (feasible at
+N = 1000 or with a coarser ``--dphi``) and compares with the windows' extrapolation at the same
+N, which validates the method.
+
+Also printed: the cost of the protocol for a code without shortcuts that integrates every step
+of T_R at the measured kernel rate (``no_shortcut_estimate``), and the same at LAMMPS's measured
+rate if ``--lammps-rate`` is given (atom-steps/s), to show what users would otherwise pay.
+"""
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("NUMBA_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _common as C  # noqa: E402
+
+COMPRESSION_WINDOWS = (0.01, 0.05, 0.10, 0.20, 0.30, 0.40, 0.50, 0.55, 0.58, 0.60, 0.62, 0.63,
+                       0.64, 0.65, 0.66, 0.67)
+DECOMPRESSION_WINDOWS = (0.678, 0.67, 0.66, 0.64, 0.62, 0.60, 0.58, 0.55, 0.52)
+QUICK_COMP = (0.01, 0.30, 0.55, 0.64, 0.67)
+QUICK_DECOMP = (0.678, 0.60)
+
+
+def make_spec(N, alpha, mode, dphi=1e-4, G="none", seed=1, force_tol=1e-10, G_every=1):
+    """The protocol's RunSpec; ``mode`` "fixed", "converged" or "converged:<force_tol>"."""
+    from engine.spec import RunSpec
+    if ":" in mode:
+        mode, tol = mode.split(":")
+        force_tol = float(tol)
+    return RunSpec.model_validate({
+        "N": N, "alpha": alpha, "seed": seed,
+        "phi": {"phi_initial": 0.01, "phi_max": 0.68, "phi_min": 0.50, "dphi": dphi},
+        "relax": {"mode": mode, "time": 100.0, "force_tol": force_tol},
+        "measure": {"G": {"method": G, "every": G_every}},
+        "engine": {"dt": 0.05, "eta": 1.0}})
+
+
+def _clock():
+    return time.perf_counter(), time.process_time()
+
+
+def _since(t):
+    w, c = _clock()
+    return w - t[0], c - t[1]
+
+
+def run_state(sim, spec, phi, branch, G_spec=None):
+    """One state of ``engine.driver.run`` (phi protocol), with each part timed."""
+    from engine import mechanics, protocols
+    t0 = _clock()
+    sim.phi_label = phi
+    sim.rescale(phi)
+    sim.rebuild()
+    t_rescale = _since(t0)
+    t1 = _clock()
+    rx = spec.relax
+    relax = sim.relax(rx.time, mode=rx.mode, force_tol=rx.force_tol, ke_tol=rx.ke_tol,
+                      time_max=rx.time_max)
+    t_relax = _since(t1)
+    t2 = _clock()
+    pk, c, row = protocols.measure_state(sim, spec.engine.eta)
+    t_measure = _since(t2)
+    t_total = _since(t0)
+    rec = {"phi": phi, "branch": branch, "wall": t_total[0], "cpu": t_total[1],
+           "rescale_wall": t_rescale[0], "relax_wall": t_relax[0], "relax_cpu": t_relax[1],
+           "measure_wall": t_measure[0], "measure_cpu": t_measure[1],
+           "steps": int(relax.steps), "skipped": int(relax.skipped), "time": relax.time,
+           "converged": bool(relax.converged), "p": row["p"], "Z": row["Z"],
+           "n_rattlers": row["n_rattlers"], "rigid": bool(c.rigid), "max_force": row["max_force"]}
+    if G_spec is not None:
+        t3 = _clock()
+        G, info = mechanics.measure_G_at(pk, G_spec, 0, c)
+        tg = _since(t3)
+        rec.update(G=G, G_wall=tg[0], G_cpu=tg[1])
+    return rec
+
+
+def ladder(N, alpha, comp_windows, decomp_windows, dphi, seed=1, log=print):
+    """Coarse converged-mode protocol; the (x, v, L) state at each window start (``Packing``)."""
+    import engine
+    from engine.simulation import Simulation
+    spec = make_spec(N, alpha, "converged", dphi=dphi, seed=seed)
+    key = f"ladder_N{N}_a{alpha}_s{seed}_d{dphi}"
+    cache = C.OUT / "protocol" / key
+    wanted = [("compression", p) for p in comp_windows] + [("decompression", p)
+                                                           for p in decomp_windows]
+    paths = {w: cache / f"{w[0]}_{w[1]:.4f}.npz" for w in wanted}
+    if all(p.exists() for p in paths.values()):
+        return {w: C.load_packing(p) for w, p in paths.items()}
+    sim = Simulation(engine.random_packing(N, 0.01, seed, alpha), eta=1.0, dt=0.05)
+    up = np.round(np.arange(0.01, 0.68 + 1e-12, dphi), 10)
+    if up[-1] < 0.68 - 1e-12:
+        up = np.append(up, 0.68)
+    down = np.round(0.68 - dphi * np.arange(1, int(round(0.18 / dphi)) + 1), 10)
+    t0 = time.perf_counter()
+    todo = sorted(comp_windows)
+    for phi in up:
+        run_state(sim, spec, float(phi), "compression")
+        while todo and todo[0] <= phi + 1e-12:
+            C.save_packing(sim.packing(), paths[("compression", todo.pop(0))])
+    todo = sorted(decomp_windows, reverse=True)
+    for phi in down:
+        run_state(sim, spec, float(phi), "decompression")
+        while todo and todo[0] >= phi - 1e-12:
+            C.save_packing(sim.packing(), paths[("decompression", todo.pop(0))])
+    log(f"ladder N={N} alpha={alpha}: {time.perf_counter() - t0:.0f} s")
+    return {w: C.load_packing(p) for w, p in paths.items()}
+
+
+def window(pk, spec, branch, phi0, burn, states, dphi=1e-4, G_spec=None, shortcuts=True,
+           G_states=4):
+    """``burn`` untimed then ``states`` timed states from packing ``pk`` at phi0 (G measured at
+    the first ``G_states`` timed states)."""
+    from engine.simulation import Simulation
+    sim = Simulation(pk, eta=spec.engine.eta, dt=spec.engine.dt, skin=spec.engine.skin,
+                     shortcuts=shortcuts)
+    sgn = 1.0 if branch == "compression" else -1.0
+    phis = [round(phi0 + sgn * dphi * (k + 1), 10) for k in range(burn + states)]
+    rows = []
+    for k, phi in enumerate(phis):
+        rec = run_state(sim, spec, phi, branch,
+                        G_spec if burn <= k < burn + G_states else None)
+        if k >= burn:
+            rows.append(rec)
+    return rows
+
+
+def summarise_window(rows):
+    keys = ("wall", "cpu", "relax_wall", "relax_cpu", "measure_wall", "measure_cpu", "steps",
+            "skipped")
+    out = {k: float(np.mean([r[k] for r in rows])) for k in keys}
+    out["phi_mid"] = float(np.mean([r["phi"] for r in rows]))
+    out["converged_fraction"] = float(np.mean([r["converged"] for r in rows]))
+    out["rigid_fraction"] = float(np.mean([r["rigid"] for r in rows]))
+    g = [r for r in rows if "G_cpu" in r and r["rigid"]]
+    if g:
+        out["G_wall"] = float(np.mean([r["G_wall"] for r in g]))
+        out["G_cpu"] = float(np.mean([r["G_cpu"] for r in g]))
+    return out
+
+
+def extrapolate(windows, plan_phis, key):
+    """Sum over the protocol's states of the per-state cost interpolated in phi (docstring)."""
+    total = 0.0
+    for branch, phis in plan_phis.items():
+        w = sorted((s["phi_mid"], s.get(key, 0.0)) for (b, _), s in windows.items()
+                   if b == branch and key in s)
+        if not w:
+            continue
+        x, y = np.array(w).T
+        total += float(np.sum(np.interp(phis, x, y)))
+    return total
+
+
+def plan_phis(dphi=1e-4, phi_min=0.50):
+    from engine.protocols import phi_grid
+    comp, decomp = phi_grid(0.01, 0.68, phi_min, dphi)
+    return {"compression": comp, "decompression": decomp}
+
+
+def rigid_fraction_curve(windows, plan):
+    """Fraction of the protocol's states that are rigid (where G costs a solve)."""
+    n = 0.0
+    for branch, phis in plan.items():
+        w = sorted((s["phi_mid"], s["rigid_fraction"]) for (b, _), s in windows.items()
+                   if b == branch)
+        x, y = np.array(w).T
+        n += float(np.sum(np.interp(phis, x, y)))
+    return n
+
+
+def measure_windows(N, alpha, comp, decomp, burn, states, ladder_dphi, G_every, modes,
+                    log=print):
+    snaps = ladder(N, alpha, comp, decomp, ladder_dphi, log=log)
+    G_spec = make_spec(N, alpha, "converged", G="linear_response") if G_every else None
+    result = {m: {} for m in modes}
+    agreement = []
+    G_mode = next((m for m in modes if m.startswith("converged")), None)
+    for (branch, phi0), pk in snaps.items():
+        per_mode = {}
+        for mode in modes:
+            spec = make_spec(N, alpha, mode)
+            with C.Load() as ld:
+                rows = window(pk, spec, branch, phi0, burn, states,
+                              G_spec=G_spec if mode == G_mode else None)
+            s = summarise_window(rows)
+            s.update(ld.record, rows=rows)
+            result[mode][(branch, phi0)] = s
+            per_mode[mode] = rows
+            log(f"  N={N} a={alpha} {branch:13s} {phi0:.3f} {mode:9s}: "
+                f"{s['wall']:.3f} s/state wall, {s['cpu']:.3f} CPU, steps {s['steps']:.0f}, "
+                f"skipped {s['skipped']:.0f}, rigid {s['rigid_fraction']:.2f}"
+                + (f", G {s['G_cpu']:.2f} s" if "G_cpu" in s else "") + f"  load {ld.after}")
+        f = per_mode.get("fixed")
+        for mode in modes:
+            if f is None or mode == "fixed":
+                continue
+            c = per_mode[mode]
+            dp = [abs(a["p"] - b["p"]) for a, b in zip(f, c)]
+            rel = [abs(a["p"] - b["p"]) / max(abs(a["p"]), 1e-7) for a, b in zip(f, c)]
+            dz = [abs(a["Z"] - b["Z"]) for a, b in zip(f, c)]
+            agreement.append({"mode": mode, "branch": branch, "phi0": phi0,
+                              "max_abs_dp": max(dp), "max_rel_dp": max(rel),
+                              "max_abs_dZ": max(dz),
+                              "max_force_fixed": max(a["max_force"] for a in f),
+                              "max_force_mode": max(b["max_force"] for b in c),
+                              "p_fixed_last": f[-1]["p"], "Z_fixed_last": f[-1]["Z"],
+                              "p_mode_last": c[-1]["p"], "Z_mode_last": c[-1]["Z"]})
+    return result, agreement
+
+
+def full_runs(N, alpha, modes, dphi, G=None, log=print):
+    """``engine.run`` on the whole protocol (the real driver), per mode: wall time and rows."""
+    import engine
+    out = {}
+    for mode in modes:
+        spec = make_spec(N, alpha, mode, dphi=dphi, G="linear_response" if G else "none",
+                         G_every=G or 1)
+        with C.Load() as ld:
+            t = _clock()
+            ds = engine.run(spec)
+            w, c = _since(t)
+        out[mode] = {"wall_s": w, "cpu_s": c, "states": int(ds.sizes["state"]), **ld.record,
+                     "phi": ds.phi.values, "branch": ds.branch.values, "p": ds.p.values,
+                     "Z": ds.Z.values, "state_wall": ds.wall_time.values}
+        log(f"full run N={N} alpha={alpha} {mode}: {w:.0f} s wall, {c:.0f} s CPU, "
+            f"{out[mode]['states']} states")
+    if "fixed" in out:
+        f = out["fixed"]
+        out["agreement"] = {}
+        for mode in modes:
+            if mode == "fixed":
+                continue
+            c = out[mode]
+            n = min(f["states"], c["states"])
+            out["agreement"][mode] = {
+                "max_abs_dp": float(np.max(np.abs(f["p"][:n] - c["p"][:n]))),
+                "max_abs_dZ": float(np.max(np.abs(f["Z"][:n] - c["Z"][:n])))}
+    for m in modes:
+        for k in ("phi", "branch", "p", "Z", "state_wall"):
+            out[m][k] = out[m][k].tolist()
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--N", type=int, default=4000)
+    ap.add_argument("--alpha", type=float, default=0.0)
+    ap.add_argument("--quick", action="store_true", help="N = 500, five windows")
+    ap.add_argument("--states", type=int, default=12, help="timed states per window")
+    ap.add_argument("--burn", type=int, default=3, help="untimed states per window")
+    ap.add_argument("--ladder-dphi", type=float, default=2e-3)
+    ap.add_argument("--G", type=int, default=0, help="estimate linear-response G every G states")
+    ap.add_argument("--modes", default="fixed,converged,converged:1e-6",
+                    help="comma-separated: fixed, converged, converged:<force_tol>")
+    ap.add_argument("--full", action="store_true", help="run the whole protocol for real")
+    ap.add_argument("--dphi", type=float, default=1e-4, help="dphi of --full runs")
+    ap.add_argument("--kernel-rate", type=float, default=None,
+                    help="engine atom-steps/s for the no-shortcut estimate (default: measured)")
+    ap.add_argument("--lammps-rate", type=float, default=None,
+                    help="LAMMPS atom-steps/s for the what-users-would-pay estimate")
+    ap.add_argument("--json", help="write the result here (default results/bench/...)")
+    ns = ap.parse_args(argv)
+    modes = ns.modes.split(",")
+    N = 500 if ns.quick else ns.N
+    comp, decomp = (QUICK_COMP, QUICK_DECOMP) if ns.quick else (COMPRESSION_WINDOWS,
+                                                                 DECOMPRESSION_WINDOWS)
+    log = lambda s: print(s, file=sys.stderr, flush=True)  # noqa: E731
+    out = {"machine": C.machine(), "provenance": C.provenance(), "N": N, "alpha": ns.alpha,
+           "command": " ".join(sys.argv)}
+    if ns.full:
+        out["full"] = full_runs(N, ns.alpha, modes, ns.dphi, ns.G or None, log=log)
+    else:
+        res, agreement = measure_windows(N, ns.alpha, comp, decomp, ns.burn, ns.states,
+                                         ns.ladder_dphi, ns.G, modes, log=log)
+        plan = plan_phis()
+        n_states = sum(len(v) for v in plan.values())
+        est = {}
+        for mode, wins in res.items():
+            est[mode] = {"wall_s": extrapolate(wins, plan, "wall"),
+                         "cpu_s": extrapolate(wins, plan, "cpu"),
+                         "relax_cpu_s": extrapolate(wins, plan, "relax_cpu"),
+                         "measure_cpu_s": extrapolate(wins, plan, "measure_cpu"),
+                         "md_steps": extrapolate(wins, plan, "steps"),
+                         "skipped_steps": extrapolate(wins, plan, "skipped")}
+            if ns.G and any("G_cpu" in w for w in wins.values()):
+                g_all_cpu = extrapolate(wins, plan, "G_cpu")   # if every state had a G solve
+                g_all_wall = extrapolate(wins, plan, "G_wall")
+                # only rigid states cost a solve: weight by the rigid fraction per window
+                for s in wins.values():
+                    s["G_cpu_eff"] = s.get("G_cpu", 0.0) * s["rigid_fraction"]
+                    s["G_wall_eff"] = s.get("G_wall", 0.0) * s["rigid_fraction"]
+                est[mode]["G_every"] = ns.G
+                est[mode]["G_cpu_s"] = extrapolate(wins, plan, "G_cpu_eff") / ns.G
+                est[mode]["G_wall_s"] = extrapolate(wins, plan, "G_wall_eff") / ns.G
+                est[mode]["rigid_states"] = rigid_fraction_curve(wins, plan)
+                est[mode]["with_G_cpu_s"] = est[mode]["cpu_s"] + est[mode]["G_cpu_s"]
+                est[mode]["with_G_wall_s"] = est[mode]["wall_s"] + est[mode]["G_wall_s"]
+                del g_all_cpu, g_all_wall
+        for mode in modes:
+            if mode != "fixed" and "fixed" in est:
+                est[mode]["speedup_over_fixed_wall"] = est["fixed"]["wall_s"] / est[mode]["wall_s"]
+                est[mode]["speedup_over_fixed_cpu"] = est["fixed"]["cpu_s"] / est[mode]["cpu_s"]
+        rate = ns.kernel_rate
+        if rate is None:
+            from lammps_compare import time_engine
+            pk = C.bench_configuration(N, 0.66, ns.alpha)
+            time_engine(pk, 10)
+            rate = max(N * 1000 / time_engine(pk, 1000)[0][1] for _ in range(3))
+        all_steps = n_states * 2000
+        est["no_shortcut_estimate"] = {
+            "states": n_states, "md_steps": all_steps, "kernel_atom_steps_per_cpu_s": rate,
+            "cpu_s_kernel_only": all_steps * N / rate}
+        if ns.lammps_rate:
+            est["no_shortcut_estimate"]["lammps_atom_steps_per_s"] = ns.lammps_rate
+            est["no_shortcut_estimate"]["lammps_s"] = all_steps * N / ns.lammps_rate
+        out.update(windows={m: {f"{b}:{p}": s for (b, p), s in w.items()}
+                            for m, w in res.items()},
+                   agreement=agreement, estimate=est, protocol_states=n_states,
+                   method={"burn": ns.burn, "states": ns.states, "ladder_dphi": ns.ladder_dphi,
+                           "compression_windows": comp, "decompression_windows": decomp})
+        for mode in modes:
+            e = est[mode]
+            log(f"{mode}: protocol estimate {e['wall_s'] / 3600:.2f} h wall, "
+                f"{e['cpu_s'] / 3600:.2f} h CPU"
+                + (f"; with G every {ns.G}: {e['with_G_cpu_s'] / 60:.1f} min CPU, "
+                   f"{e['with_G_wall_s'] / 60:.1f} min wall" if "with_G_cpu_s" in e else ""))
+    out["load_at_end"] = C.loadavg()
+    path = ns.json or C.OUT / f"protocol_N{N}_a{ns.alpha}{'_full' if ns.full else ''}.json"
+    C.dump(out, path)
+    log(f"written {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
