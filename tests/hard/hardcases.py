@@ -1,5 +1,5 @@
 """Shared constructions for the hard-case suite: packings at the edge of jamming, an independent
-Lees–Edwards image sum, two-particle packings, and total-energy bookkeeping.
+Lees–Edwards image sum, two-particle and dyadic-lattice packings.
 
 Everything here uses only the public engine API (Packing, relax, pressure, ...) and numpy, so that
 each test compares the engine against a second, independent route.
@@ -109,12 +109,6 @@ def simple_cubic(spacing, n, alpha):
     g = np.arange(n) * spacing
     x = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
     return engine.Packing(x, n * spacing, alpha)
-
-
-def total_energy(sim):
-    """Potential plus kinetic energy per particle of a Simulation's current state."""
-    pk = sim.packing()
-    return (engine.potential_energy(pk) + 0.5 * float(np.sum(pk.velocities**2))) / pk.N
 
 
 def rel(a, b):

@@ -20,8 +20,6 @@ import numpy as np
 import pytest
 
 import engine
-from engine.observables import net_forces
-from engine.simulation import Simulation
 
 from hardcases import rel
 

@@ -243,13 +243,30 @@ def test_coincident_particles_simulation_raises_not_nan(alpha, eta):
     sim = Simulation(coincident(alpha), eta=eta)
     with pytest.raises((ValueError, engine.EngineError)):
         sim.advance(100)
-    with pytest.raises((ValueError, engine.EngineError)):
-        engine.relax(coincident(alpha))
 
 
-@pytest.mark.xfail(strict=True, reason="engine bug: Simulation/engine.relax do not check for "
-                   "coincident particles; the NaN from f/r at r = 0 surfaces as 'integration blew "
-                   "up (dt = 0.05 too large?)', blaming dt")
+def coincident_in_dense_packing():
+    pk = engine.random_packing(100, 0.3, 2, 0.0).rescaled(0.70)
+    x = pk.positions.copy()
+    x[1] = x[0]
+    return pk.with_(positions=x)
+
+
+@pytest.mark.xfail(strict=True, reason="engine bug: minimize.elastic_forces takes max |F_i|^2 with "
+                   "'if f2 > m', which skips NaN, so FIRE never reports FIRE_NONFINITE: engine.relax "
+                   "returns two coincident particles as converged (or integrates NaN positions)")
+@pytest.mark.parametrize("make", ["isolated", "dense"])
+def test_engine_relax_of_coincident_particles_raises_engine_error(make):
+    pk = coincident() if make == "isolated" else coincident_in_dense_packing()
+    with pytest.raises((ValueError, engine.EngineError)) as err:
+        engine.relax(pk)
+    # not the Packing constructor's complaint about NaN positions, which FIRE produced
+    assert "must be finite" not in str(err.value)
+
+
+@pytest.mark.xfail(strict=True, reason="engine bug: Simulation does not check for coincident "
+                   "particles; the NaN from f/r at r = 0 surfaces as 'integration blew up "
+                   "(dt = 0.05 too large?)', blaming dt")
 def test_coincident_particles_error_names_the_pair():
     with pytest.raises(ValueError, match="coincide"):
-        engine.relax(coincident())
+        Simulation(coincident()).advance(10)

@@ -18,7 +18,6 @@ import engine
 from engine import simulation
 from engine.simulation import Simulation, max_stable_dt
 
-from hardcases import total_energy
 
 
 def spectral_radius(lam, c, dt):
