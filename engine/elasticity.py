@@ -53,7 +53,8 @@ def _strain_derivative(sep, kind, plane):
 
 
 #: Above this many degrees of freedom the non-affine solve uses conjugate gradients first: the
-#: fill of the sparse LU grows ~n^2 in 3D (N = 4000 near jamming: LU 6 s, CG 1 s; see docs).
+#: fill of the sparse LU grows fast in 3D. N = 4000 at p = 1.8e-4, one thread: CG 1.1-1.5 s
+#: (2142 iterations), symmetric-mode LU 2.5 s, COLAMD LU with partial pivoting 13 s.
 DIRECT_MAX_DOF = 6000
 #: A solution is accepted when ||M u - Xi|| / max(||Xi||, scale) is below this.
 RESIDUAL_TOL = 1e-8

@@ -30,7 +30,8 @@ fine bins.
 
 Cost: two dense symmetric eigenvalue problems of size 3N' (N' = N minus rattlers when they are
 removed), O((3N')^3) time and 8 (3N')^2 bytes each (one at a time). Measured on this machine
-class (one thread): N = 256 ~0.1 s, N = 1000 ~4 s, N = 4000 ~4 min and 1.2 GB per matrix.
+class (one thread): N = 256 0.08 s, N = 1000 4 s; N = 4000 ~4-5 min by the n^3 scaling (not
+measured) and 1.2 GB per matrix.
 """
 
 import numpy as np
