@@ -10,6 +10,7 @@ class EngineError(RuntimeError):
 
     def __init__(self, message, *, step=None, phi=None, run_id=None):
         self.step, self.phi, self.run_id = step, phi, run_id
+        self.message = message
         where = ", ".join(
             f"{k}={v}" for k, v in (("run", run_id), ("step", step), ("phi", phi)) if v is not None
         )

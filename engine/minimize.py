@@ -42,7 +42,7 @@ def elastic_forces(x, start, nbr, L, gamma, alpha, F):
     m = 0.0
     for i in range(x.shape[0]):
         f2 = F[i, 0] ** 2 + F[i, 1] ** 2 + F[i, 2] ** 2
-        if f2 > m:
+        if not f2 <= m:  # also takes a NaN, so that the caller sees it
             m = f2
     return m
 

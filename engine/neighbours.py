@@ -95,6 +95,21 @@ def _sort_rows(start, nbr):
         nbr[start[i]:start[i + 1]].sort()
 
 
+@njit(cache=True, nogil=True)
+def closest_listed_pair(x, start, nbr, L, gamma):
+    """(r^2, i, j) of the closest pair in a half list (r^2 = inf when the list is empty)."""
+    off = le_offset(L, gamma)
+    best, bi, bj = np.inf, -1, -1
+    for i in range(x.shape[0]):
+        for k in range(start[i], start[i + 1]):
+            j = nbr[k]
+            dx, dy, dz = min_image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], L, off)
+            r2 = dx * dx + dy * dy + dz * dz
+            if r2 < best:
+                best, bi, bj = r2, i, j
+    return best, bi, bj
+
+
 def check_box(L, r_list):
     """The minimum-image convention needs r_list < L / 2 (1 + 1/2) for the worst reduced strain."""
     if not L > 3.0 * r_list:

@@ -6,7 +6,8 @@ Stress, seed Supplemental Eqs. for p and sigma:
 with F_ij = f(r_ij) n_ij (plus the damping force when velocities and eta are given). For a
 configuration at rest p = -dU/dV and sigma_xy = (1/V) dU/dgamma.
 
-Contacts: a pair interacts when f(r) != 0 (r < ell_c). Rattlers are removed iteratively: a
+Contacts: a pair interacts when r < ell_c (DESIGN.md: f(r) != 0, r < ell_c; a pair exactly at
+r = (1 - 2 alpha) ell_c has f = 0 but stiffness s = +1 and counts, as in the Hessian). Rattlers are removed iteratively: a
 particle with fewer than 4 interacting neighbours among the remaining particles is a rattler.
 Z = 2 N_pair / N_non-rattler over pairs of non-rattlers (0 when every particle is a rattler).
 Psi is the fraction of those pairs in the locally destabilising regime (1 - alpha) <= r < 1.
@@ -144,8 +145,7 @@ def remove_rattlers(N, i, j, z_min=4):
 def contacts(packing, pairs=None):
     """Z, rattlers and Psi of the module docstring."""
     pairs = pairs_within_cutoff(packing) if pairs is None else pairs
-    from .forces import pair_force
-    inter = pair_force(pairs.r, packing.alpha) != 0.0
+    inter = pairs.r < 1.0  # the same rule as the Hessian and the MD kernels (s != 0)
     i, j, r = pairs.i[inter], pairs.j[inter], pairs.r[inter]
     rattler = remove_rattlers(packing.N, i, j)
     keep = ~(rattler[i] | rattler[j])

@@ -50,7 +50,12 @@ class Relaxation:
 
 class Simulation:
     def __init__(self, packing, *, eta=1.0, dt=0.05, skin=DEFAULT_SKIN, run_id=None,
-                 shortcuts=True, specialise=True):
+                 shortcuts=True, specialise=True, check_dt=True):
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt = {dt!r}: must be a finite number > 0")
+        if check_dt and dt >= max_stable_dt(eta):
+            raise ValueError(f"dt = {dt}: must be in (0, {max_stable_dt(eta):.4f}) for eta = "
+                             f"{eta} (leapfrog stability bound; check_dt=False to override)")
         self.alpha = packing.alpha
         self.eta, self.dt, self.skin = float(eta), float(dt), float(skin)
         self.r_list = 1.0 + self.skin
@@ -92,7 +97,15 @@ class Simulation:
             raise EngineError("non-finite positions: the integration blew up", phi=self.phi_label,
                               run_id=self.run_id)
         wrap(self.x, self.L, le_offset(self.L, self.gamma))
-        self.start, self.nbr = neighbours.build(self.x, self.L, self.gamma, self.r_list)
+        try:
+            self.start, self.nbr = neighbours.build(self.x, self.L, self.gamma, self.r_list)
+        except ValueError as e:  # the box shrank below what the minimum image allows
+            raise EngineError(str(e), phi=self.phi_label or round(float(self.phi), 6),
+                              run_id=self.run_id) from None
+        r2, i, j = neighbours.closest_listed_pair(self.x, self.start, self.nbr, self.L, self.gamma)
+        if r2 == 0.0:
+            raise ValueError(f"positions: particles {i} and {j} coincide (r = 0); the force "
+                             "direction is undefined")
         self.disp[:] = 0.0
         self.box[ig.B_L0], self.box[ig.B_GAMMA0] = self.L, self.gamma
         self.n_builds = getattr(self, "n_builds", 0) + 1
@@ -100,6 +113,7 @@ class Simulation:
     def rescale(self, phi):
         """Affine change of L and positions to packing fraction phi (seed protocol step)."""
         L = box_length(self.N, phi, self.alpha)
+        neighbours.check_box(L, self.r_list)  # ValueError: this phi is too dense for N
         self.x *= L / self.L
         self.box[ig.B_L] = L
         if neighbours.drift_bound(self._max_disp(), L, self.box[ig.B_L0], self.gamma,
@@ -134,7 +148,8 @@ class Simulation:
         ``MONITOR_EVERY`` steps, the energy-drift monitor's interval).
         Returns (steps integrated, steps skipped exactly, converged).
         """
-        sheared = (gdot != 0.0) if sheared is None else sheared
+        if sheared is None:  # a strained box needs the Lees–Edwards kernel even at gdot = 0
+            sheared = gdot != 0.0 or le_offset(self.L, self.gamma) != 0.0
         rated = barostat is not None
         p_target, A, edot_max, ptol = barostat if rated else (0.0, 1.0, 0.0, 0.0)
         par = self._par(gdot, omega, p_target, A, edot_max, ftol, ketol)
@@ -168,8 +183,15 @@ class Simulation:
             if monitor and n > 0:
                 energy = self._check_drift(energy, done)
             if status == ig.CONVERGED:
-                converged = True
-                break
+                if self._elastic_max_force() < ftol:
+                    converged = True
+                    break
+                # the damping force cancelled the elastic one (creep): not at rest; go on
+                n1, st = run(self.x, self.v, self.F, self.disp, self.start, self.nbr, self.box,
+                             par, min(200, nsteps - done - skipped), 0, self.out, self.kemask)
+                done += n1
+                if st == ig.REBUILD:
+                    self.rebuild()
             if status == ig.REBUILD:
                 self.rebuild()
             elif status == ig.FREE:
@@ -198,6 +220,12 @@ class Simulation:
             self.kemask[:] = 1.0
         return done, skipped, converged
 
+    def _elastic_max_force(self):
+        from .minimize import elastic_forces
+        F = np.empty_like(self.x)
+        return float(np.sqrt(elastic_forces(self.x, self.start, self.nbr, self.L, self.gamma,
+                                            self.alpha, F)))
+
     def energy(self):
         """U + K (kinetic energy from the half-step velocities)."""
         from .observables import potential_energy
@@ -206,7 +234,11 @@ class Simulation:
     def _check_drift(self, previous, step):
         """Energy-drift monitor: without driving, damped or not, U + K must not grow."""
         now = self.energy()
-        if now - previous > DRIFT_TOL * max(abs(previous), 1e-12 * self.N):
+        # K from half-step velocities differs from K(t) by ~ (dt/2) dK/dt <= dt omega_max K:
+        # allow that (omega_max <= 4 here) on top of the relative drift tolerance
+        kinetic = 0.5 * float(np.sum(self.v * self.v))
+        slack = DRIFT_TOL * max(abs(previous), 1e-12 * self.N) + 4.0 * self.dt * kinetic
+        if now - previous > slack:
             warnings.warn(EnergyDriftWarning(
                 f"total energy grew from {previous:.6g} to {now:.6g} without driving "
                 f"(run {self.run_id}, step {step}, phi {self.phi:.6g}, dt {self.dt}): "
@@ -303,7 +335,7 @@ class Simulation:
     def _forces_now(self):
         """Refresh F and out[] at the current state without moving (a zero-step kernel call)."""
         par = self._par(ftol=0.0)
-        run = self._kernel(False, False)
+        run = self._kernel(le_offset(self.L, self.gamma) != 0.0, False)
         x, v, disp = self.x.copy(), self.v.copy(), self.disp.copy()
         box = self.box.copy()
         run(x, v, self.F, disp, self.start, self.nbr, box, par, 1, 1, self.out, self.kemask)

@@ -26,6 +26,9 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from .packing import PHI_RANDOM_MAX, box_length
 
+PHI_TOP_PRESSURE = 0.74  # highest phi a pressure-protocol run is sized for (box-size check)
+P_MAX_SAFE = 0.05       # p_max above which phi could exceed PHI_TOP_PRESSURE (p(0.74) ~ 0.06 E)
+
 _CFG = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
 
 Branch = Literal["compression", "decompression", "both"]
@@ -122,14 +125,17 @@ class RunSpec(BaseModel):
             raise ValueError(f"phi.phi_max = {ph.phi_max}: must be > phi.phi_initial = {ph.phi_initial}")
         if not ph.phi_min < ph.phi_max:
             raise ValueError(f"phi.phi_min = {ph.phi_min}: must be < phi.phi_max = {ph.phi_max}")
-        if ph.dphi > ph.phi_max - ph.phi_initial:
+        if ph.dphi > ph.phi_max - ph.phi_initial + 1e-12:
             raise ValueError(f"phi.dphi = {ph.dphi}: must be <= phi_max - phi_initial = "
                              f"{ph.phi_max - ph.phi_initial:.6g}")
+        if ph.dphi > ph.phi_max - ph.phi_min + 1e-12:
+            raise ValueError(f"phi.dphi = {ph.dphi}: must be <= phi_max - phi_min = "
+                             f"{ph.phi_max - ph.phi_min:.6g} (else decompression is empty)")
         dt_max = max_stable_dt(self.engine.eta)
         if self.engine.dt >= dt_max:
             raise ValueError(f"engine.dt = {self.engine.dt}: must be in (0, {dt_max:.4f}) for "
                              f"eta = {self.engine.eta} (leapfrog stability bound)")
-        phi_top = ph.phi_max if self.protocol == "phi" else 0.74
+        phi_top = ph.phi_max if self.protocol == "phi" else PHI_TOP_PRESSURE
         L = box_length(self.N, phi_top, self.alpha)
         r_list = 1.0 + self.engine.skin
         if L <= 3.0 * r_list:
@@ -139,6 +145,12 @@ class RunSpec(BaseModel):
         p_min = pr.dp if pr.p_min is None else pr.p_min
         if p_min >= pr.p_max:
             raise ValueError(f"pressure.p_min = {p_min}: must be < pressure.p_max = {pr.p_max}")
+        if pr.dp > pr.p_max + 1e-15 or pr.dp > pr.p_max - p_min + 1e-15:
+            raise ValueError(f"pressure.dp = {pr.dp}: must be <= p_max = {pr.p_max} and <= "
+                             f"p_max - p_min = {pr.p_max - p_min:.6g}")
+        if self.protocol == "pressure" and pr.p_max > P_MAX_SAFE:
+            raise ValueError(f"pressure.p_max = {pr.p_max}: must be <= {P_MAX_SAFE} (the box "
+                             f"size check assumes phi <= {PHI_TOP_PRESSURE})")
         if p_min < 0 and self.alpha == 0:
             raise ValueError(f"pressure.p_min = {p_min}: negative pressure targets need alpha > 0 "
                              "(repulsive packings cannot hold tension); allowed range [0, p_max)")
@@ -147,9 +159,16 @@ class RunSpec(BaseModel):
                              f"{self.relax.time}")
         for name, sel in (("vdos", self.measure.vdos), ("gr", self.measure.gr),
                           ("snapshot", self.measure.snapshot)):
+            if sel.phi and self.protocol == "pressure":
+                raise ValueError(f"measure.{name}.phi: selecting states by phi needs the phi "
+                                 "protocol (pressure-protocol states have no preset phi)")
             for k, v in enumerate(sel.phi):
-                if not 0.0 < v < 0.9:
-                    raise ValueError(f"measure.{name}.phi[{k}] = {v}: must be in (0, 0.9)")
+                lo = ph.phi_initial if sel.branch == "compression" else ph.phi_min
+                if sel.branch == "both":
+                    lo = min(ph.phi_initial, ph.phi_min)
+                if not lo - 0.5 * ph.dphi <= v <= ph.phi_max + 0.5 * ph.dphi:
+                    raise ValueError(f"measure.{name}.phi[{k}] = {v}: the {sel.branch} branch "
+                                     f"visits phi in [{lo}, {ph.phi_max}] only")
         return self
 
     # --- identity ----------------------------------------------------------------------------

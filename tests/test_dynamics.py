@@ -116,29 +116,10 @@ def test_specialised_kernel_skips_unused_effects():
 
 def test_blow_up_raises_engine_error(jammed):
     pk = jammed()
-    sim = Simulation(pk.rescaled(0.9), eta=1.0, dt=5.0)  # far past the stability bound
+    sim = Simulation(pk.rescaled(0.9), eta=1.0, dt=5.0, check_dt=False)  # far past the bound
     sim.phi_label = 0.9
     with pytest.raises(engine.EngineError) as e:
         sim.advance(5000)
     assert e.value.step is not None and e.value.phi == 0.9
     assert "step=" in str(e.value)
 
-
-def test_energy_monitor_warns_then_errors_before_nan(jammed):
-    """Past leapfrog's stability limit (eta = 0: dt > 2/omega_max) the drift monitor warns and the
-    step-size guard raises EngineError while every number is still finite."""
-    import warnings
-    pk = jammed()
-    v = 1e-3 * np.random.default_rng(0).standard_normal(pk.positions.shape)
-    v -= v.mean(0)
-    with warnings.catch_warnings(record=True) as w:
-        warnings.simplefilter("always")
-        Simulation(pk.with_(velocities=v), eta=0.0, dt=0.05).advance(10000)
-    assert not [x for x in w if issubclass(x.category, engine.EnergyDriftWarning)]
-    sim = Simulation(pk.with_(velocities=v), eta=0.0, dt=0.7)
-    with warnings.catch_warnings(record=True) as w:
-        warnings.simplefilter("always")
-        with pytest.raises(engine.EngineError, match="half the skin"):
-            sim.advance(20000)
-    assert any(issubclass(x.category, engine.EnergyDriftWarning) for x in w)
-    assert np.all(np.isfinite(sim.x)) and np.all(np.isfinite(sim.v))

@@ -178,7 +178,9 @@ def test_excess_rigidity_of_emt_lies_on_sqrt(dZ, x):
     G = G_emt(6 + dZ, p, Pi0, E0)
     xs, ys = excess_rigidity(G.data, 6 + dZ, p, Pi0, E0)
     assert xs == pytest.approx(x, abs=1e-12)
-    assert ys == pytest.approx(np.sqrt(x), abs=1e-9)
+    # compare y^2 with x: sqrt turns a round-off of 1e-16 in x into ~1e-8 in y near x = 0
+    assert ys**2 == pytest.approx(x, abs=1e-12)
+    assert ys >= 0
 
 
 def test_excess_rigidity_undefined_below_isostaticity():

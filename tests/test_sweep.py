@@ -94,7 +94,7 @@ INVALID = [
     ("bad-branch", GOOD.replace("[measure]\n", '[measure]\nvdos = { phi = [0.6], branch = "up" }\n'),
      "measure.vdos.branch = \"up\": vdos_branch must be one of 'compression', 'decompression'"),
     ("vdos-phi-range", GOOD.replace("[measure]\n", "[measure]\nvdos = { phi = [0.6, 1.2] }\n"),
-     "measure.vdos.phi[1] = 1.2: must be in (0, 0.9)"),
+     "measure.vdos.phi[1] = 1.2: the compression branch visits phi in [0.3, 0.62] only"),
     ("block-not-table", "phi = 3\n" + GOOD.replace(
         "[phi]\nphi_initial = 0.3\nphi_max = 0.62\nphi_min = 0.5\ndphi = 0.02\n", ""),
      "phi = 3: must be a table"),

@@ -5,7 +5,7 @@ A hypothesis property test draws one leaf field and an invalid value for it (NaN
 negative or zero sizes, out-of-range numbers, wrong types, bad literals, unknown keys) and checks
 both entry points, ``RunSpec(**nested)`` and ``RunSpec.from_flat(flat)``; an explicit table adds
 the cross-field cases (impossible phi / p ranges, dt beyond the stability bound, inconsistent
-branches). Gaps found are strict xfails at the end.
+branches).
 """
 
 import math
@@ -263,8 +263,6 @@ def test_valid_base_and_boundary_values_accepted():
 
 # --- gaps: specs accepted that cannot run as specified ------------------------------------------
 
-@pytest.mark.xfail(strict=True, reason="engine bug: RunSpec accepts pressure.dp > pressure.p_max "
-                   "(with p_min given); protocols.pressure_targets then raises IndexError")
 def test_pressure_step_larger_than_range_rejected():
     with pytest.raises(ValueError, match="pressure.dp"):
         spec = engine.RunSpec(N=200, protocol="pressure",
@@ -272,15 +270,11 @@ def test_pressure_step_larger_than_range_rejected():
         protocols.plan(spec)  # what engine.run does first
 
 
-@pytest.mark.xfail(strict=True, reason="engine bug: RunSpec accepts phi.dphi > phi_max - phi_min, "
-                   "which leaves the decompression branch empty")
 def test_empty_decompression_branch_rejected():
     with pytest.raises(ValueError, match="phi.dphi"):
         engine.RunSpec(N=200, phi=dict(phi_initial=0.3, phi_max=0.68, phi_min=0.62, dphi=0.1))
 
 
-@pytest.mark.xfail(strict=True, reason="engine bug: measurement selections by phi that the "
-                   "protocol never visits on their branch are accepted and silently measure nothing")
 @pytest.mark.parametrize("kw", [
     dict(measure=dict(vdos=dict(phi=[0.85]))),                                # above phi_max
     dict(measure=dict(gr=dict(phi=[0.30], branch="decompression"))),          # below phi_min
@@ -291,9 +285,6 @@ def test_unreachable_selection_rejected(kw):
         engine.RunSpec(N=200, **kw)
 
 
-@pytest.mark.xfail(strict=True, reason="engine bug: the pressure protocol's N check assumes "
-                   "phi <= 0.74, but p_max up to 1 compresses further; neighbours.build then "
-                   "raises a bare ValueError mid-run (no step, phi or run id)")
 def test_pressure_protocol_too_dense_for_the_box_fails_early_or_as_engine_error():
     try:
         spec = engine.RunSpec(N=66, protocol="pressure",

@@ -112,9 +112,6 @@ def test_alpha_03_default_dt_unstable_is_reported_not_stored():
     assert "unstable" in str(e)
 
 
-@pytest.mark.xfail(strict=True, reason="engine bug: driver.run re-raises EngineError with "
-                   "str(e).split(' (')[0], which cuts the message at its first parenthesis and "
-                   "drops the '(dt = ... too large?)' hint")
 def test_run_error_keeps_the_dt_hint():
     spec = run_spec(N=120, alpha=0.3,
                     phi=dict(phi_initial=0.30, phi_max=0.45, phi_min=0.30, dphi=0.05,
@@ -146,10 +143,6 @@ def test_alpha_03_small_dt_completes_as_one_isolated_cluster(collapsed):
     assert np.ptp(E) < 1e-6 * abs(E).max()         # the same cluster at every phi
 
 
-@pytest.mark.xfail(strict=True, reason="engine bug: the at-rest check of the MD kernel uses the "
-                   "total force including damping; in a creeping overdamped state the damping "
-                   "cancels the elastic force, so states are flagged converged with elastic "
-                   "max_force ~ 100 force_tol")
 def test_converged_states_meet_the_force_tolerance(collapsed):
     spec, ds = collapsed
     conv = ds.converged.values.astype(bool)

@@ -103,9 +103,6 @@ def test_pair_at_kink_counted_once_consistently(alpha, which):
     assert engine.potential_energy(pk) == engine.pair_energy(r0, alpha)
 
 
-@pytest.mark.xfail(strict=True, reason="engine bug: observables.contacts counts a pair as "
-                   "interacting when f(r) != 0, so a pair exactly at r = 1 - 2 alpha (f = 0, "
-                   "s = +1, inside ell_c) is lost")
 @pytest.mark.parametrize("alpha", [1e-3, 0.1, 0.25])
 def test_pair_at_force_zero_crossing_is_a_contact(alpha):
     """r = 1 - 2 alpha is inside ell_c with stiffness +1: the Hessian and the MD kernel treat it as
@@ -240,9 +237,8 @@ def test_coincident_particles_clear_error(alpha, what):
 @pytest.mark.parametrize("alpha", [0.0, 0.1])
 @pytest.mark.parametrize("eta", [0.0, 1.0])
 def test_coincident_particles_simulation_raises_not_nan(alpha, eta):
-    sim = Simulation(coincident(alpha), eta=eta)
-    with pytest.raises((ValueError, engine.EngineError)):
-        sim.advance(100)
+    with pytest.raises(ValueError, match="coincide"):  # refused before any integration
+        Simulation(coincident(alpha), eta=eta).advance(100)
 
 
 def coincident_in_dense_packing():
@@ -252,9 +248,6 @@ def coincident_in_dense_packing():
     return pk.with_(positions=x)
 
 
-@pytest.mark.xfail(strict=True, reason="engine bug: minimize.elastic_forces takes max |F_i|^2 with "
-                   "'if f2 > m', which skips NaN, so FIRE never reports FIRE_NONFINITE: engine.relax "
-                   "returns two coincident particles as converged (or integrates NaN positions)")
 @pytest.mark.parametrize("make", ["isolated", "dense"])
 def test_engine_relax_of_coincident_particles_raises_engine_error(make):
     pk = coincident() if make == "isolated" else coincident_in_dense_packing()
@@ -264,9 +257,6 @@ def test_engine_relax_of_coincident_particles_raises_engine_error(make):
     assert "must be finite" not in str(err.value)
 
 
-@pytest.mark.xfail(strict=True, reason="engine bug: Simulation does not check for coincident "
-                   "particles; the NaN from f/r at r = 0 surfaces as 'integration blew up "
-                   "(dt = 0.05 too large?)', blaming dt")
 def test_coincident_particles_error_names_the_pair():
     with pytest.raises(ValueError, match="coincide"):
         Simulation(coincident()).advance(10)

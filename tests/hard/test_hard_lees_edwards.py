@@ -96,9 +96,6 @@ def test_stress_under_steady_shear_periodic_in_strain_offset(dense):
     assert engine.pressure(r2) == pytest.approx(engine.pressure(r1), abs=1e-12)
 
 
-@pytest.mark.xfail(strict=True, reason="engine bug: Simulation.advance with gdot = 0 (the default, "
-                   "used by Simulation.relax) picks the unsheared kernel, which ignores the "
-                   "Lees–Edwards offset of a packing with non-integer strain")
 @pytest.mark.parametrize("gamma", [0.123, 0.5])
 def test_relax_of_a_strained_packing_uses_lees_edwards(dense, gamma):
     pk = dense.with_(strain=gamma)
@@ -107,9 +104,6 @@ def test_relax_of_a_strained_packing_uses_lees_edwards(dense, gamma):
     np.testing.assert_allclose(sim.F, net_forces(pk), atol=1e-12)
 
 
-@pytest.mark.xfail(strict=True, reason="engine bug: the fixed-time damped relaxation of a "
-                   "packing with non-integer strain integrates the unstrained periodic system and "
-                   "ends far from the Lees–Edwards equilibrium")
 def test_fixed_time_relax_of_strained_packing_reaches_equilibrium(dense):
     """Damped dynamics at fixed strain 0.3 for 2000 tau must end in the Lees–Edwards equilibrium
     (the sheared kernel gets there: see relax_at_strain above). The energy-drift monitor also

@@ -79,12 +79,12 @@ def integer_time_energy(sim):
 def test_undamped_stable_just_below_the_true_limit_and_energy_bounded(jammed):
     lam = float(spla.eigsh(engine.hessian(jammed), k=1, which="LA")[0][0])
     dt = 0.85 * 2.0 / np.sqrt(lam)  # 0.85: vibrations close near-contacts, stiffening M a bit
-    sim = Simulation(_kicked(jammed), eta=0.0, dt=dt)
+    sim = Simulation(_kicked(jammed), eta=0.0, dt=dt, check_dt=False)
     E0 = integer_time_energy(sim)
     K0 = 0.5 * float(np.sum(sim.v**2))
     E = []
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", engine.EnergyDriftWarning)  # see the xfail below
+        warnings.simplefilter("ignore", engine.EnergyDriftWarning)
         for _ in range(10):
             sim.advance(400)
             assert np.all(np.isfinite(sim.x)) and np.all(np.isfinite(sim.v))
@@ -97,7 +97,7 @@ def test_undamped_stable_just_below_the_true_limit_and_energy_bounded(jammed):
 def test_undamped_beyond_the_true_limit_raises_before_nan(jammed, factor):
     lam = float(spla.eigsh(engine.hessian(jammed), k=1, which="LA")[0][0])
     dt = factor * 2.0 / np.sqrt(lam)
-    sim = Simulation(_kicked(jammed), eta=0.0, dt=dt)
+    sim = Simulation(_kicked(jammed), eta=0.0, dt=dt, check_dt=False)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", engine.EnergyDriftWarning)
         with pytest.raises(engine.EngineError) as err:
@@ -113,7 +113,7 @@ def test_undamped_beyond_the_true_limit_raises_before_nan(jammed, factor):
 @pytest.mark.parametrize("dt", [2.0, 5.0, 50.0])
 @pytest.mark.parametrize("eta", [0.0, 1.0])
 def test_huge_dt_raises_engine_error_with_step_and_phi(jammed, dt, eta):
-    sim = Simulation(jammed.rescaled(0.75), eta=eta, dt=dt)
+    sim = Simulation(jammed.rescaled(0.75), eta=eta, dt=dt, check_dt=False)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", engine.EnergyDriftWarning)
         with pytest.raises(engine.EngineError) as err:
@@ -147,9 +147,6 @@ def test_driver_blow_up_raises_with_run_id_and_no_dataset(monkeypatch, tmp_path)
     assert e.run_id == spec.run_id and e.step is not None and e.phi is not None
 
 
-@pytest.mark.xfail(strict=True, reason="engine bug: engine.relax and Simulation do not validate dt "
-                   "against max_stable_dt (only RunSpec does); a too-large dt is found only after "
-                   "the integration has gone unstable")
 def test_public_relax_validates_dt_before_work(jammed):
     with pytest.raises(ValueError, match="dt"):
         engine.relax(jammed.rescaled(0.75), dt=5.0)
@@ -173,7 +170,7 @@ def test_drift_monitor_flags_growth_before_the_blow_up(jammed):
     (or the guard raise) -- the run is never silently continued with growing energy."""
     lam = float(spla.eigsh(engine.hessian(jammed), k=1, which="LA")[0][0])
     dt = 1.002 * 2.0 / np.sqrt(lam)
-    sim = Simulation(_kicked(jammed, scale=1e-6), eta=0.0, dt=dt)
+    sim = Simulation(_kicked(jammed, scale=1e-6), eta=0.0, dt=dt, check_dt=False)
     with warnings.catch_warnings(record=True) as rec:
         warnings.simplefilter("always", engine.EnergyDriftWarning)
         try:
@@ -188,9 +185,6 @@ def test_drift_monitor_flags_growth_before_the_blow_up(jammed):
         assert "dt" in msg and "step" in msg
 
 
-@pytest.mark.xfail(strict=True, reason="engine bug: the energy-drift monitor (Simulation.energy) "
-                   "uses the half-step velocities, an O(dt) estimate of K, and compares consecutive "
-                   "samples: a healthy NVE run at the default dt warns (false drift)")
 def test_drift_monitor_silent_on_a_healthy_warm_nve_run(jammed):
     sim = Simulation(_kicked(jammed, scale=1e-2), eta=0.0, dt=0.05)
     E0 = integer_time_energy(sim)
