@@ -169,6 +169,12 @@ class RunSpec(BaseModel):
                 if not lo - 0.5 * ph.dphi <= v <= ph.phi_max + 0.5 * ph.dphi:
                     raise ValueError(f"measure.{name}.phi[{k}] = {v}: the {sel.branch} branch "
                                      f"visits phi in [{lo}, {ph.phi_max}] only")
+        gr = self.measure.gr
+        if gr.phi:
+            half = 0.5 * box_length(self.N, max(gr.phi) + 0.5 * ph.dphi, self.alpha)
+            if gr.r_max >= half:
+                raise ValueError(f"measure.gr.r_max = {gr.r_max}: must be < L/2 = {half:.4g} at "
+                                 f"phi = {max(gr.phi)} for N = {self.N}")
         return self
 
     # --- identity ----------------------------------------------------------------------------
