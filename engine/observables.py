@@ -63,23 +63,31 @@ def _check_no_coincident(pairs, packing):
                          "the force direction is undefined")
 
 
-def pair_forces(packing, pairs=None, eta=0.0):
-    """F_ij (force on i from j) for every pair within the cutoff, shape (M, 3)."""
+def pair_forces(packing, pairs=None, eta=0.0, gdot=0.0):
+    """F_ij (force on i from j) for every pair within the cutoff, shape (M, 3).
+
+    With eta > 0 the damping force uses the lab-frame relative velocity: peculiar velocities
+    plus the shear flow gdot y_ij e_x (seed Eq. S6).
+    """
     from .forces import pair_force
     pairs = pairs_within_cutoff(packing) if pairs is None else pairs
     _check_no_coincident(pairs, packing)
     f = pair_force(pairs.r, packing.alpha)
     if eta > 0:
         dv = packing.velocities[pairs.i] - packing.velocities[pairs.j]
+        if gdot:
+            dv = dv.copy()
+            dv[:, 0] += gdot * pairs.sep[:, 1]
         vn = np.einsum("ij,ij->i", dv, pairs.sep) / pairs.r
         f = f - eta * vn * (pairs.r < packing.d)
     return (f / pairs.r)[:, None] * pairs.sep if pairs.r.size else np.zeros((0, 3))
 
 
-def stress_tensor(packing, *, kinetic=False, eta=0.0, pairs=None):
-    """T_ab of the module docstring (3x3); kinetic and damping parts only when asked."""
+def stress_tensor(packing, *, kinetic=False, eta=0.0, gdot=0.0, pairs=None):
+    """T_ab of the module docstring (3x3); kinetic and damping parts (at shear rate gdot) only
+    when asked."""
     pairs = pairs_within_cutoff(packing) if pairs is None else pairs
-    F = pair_forces(packing, pairs, eta)
+    F = pair_forces(packing, pairs, eta, gdot)
     T = pairs.sep.T @ F
     if kinetic:
         T += packing.velocities.T @ packing.velocities
