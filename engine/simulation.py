@@ -19,7 +19,7 @@ import warnings
 from .errors import EnergyDriftWarning, EngineError
 from .packing import Packing, box_length
 
-DEFAULT_SKIN = 0.2
+DEFAULT_SKIN = 0.1  # measured: 0.1 gives 24% more atom-steps/s than 0.2 at phi = 0.66 (docs/benchmarks.md)
 MONITOR_EVERY = 2000   # steps between energy-drift checks of undriven runs
 DRIFT_TOL = 1e-4       # allowed growth of U + K between checks, relative to max(|U + K|, 1e-12 N)
 

@@ -85,7 +85,7 @@ class VdosMeasure(StateSelection):
 
 class GrMeasure(StateSelection):
     bins: int = Field(300, ge=4, le=100000)
-    r_max: float = Field(3.0, gt=0.0)
+    r_max: float = Field(2.0, gt=0.0)
 
 
 class Measure(BaseModel):
@@ -100,7 +100,7 @@ class EngineParams(BaseModel):
     model_config = _CFG
     dt: float = Field(0.05, gt=0.0)
     eta: float = Field(1.0, ge=0.0, le=100.0)
-    skin: float = Field(0.2, gt=0.0, le=1.0)
+    skin: float = Field(0.1, gt=0.0, le=1.0)
 
 
 class RunSpec(BaseModel):

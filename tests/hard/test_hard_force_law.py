@@ -170,14 +170,15 @@ def test_single_pair_physics(r):
 
 def test_single_pair_runspec_refused_with_size_message():
     """A two-particle run cannot fit the minimum box of the cell list: the message names N and
-    the smallest allowed N (ceil((3 r_list)^3 6 phi / (pi d^3)) = 61 at phi = 0.68, skin 0.2)."""
-    with pytest.raises(ValueError, match=r"N = 2: too small.*N must be >= 61"):
+    the smallest allowed N, ceil((3 r_list)^3 6 phi / (pi d^3)) at phi = 0.68 for the default
+    skin (r_list = 1 + skin)."""
+    skin = engine.RunSpec(N=1000).engine.skin
+    n_min = int(np.ceil((3 * (1 + skin)) ** 3 * 6 * 0.68 / np.pi))
+    with pytest.raises(ValueError, match=rf"N = 2: too small.*N must be >= {n_min}"):
         engine.RunSpec(N=2)
-    n_min = int(np.ceil((3 * 1.2) ** 3 * 6 * 0.68 / np.pi))
-    assert n_min == 61
-    engine.RunSpec(N=61)
-    with pytest.raises(ValueError, match="N must be >= 61"):
-        engine.RunSpec(N=60)
+    engine.RunSpec(N=n_min)
+    with pytest.raises(ValueError, match=f"N must be >= {n_min}"):
+        engine.RunSpec(N=n_min - 1)
 
 
 @pytest.mark.parametrize("eta", [0.25, 0.5, 1.0])

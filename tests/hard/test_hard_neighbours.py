@@ -76,7 +76,7 @@ def test_many_small_rescales_accumulate_beyond_the_skin(jammed100, gamma, direct
     phis = 0.42 + 0.004 * np.arange(81)
     if direction < 0:
         phis = phis[::-1]
-    sim = Simulation(jammed100.rescaled(float(phis[0])).with_(strain=gamma))
+    sim = Simulation(jammed100.rescaled(float(phis[0])).with_(strain=gamma), skin=0.2)
     builds = sim.n_builds
     for phi in phis[1:]:
         assert skin_drift(phi - 0.004 * direction, phi) < 0.02 * sim.skin
@@ -124,8 +124,8 @@ def test_random_rescale_sequences_never_miss_a_pair(jammed100, steps, gamma):
 
 
 def test_rescale_to_a_box_too_small_for_the_list_is_refused(jammed64):
-    """N = 64 at phi = 0.9: L = 3.26 < 3 r_list. A rebuild there must refuse with a message."""
-    sim = Simulation(jammed64)
+    """N = 64 at phi = 0.9, skin 0.2: L = 3.34 < 3 r_list = 3.6. The rescale must refuse."""
+    sim = Simulation(jammed64, skin=0.2)
     with pytest.raises(ValueError, match=r"L = .*box must be longer than 3 r_list"):
         sim.rescale(0.9)
         sim.rebuild()
