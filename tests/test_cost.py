@@ -1,0 +1,136 @@
+"""The accuracy-versus-cost study (workflow/cost.py, issue 8) on a tiny configuration.
+
+N = 64-128 and two or three settings per knob: the machinery, not the numbers of
+docs/accuracy.md (those come from `jamsweep cost --quick`).
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from workflow import cost
+
+TINY = {
+    "common": {"N": 64, "cases": [{"alpha": 0.0, "state": "far"},
+                                  {"alpha": 0.001, "state": "near"}]},
+    "dt": {"values": [0.1, 0.05, 0.025], "reference": 0.025, "states": 3, "relax_time": 30.0},
+    "relax": {"fixed_times": [10.0, 100.0], "force_tols": [1e-6, 1e-10],
+              "converged_time_max": 500.0},
+    "dphi": {"values": [2e-2, 1e-2], "reference": 1e-2, "alpha": [0.0], "seeds": [1]},
+    "G": {"omega": [3e-2, 1e-2], "cycles_list": [1, 2], "cycles_omega": 3e-2,
+          "gamma0_osc": [1e-4], "gamma0_omega": 3e-2, "gamma0_qs": [1e-4],
+          "qs_force_tol": 1e-11},
+    "G_timing": {"N": [64, 128], "osc_steps": 500, "near": [], "osc_measure_seed": []},
+    "N": {"values": [64, 128], "seeds": [1, 2], "dphi": 2e-2},
+    "vdos": {"N": [64, 128], "bins": [10, 60]},
+}
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    results = tmp_path_factory.mktemp("cost-results")
+    df = cost.accuracy_table(True, overrides=TINY, results=results, workers=1)
+    return df, results
+
+
+def _curve(df, knob, variant, case=None):
+    d = df[(df.knob == knob) & (df.variant == variant)]
+    if case is not None:
+        d = d[d.case == case]
+    return d.sort_values("rank")
+
+
+def test_table_has_every_knob(study):
+    df, _ = study
+    assert set(df.knob) == set(cost.KNOBS)
+    for knob in cost.KNOBS:
+        d = df[df.knob == knob]
+        assert np.isfinite(d.cpu_s.astype(float)).all() and (d.cpu_s > 0).all(), knob
+        assert np.isfinite(d.error.astype(float)).any(), f"{knob}: no finite error"
+    # every row names its metric and says what the shipped sweeps use (possibly nothing)
+    assert (df.error_metric != "").all()
+    assert "demo" in df[(df.knob == "dt") & (df.value == 0.05)].shipped.iloc[0]
+    assert {"G_timing", "config", "shipped", "wall_s"} <= set(df.attrs)
+    methods = {r["method"] for r in df.attrs["G_timing"]}
+    assert methods == {"linear_response", "quasistatic", "oscillatory"}
+
+
+def test_errors_shrink_toward_the_reference(study):
+    df, _ = study
+    for case in ("alpha=0, far", "alpha=0.001, near"):
+        dt = _curve(df, "dt", "dt", case)
+        assert dt.reference.iloc[-1] and dt.err_p.iloc[-1] == 0.0
+        e = dt.error.iloc[:-1].to_numpy(float)           # dt = 0.1, 0.05
+        assert np.all(np.isfinite(e)) and e[0] > e[1] > 0, (case, e)
+        state = case.split(", ")[1]
+        for variant in (f"fixed ({state})", f"converged ({state})"):
+            e = _curve(df, "relax", variant, case).error.to_numpy(float)
+            assert e[0] > e[-1], (variant, e)
+        tight = _curve(df, "relax", f"converged ({state})", case).iloc[-1]
+        assert tight.error < 1e-6 and tight.converged == 1.0
+    for case in ("alpha=0.001, far", "alpha=0.001, near"):
+        om = _curve(df, "G_method", "oscillatory Omega", case).error.to_numpy(float)
+        assert om[0] > om[-1], om                        # Omega 3e-2 -> 1e-2
+        qs = _curve(df, "G_method", "quasistatic gamma0", case).error.iloc[0]
+        assert qs < 1e-3
+        lr = _curve(df, "G_method", "linear response", case).iloc[0]
+        assert lr.reference and lr.error < 1e-8
+    # the binning error of S need not shrink with more bins (few modes per bin): only defined
+    bins = _curve(df, "vdos", "bins of S").error.to_numpy(float)
+    assert bins.size == 2 and np.all(np.isfinite(bins))
+
+
+def test_report_and_pareto_plot_are_written(study, tmp_path):
+    df, _ = study
+    md = cost.write_report(df, tmp_path, "jamsweep cost (test)")
+    for name in ("accuracy.md", "accuracy.csv", "accuracy_pareto.png", "accuracy_pareto.pdf"):
+        assert (tmp_path / name).stat().st_size > 0, name
+    assert (tmp_path / "accuracy_pareto.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    text = md.read_text()
+    for part in ("## Summary", "accuracy_pareto.png", "## Time per state of each G method",
+                 "Wall time of this study", "linear_response", "quasistatic", "oscillatory"):
+        assert part in text, part
+    for knob in cost.KNOBS:
+        assert f"| {knob} |" in text, knob
+    assert not list(tmp_path.glob(".tmp-*"))
+
+
+def test_a_rerun_reuses_the_task_cache(study):
+    df, results = study
+    again = cost.accuracy_table(True, overrides=TINY, results=results, workers=1)
+    assert again.attrs["tasks_computed"] == 0 and again.attrs["tasks_reused"] > 0
+    assert np.array_equal(again.error.to_numpy(float), df.error.to_numpy(float), equal_nan=True)
+
+
+def test_shipped_configuration_is_ordered_loosest_first():
+    for quick in (True, False):
+        c = cost.load_config(cost.DEFAULT_CONFIG, quick)
+        assert c["dt"]["values"][-1] == c["dt"]["reference"]
+        assert c["dphi"]["values"][-1] == c["dphi"]["reference"]
+        for knob, key, sign in (("dt", "values", -1), ("relax", "fixed_times", 1),
+                                ("relax", "force_tols", -1), ("dphi", "values", -1),
+                                ("G", "omega", -1), ("G", "cycles_list", 1),
+                                ("N", "values", 1), ("vdos", "bins", 1)):
+            v = np.asarray(c[knob][key], float)
+            assert np.all(sign * np.diff(v) > 0), (quick, knob, key)
+        assert c["relax"]["reference"] < min(c["relax"]["force_tols"])
+    q, f = cost.load_config(None, True), cost.load_config(None, False)
+    assert min(q["dphi"]["values"]) > min(f["dphi"]["values"]) == 1e-4
+    assert min(f["G"]["omega"]) == 1e-4 and max(f["N"]["values"]) == 4000
+
+
+def test_G_at_pressure_interpolates_the_first_crossing():
+    r = {"comp_phi": [0.60, 0.62, 0.64, 0.66], "comp_p": [0.0, 1e-3, 3e-3, 5e-3],
+         "comp_G": [0.0, 0.01, 0.03, math.nan]}
+    assert cost.G_at_pressure(r, 2e-3) == pytest.approx(0.02)
+    assert math.isnan(cost.G_at_pressure(r, 1e-2))
+
+
+def test_main_rejects_bad_input(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("name = 'x'\n[common]\nN = 64\n")
+    assert cost.main(["--config", str(bad), "--out", str(tmp_path)]) == 2
+    assert "misses" in capsys.readouterr().err
+    assert cost.main(["--workers", "0"]) == 2
+    assert not (tmp_path / "accuracy.md").exists()
