@@ -18,6 +18,8 @@ force is -eta_n0 v_n with v_n the normal relative velocity (no mass or contact-a
 default damping, ``viscoelastic``, would scale it by m_eff and the contact radius). The
 tangential model is mandatory in pair granular; ``linear_nohistory 0 0`` (no tangential damping,
 friction coefficient 0) makes the spheres frictionless, so no torque ever acts.
+For reference only (not this model: no damping), ``pair_style harmonic/cut`` with
+``pair_coeff * * 0.5 1.0`` (f = 1 - r) is timed against the engine at eta = 0 (alpha = 0).
 The older ``pair_style gran/hooke Kn Kt gamma_n gamma_t xmu dampflag`` damps with
 m_eff gamma_n v_n, m_eff = m/2 for equal masses: ``gran/hooke 1.0 0.0 2.0 0.0 0.0 0`` is the
 same model (timed too; it is LAMMPS's fastest implementation of it).
@@ -42,8 +44,9 @@ error of ~1e-9 (printed as ``table_max_force_error``).
 
 Integration: LAMMPS ``fix nve/sphere`` (velocity Verlet) and the engine's leapfrog give the same
 positions when the damping force is taken at the half-step velocity, which both do (LAMMPS
-evaluates F(x_n, v_{n-1/2}) between its two half kicks). Neighbour lists: skin 0.2 in both
-(``neighbor 0.2 bin``, ``neigh_modify delay 0 every 1 check yes``).
+evaluates F(x_n, v_{n-1/2}) between its two half kicks). Neighbour lists: the same skin in both,
+the engine's default (``engine.simulation.DEFAULT_SKIN``, ``--skin`` to change both):
+``neighbor <skin> bin``, ``neigh_modify delay 0 every 1 check yes``.
 
 Checks (printed before the timings):
 - two-particle collisions (oblique, two speeds, alpha = 0 and 1e-3): max |x_engine - x_LAMMPS|
@@ -75,10 +78,17 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _common as C  # noqa: E402
 
-ETA, DT, SKIN = 1.0, 0.05, 0.2
+ETA, DT = 1.0, 0.05
+try:  # the same Verlet skin in both codes: the engine's default
+    from engine.simulation import DEFAULT_SKIN as SKIN
+except ImportError:  # pragma: no cover
+    SKIN = 0.1
 GRANULAR = "hooke 1.0 1.0 damping velocity tangential linear_nohistory 0.0 0.0"
 GRAN_HOOKE = "1.0 0.0 2.0 0.0 0.0 0"   # Kn Kt gamma_n gamma_t xmu dampflag; m_eff gamma_n = eta
 VARIANTS = ("granular", "gran/hooke")
+# not the same model (no damping): LAMMPS's plain harmonic repulsion E = k_h (r_c - r)^2, i.e.
+# f = 2 k_h (1 - r) = (1 - r) for k_h = 1/2, compared with the engine at eta = 0 (alpha = 0)
+HARMONIC = "harmonic/cut"
 
 
 # --- files --------------------------------------------------------------------------------------
@@ -158,8 +168,11 @@ def input_script(data, alpha, variant, workdir, table_points=None):
             cmds += [f"pair_style hybrid/overlay gran/hooke {GRAN_HOOKE} "
                      f"table linear {table_points}", "pair_coeff * * gran/hooke",
                      f"pair_coeff * * table {workdir}/cohesion.table COHESION 1.0"]
+    elif variant == HARMONIC and alpha == 0:
+        cmds += ["pair_style harmonic/cut", "pair_coeff * * 0.5 1.0"]
     else:
-        raise ValueError(f"variant = {variant!r}: must be one of {VARIANTS}")
+        raise ValueError(f"variant = {variant!r}: must be one of {VARIANTS + (HARMONIC,)} "
+                         "(harmonic/cut only for alpha = 0)")
     cmds += [f"neighbor {SKIN} bin", "neigh_modify delay 0 every 1 check yes",
              "fix integrate all nve/sphere", f"timestep {DT}",
              "compute pv all pressure NULL virial", "thermo_style custom step c_pv",
@@ -253,7 +266,7 @@ def engine_forces(pk, eta=ETA):
 def force_check(pk, variant="granular"):
     """Forces, virial pressure and T_xy of both codes on ``pk`` (velocities included)."""
     import engine
-    F_e, p_e, txy_e = engine_forces(pk)
+    F_e, p_e, txy_e = engine_forces(pk, 0.0 if variant == HARMONIC else ETA)
     lm = Lammps(pk, variant)
     try:
         lm.run(0)
@@ -329,10 +342,10 @@ def _since(t):
     return w - t[0], c - t[1]
 
 
-def time_engine(pk, steps):
+def time_engine(pk, steps, eta=ETA):
     """(wall s, CPU s of this thread), info for ``steps`` steps of ``Simulation.advance``."""
     from engine.simulation import Simulation
-    sim = Simulation(pk, eta=ETA, dt=DT)
+    sim = Simulation(pk, eta=eta, dt=DT, skin=SKIN)
     t = _clock()
     done, skipped, _ = sim.advance(steps)
     w, c = _since(t)
@@ -364,12 +377,20 @@ def compare_timing(pk, steps, repeats, variants=VARIANTS):
     cache and memory-bandwidth contention: on a loaded machine it is the fairer of the two.
     """
     time_engine(pk, 10)  # compile / load the cached kernel
+    undamped = HARMONIC in variants and pk.alpha == 0
+    variants = tuple(v for v in variants if v != HARMONIC or undamped)
     rows = {"engine": [], **{v: [] for v in variants}}
+    if undamped:
+        time_engine(pk, 10, eta=0.0)
+        rows["engine_eta0"] = []
     info = {}
     with C.Load() as ld:
         for _ in range(repeats):
             wc, info["engine"] = time_engine(pk, steps)
             rows["engine"].append(wc)
+            if undamped:
+                wc, info["engine_eta0"] = time_engine(pk, steps, eta=0.0)
+                rows["engine_eta0"].append(wc)
             for v in variants:
                 wc, info[v] = time_lammps(pk, steps, v)
                 rows[v].append(wc)
@@ -383,9 +404,10 @@ def compare_timing(pk, steps, repeats, variants=VARIANTS):
                   "all_atom_steps_per_s": [round(pk.N * steps / t) for t in wall],
                   **info[k]}
     for v in variants:
-        out[f"ratio_engine_over_{v}"] = (out["engine"]["atom_steps_per_s"]
+        e = "engine_eta0" if v == HARMONIC else "engine"
+        out[f"ratio_engine_over_{v}"] = (out[e]["atom_steps_per_s"]
                                          / out[v]["atom_steps_per_s"])
-        out[f"ratio_cpu_engine_over_{v}"] = (out["engine"]["atom_steps_per_cpu_s"]
+        out[f"ratio_cpu_engine_over_{v}"] = (out[e]["atom_steps_per_cpu_s"]
                                              / out[v]["atom_steps_per_cpu_s"])
     return out
 
@@ -420,12 +442,15 @@ def engine_processes(path, steps, procs):
     code = ("import json,sys,time; sys.path.insert(0, sys.argv[3]); import _common as C;"
             "from engine.simulation import Simulation;"
             "pk = C.load_packing(sys.argv[1]); n = int(sys.argv[2]);"
-            "Simulation(pk, eta=1.0, dt=0.05).advance(10);"
-            "s = Simulation(pk, eta=1.0, dt=0.05); t0 = time.perf_counter(); s.advance(n);"
+            "skin = float(sys.argv[4]);"
+            "Simulation(pk, eta=1.0, dt=0.05, skin=skin).advance(10);"
+            "s = Simulation(pk, eta=1.0, dt=0.05, skin=skin); t0 = time.perf_counter();"
+            "s.advance(n);"
             "print(json.dumps(pk.N * n / (time.perf_counter() - t0)))")
     here = str(Path(__file__).resolve().parent)
     with C.Load() as ld:
-        ps = [subprocess.Popen([sys.executable, "-c", code, str(path), str(steps), here],
+        ps = [subprocess.Popen([sys.executable, "-c", code, str(path), str(steps), here,
+                                str(SKIN)],
                                env=C.single_thread_env(), stdout=subprocess.PIPE, text=True)
               for _ in range(procs)]
         rates = [float(p.communicate()[0]) for p in ps]
@@ -446,7 +471,7 @@ def run_compare(N=4000, phi=0.66, alphas=(0.0, 0.001), steps=2000, repeats=3, ra
                     "alpha>0": "pair_style hybrid/overlay granular table linear NT (RSQ table of "
                                "the cohesive part, see benchmarks/lammps_compare.py)",
                     "gran/hooke": f"pair_style gran/hooke {GRAN_HOOKE}",
-                    "integrator": "fix nve/sphere", "dt": DT, "skin": SKIN}
+                    "integrator": "fix nve/sphere", "dt": DT, "skin (both codes)": SKIN}
     if checks:
         out["collisions"] = [collision_check(a, s) for a in alphas for s in (0.05, 0.3)]
         out["collisions"] += [collision_check(a, 0.3, variant="gran/hooke") for a in alphas]
@@ -456,9 +481,10 @@ def run_compare(N=4000, phi=0.66, alphas=(0.0, 0.001), steps=2000, repeats=3, ra
     for alpha in alphas:
         pk = C.bench_configuration(N, phi, alpha)
         entry = {}
+        vs = variants + ((HARMONIC,) if alpha == 0 else ())
         if checks:
-            entry["force_check"] = [force_check(pk, v) for v in variants]
-        entry["timing"] = compare_timing(pk, steps, repeats, variants)
+            entry["force_check"] = [force_check(pk, v) for v in vs]
+        entry["timing"] = compare_timing(pk, steps, repeats, vs)
         if ranks and ranks > 1:
             path = C.OUT / "configs" / f"bench_N{N}_phi{phi}_a{alpha}_s1.npz"
             entry["lammps_ranks"] = lammps_ranks(pk, steps, ranks)
@@ -477,10 +503,12 @@ def summary(out):
         line = (f"alpha = {t['alpha']}: engine {t['engine']['atom_steps_per_s'] / 1e6:.2f} M, "
                 + ", ".join(f"LAMMPS {v} {t[v]['atom_steps_per_s'] / 1e6:.2f} M "
                             f"(ratio {t[f'ratio_engine_over_{v}']:.2f})"
-                            for v in VARIANTS if v in t)
+                            for v in VARIANTS + (HARMONIC,) if v in t)
                 + f"; per CPU-second: engine {t['engine']['atom_steps_per_cpu_s'] / 1e6:.2f} M, "
                 + ", ".join(f"{v} {t[v]['atom_steps_per_cpu_s'] / 1e6:.2f} M"
-                            for v in VARIANTS if v in t)
+                            for v in VARIANTS + (HARMONIC,) if v in t)
+                + (f", engine eta=0 {t['engine_eta0']['atom_steps_per_cpu_s'] / 1e6:.2f} M"
+                   if "engine_eta0" in t else "")
                 + f"  [load {t['load_before']} -> {t['load_after']}]")
         lines.append(line)
     return "\n".join(lines)
@@ -495,9 +523,14 @@ def main(argv=None):
     ap.add_argument("--alpha", type=float, action="append")
     ap.add_argument("--ranks", type=int, default=2, help="also LAMMPS on this many MPI ranks")
     ap.add_argument("--no-checks", action="store_true")
+    ap.add_argument("--skin", type=float, help="Verlet skin of both codes (default: the "
+                    "engine's default)")
     ap.add_argument("--json", help="also write the result here")
     ns = ap.parse_args(argv)
     N, steps = (500, 500) if ns.quick else (ns.N, ns.steps)
+    if ns.skin is not None:
+        global SKIN
+        SKIN = ns.skin
     out = run_compare(N, 0.66, tuple(ns.alpha or (0.0, 0.001)), steps, ns.repeats,
                       ns.ranks, not ns.no_checks)
     print(C.dump(out, ns.json))

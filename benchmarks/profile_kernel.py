@@ -471,8 +471,20 @@ def ordering_experiment(pk, steps, repeats):
 
 # --- py-spy -------------------------------------------------------------------------------------
 
-def pyspy(target_args, seconds=None, rate=200):
-    """Run ``python target_args`` under py-spy; inclusive sample share per function."""
+def _fname(frame):
+    """'func (path:line)' -> ('func (path)', 'func (path:line)')."""
+    name, _, rest = frame.partition(" (")
+    path = rest.rstrip(")")
+    return f"{name} ({path.rsplit(':', 1)[0]})", f"{name} ({path})"
+
+
+def pyspy(target_args, root=None, rate=200):
+    """Run ``python target_args`` under py-spy (raw stacks); sample shares per function.
+
+    With ``root`` (a function name) only the samples under it count, so that imports and set-up
+    do not dilute the profile: ``inclusive`` (any frame of the function on the stack) and
+    ``self_lines`` (the innermost Python line, i.e. where a Numba kernel was called from).
+    """
     exe = Path(sys.prefix) / "bin" / "py-spy"
     if not exe.exists():
         return {"error": "py-spy not installed (pip install py-spy)"}
@@ -484,24 +496,29 @@ def pyspy(target_args, seconds=None, rate=200):
         if not raw.exists():
             return {"error": p.stderr[-2000:]}
         lines = raw.read_text().splitlines()
-    total = 0
+    total = inside = 0
     incl = collections.Counter()
     leaf = collections.Counter()
     for line in lines:
         stack, _, n = line.rpartition(" ")
         n = int(n)
         total += n
-        frames = stack.split(";")
-        names = {f.split(" (")[0] + " (" + f.split(" (")[1].split(":")[0] + ")"
-                 for f in frames if " (" in f}
-        for name in names:
+        frames = [f for f in stack.split(";") if " (" in f]
+        if root is not None:
+            idx = [k for k, f in enumerate(frames) if f.startswith(root + " (")]
+            if not idx:
+                continue
+            frames = frames[idx[0]:]
+        inside += n
+        for name in {_fname(f)[0] for f in frames}:
             incl[name] += n
-        if frames and " (" in frames[-1]:
-            f = frames[-1]
-            leaf[f.split(" (")[0] + " (" + f.split(" (")[1].rstrip(")") + ")"] += n
-    return {"samples": total,
-            "inclusive_top": [(k, round(v / total, 4)) for k, v in incl.most_common(40)],
-            "self_top": [(k, round(v / total, 4)) for k, v in leaf.most_common(25)]}
+        if frames:
+            leaf[_fname(frames[-1])[1]] += n
+    if inside == 0:
+        return {"samples": total, "error": f"no samples under {root}"}
+    return {"samples": total, "root": root, "root_samples": inside,
+            "inclusive": [(k, round(v / inside, 4)) for k, v in incl.most_common(30)],
+            "self_lines": [(k, round(v / inside, 4)) for k, v in leaf.most_common(20)]}
 
 
 PYSPY_WINDOW = """
@@ -534,7 +551,7 @@ def pyspy_profiles(N, alpha, states=6):
     with tempfile.TemporaryDirectory() as td:
         script = Path(td) / "bench.py"
         script.write_text(PYSPY_BENCH.format(here=here, path=str(bench_path), steps=2000))
-        out["bench_advance"] = pyspy([str(script)])
+        out["bench_advance"] = pyspy([str(script)], root="Simulation.advance")
         lad = C.OUT / "protocol" / f"ladder_N{N}_a{alpha}_s1_d0.002"
         for branch, phi0, mode in (("compression", 0.30, "fixed"), ("compression", 0.64, "fixed"),
                                    ("compression", 0.64, "converged"),
@@ -547,7 +564,7 @@ def pyspy_profiles(N, alpha, states=6):
             script = Path(td) / "win.py"
             script.write_text(PYSPY_WINDOW.format(here=here, path=str(path), mode=mode,
                                                   branch=branch, phi0=phi0, states=states))
-            out[f"window {branch} {phi0} {mode}"] = pyspy([str(script)])
+            out[f"window {branch} {phi0} {mode}"] = pyspy([str(script)], root="window")
     return out
 
 

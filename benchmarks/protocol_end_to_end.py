@@ -265,8 +265,16 @@ def full_runs(N, alpha, modes, dphi, G=None, log=print):
             ds = engine.run(spec)
             w, c = _since(t)
         out[mode] = {"wall_s": w, "cpu_s": c, "states": int(ds.sizes["state"]), **ld.record,
+                     "engine_total_wall_time": float(ds.attrs["total_wall_time"]),
                      "phi": ds.phi.values, "branch": ds.branch.values, "p": ds.p.values,
-                     "Z": ds.Z.values, "state_wall": ds.wall_time.values}
+                     "Z": ds.Z.values, "state_wall": ds.wall_time.values,
+                     "relax_steps": ds.relax_steps.values, "relax_skipped": ds.relax_skipped.values,
+                     "converged": ds.converged.values, "max_force": ds.max_force.values,
+                     "kinetic_energy": ds.kinetic_energy.values, "G": ds.G.values}
+        if G:
+            g = np.isfinite(ds.G.values)
+            out[mode]["G_states"] = int(g.sum())
+            out[mode]["G_nonzero_states"] = int((ds.G.values[g] != 0).sum())
         log(f"full run N={N} alpha={alpha} {mode}: {w:.0f} s wall, {c:.0f} s CPU, "
             f"{out[mode]['states']} states")
     if "fixed" in out:
@@ -281,9 +289,58 @@ def full_runs(N, alpha, modes, dphi, G=None, log=print):
                 "max_abs_dp": float(np.max(np.abs(f["p"][:n] - c["p"][:n]))),
                 "max_abs_dZ": float(np.max(np.abs(f["Z"][:n] - c["Z"][:n])))}
     for m in modes:
-        for k in ("phi", "branch", "p", "Z", "state_wall"):
-            out[m][k] = out[m][k].tolist()
+        for k in ("phi", "branch", "p", "Z", "state_wall", "relax_steps", "relax_skipped",
+                  "converged", "max_force", "kinetic_energy", "G"):
+            out[m][k] = np.asarray(out[m][k]).tolist()
     return out
+
+
+def per_step_costs(N, alpha, ladder_dphi=2e-3, steps=400, lammps=True, log=print):
+    """CPU time per MD step at every window's state: engine kernel (no shortcuts) and LAMMPS.
+
+    From each ladder state, ``steps`` steps of ``Simulation(shortcuts=False).advance`` and of
+    LAMMPS ``run`` (granular hooke + velocity damping, table for alpha > 0; see
+    ``lammps_compare``), thread CPU time. Gives the cost of a code that integrates every step of
+    T_R at every state, as LAMMPS would, interpolated in phi over the protocol like the windows.
+    """
+    import glob
+    from engine.simulation import Simulation
+    cache = C.OUT / "protocol" / f"ladder_N{N}_a{alpha}_s1_d{ladder_dphi}"
+    out = {}
+    for path in sorted(glob.glob(str(cache / "*.npz"))):
+        name = Path(path).stem
+        branch, phi0 = name.split("_")
+        pk = C.load_packing(path)
+        sim = Simulation(pk, shortcuts=False)
+        sim.advance(5)
+        t0 = time.thread_time()
+        sim.advance(steps)
+        rec = {"branch": branch, "phi_mid": float(phi0), "engine_step_cpu":
+               (time.thread_time() - t0) / steps}
+        if lammps:
+            import lammps_compare as LC
+            lm = LC.Lammps(pk, "granular")
+            try:
+                lm.run(0)
+                lm.run(5, pre=False)
+                t0 = time.thread_time()
+                lm.run(steps, pre=False)
+                rec["lammps_step_cpu"] = (time.thread_time() - t0) / steps
+            finally:
+                lm.close()
+        out[(branch, float(phi0))] = rec
+        log(f"  per-step {branch} {phi0}: engine {1e3 * rec['engine_step_cpu']:.3f} ms"
+            + (f", LAMMPS {1e3 * rec['lammps_step_cpu']:.3f} ms" if lammps else ""))
+    plan = plan_phis()
+    steps_per_state = 2000
+    res = {"engine_no_shortcuts_cpu_s": steps_per_state * extrapolate(out, plan,
+                                                                       "engine_step_cpu")}
+    if lammps:
+        res["lammps_cpu_s"] = steps_per_state * extrapolate(out, plan, "lammps_step_cpu")
+        res["lammps_over_engine_no_shortcuts"] = (res["lammps_cpu_s"]
+                                                  / res["engine_no_shortcuts_cpu_s"])
+    res["per_window"] = {f"{b}:{p}": r for (b, p), r in out.items()}
+    return res
 
 
 def main(argv=None):
@@ -303,6 +360,9 @@ def main(argv=None):
                     help="engine atom-steps/s for the no-shortcut estimate (default: measured)")
     ap.add_argument("--lammps-rate", type=float, default=None,
                     help="LAMMPS atom-steps/s for the what-users-would-pay estimate")
+    ap.add_argument("--per-step", action="store_true",
+                    help="only: per-step CPU cost of the engine without shortcuts and of LAMMPS "
+                         "at every window state (needs the ladder), added to the windows' JSON")
     ap.add_argument("--json", help="write the result here (default results/bench/...)")
     ns = ap.parse_args(argv)
     modes = ns.modes.split(",")
@@ -310,6 +370,19 @@ def main(argv=None):
     comp, decomp = (QUICK_COMP, QUICK_DECOMP) if ns.quick else (COMPRESSION_WINDOWS,
                                                                  DECOMPRESSION_WINDOWS)
     log = lambda s: print(s, file=sys.stderr, flush=True)  # noqa: E731
+    if ns.per_step:
+        import json
+        path = Path(ns.json or C.OUT / f"protocol_N{N}_a{ns.alpha}.json")
+        data = json.loads(path.read_text())
+        ok, detail = C.lammps_status()
+        with C.Load() as ld:
+            data["per_step"] = per_step_costs(N, ns.alpha, ns.ladder_dphi, lammps=ok, log=log)
+        data["per_step"].update(ld.record, lammps=detail)
+        C.dump(data, path)
+        log(f"engine without shortcuts {data['per_step']['engine_no_shortcuts_cpu_s'] / 3600:.2f} h"
+            f" CPU; LAMMPS {data['per_step'].get('lammps_cpu_s', float('nan')) / 3600:.2f} h CPU;"
+            f" written {path}")
+        return 0
     out = {"machine": C.machine(), "provenance": C.provenance(), "N": N, "alpha": ns.alpha,
            "command": " ".join(sys.argv)}
     if ns.full:
@@ -370,7 +443,8 @@ def main(argv=None):
                 + (f"; with G every {ns.G}: {e['with_G_cpu_s'] / 60:.1f} min CPU, "
                    f"{e['with_G_wall_s'] / 60:.1f} min wall" if "with_G_cpu_s" in e else ""))
     out["load_at_end"] = C.loadavg()
-    path = ns.json or C.OUT / f"protocol_N{N}_a{ns.alpha}{'_full' if ns.full else ''}.json"
+    tag = "_full" + (f"_G{ns.G}" if ns.G else "") + "_" + "-".join(modes) if ns.full else ""
+    path = ns.json or C.OUT / f"protocol_N{N}_a{ns.alpha}{tag}.json"
     C.dump(out, path)
     log(f"written {path}")
     return 0
