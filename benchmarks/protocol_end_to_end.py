@@ -343,6 +343,39 @@ def per_step_costs(N, alpha, ladder_dphi=2e-3, steps=400, lammps=True, log=print
     return res
 
 
+def equivalent_fixed_time(N, alpha, windows, force_tol=1e-10, ladder_dphi=2e-3, dphi=1e-4,
+                          time_cap=2e4, log=print):
+    """Damped-dynamics time for one protocol step to reach the converged mode's accuracy.
+
+    From the ladder state of each window in ``windows`` ((branch, phi0) pairs): one step of
+    dphi, then the seed's damped dynamics (no FIRE) until max |F_i| < force_tol and kinetic
+    energy per non-rattler < force_tol^2, up to ``time_cap``. This is the T_R a fixed-mode run
+    would need to be as accurate as the converged mode (docs/accuracy.md: "fixed T_R = 100 ...
+    none reaches error <= 1e-3" near jamming).
+    """
+    from engine.simulation import Simulation
+    cache = C.OUT / "protocol" / f"ladder_N{N}_a{alpha}_s1_d{ladder_dphi}"
+    out = []
+    for branch, phi0 in windows:
+        pk = C.load_packing(cache / f"{branch}_{phi0:.4f}.npz")
+        sim = Simulation(pk)
+        phi = phi0 + (dphi if branch == "compression" else -dphi)
+        sim.rescale(phi)
+        sim.rebuild()
+        nmax = int(time_cap / sim.dt)
+        t0 = time.process_time()
+        done, skipped, conv = sim.advance(nmax, ftol=force_tol, ketol=force_tol**2,
+                                          check_every=10, kemask_rattlers=True)
+        cpu = time.process_time() - t0
+        rec = {"branch": branch, "phi0": phi0, "converged": bool(conv),
+               "time_needed": (done + skipped) * sim.dt, "cpu_s": cpu,
+               "cpu_per_tau": cpu / max((done + skipped) * sim.dt, 1e-12)}
+        out.append(rec)
+        log(f"  equivalent T_R {branch} {phi0}: {rec['time_needed']:.0f} tau "
+            f"({'converged' if conv else 'not converged'}), {cpu:.1f} s CPU")
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--N", type=int, default=4000)
@@ -363,6 +396,9 @@ def main(argv=None):
     ap.add_argument("--per-step", action="store_true",
                     help="only: per-step CPU cost of the engine without shortcuts and of LAMMPS "
                          "at every window state (needs the ladder), added to the windows' JSON")
+    ap.add_argument("--equivalent", action="store_true",
+                    help="only: damped-dynamics time a fixed-mode step needs to reach the "
+                         "converged mode's force_tol, at the rigid windows (added to the JSON)")
     ap.add_argument("--json", help="write the result here (default results/bench/...)")
     ns = ap.parse_args(argv)
     modes = ns.modes.split(",")
@@ -370,6 +406,21 @@ def main(argv=None):
     comp, decomp = (QUICK_COMP, QUICK_DECOMP) if ns.quick else (COMPRESSION_WINDOWS,
                                                                  DECOMPRESSION_WINDOWS)
     log = lambda s: print(s, file=sys.stderr, flush=True)  # noqa: E731
+    if ns.equivalent:
+        import json
+        path = Path(ns.json or C.OUT / f"protocol_N{N}_a{ns.alpha}.json")
+        data = json.loads(path.read_text())
+        wins = [tuple(k.split(":")) for k, s in data["windows"]["fixed"].items()
+                if s["rigid_fraction"] > 0.5]
+        wins = [(b, float(p)) for b, p in wins]
+        if len(wins) > 8:  # a spread-out subset: the cost is up to time_cap per state
+            wins = [wins[k] for k in np.linspace(0, len(wins) - 1, 8).round().astype(int)]
+        with C.Load() as ld:
+            eq = equivalent_fixed_time(N, ns.alpha, wins, log=log)
+        data["equivalent_fixed"] = {"force_tol": 1e-10, "states": eq, **ld.record}
+        C.dump(data, path)
+        log(f"written {path}")
+        return 0
     if ns.per_step:
         import json
         path = Path(ns.json or C.OUT / f"protocol_N{N}_a{ns.alpha}.json")

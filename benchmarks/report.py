@@ -1,0 +1,378 @@
+"""Markdown tables of the benchmark results in results/bench/ (for docs/benchmarks.md).
+
+    python benchmarks/report.py                 # every table whose JSON exists
+    python benchmarks/report.py kernel scaling  # some of them
+
+Reads only the JSON files the other scripts wrote; computes nothing new.
+"""
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _common as C  # noqa: E402
+
+
+def _load(name):
+    p = C.OUT / name
+    return json.loads(p.read_text()) if p.exists() else None
+
+
+def _M(x):
+    return f"{x / 1e6:.2f} M"
+
+
+def _load_str(r):
+    b, a = r.get("load_before"), r.get("load_after")
+    return f"{b[0]:.1f} → {a[0]:.1f}" if b and a else ""
+
+
+def _prov(d):
+    p = d.get("provenance", {})
+    return (f"commit {p.get('git_commit')}, engine sha {p.get('engine_sha256')}"
+            f"{' (dirty)' if p.get('engine_dirty') else ''}, {d.get('machine', {}).get('date')}")
+
+
+def kernel(name="lammps_compare_1core.json"):
+    d = _load(name)
+    if d is None:
+        return ""
+    out = [f"From `{name}` ({_prov(d)}; {d.get('lammps')}).", "",
+           "| α | code / model | atom-steps/s (wall, best of n) | per CPU-second (best of n) | "
+           "engine ÷ this (wall / CPU) | LAMMPS breakdown | load 1-min |",
+           "|---|---|---|---|---|---|---|"]
+    names = {"engine": "jamsweep engine (η = 1)", "engine_eta0": "jamsweep engine, η = 0",
+             "granular": "LAMMPS `granular` hooke + damping velocity",
+             "gran/hooke": "LAMMPS `gran/hooke` (same model)",
+             "harmonic/cut": "LAMMPS `harmonic/cut` (η = 0, not the model)"}
+    for e in d["kernel"]:
+        t = e["timing"]
+        for k, label in names.items():
+            if k not in t:
+                continue
+            r = t[k]
+            ratio = ""
+            if k not in ("engine", "engine_eta0"):
+                ratio = (f"{t[f'ratio_engine_over_{k}']:.2f} / "
+                         f"{t[f'ratio_cpu_engine_over_{k}']:.2f}")
+            bd = r.get("breakdown_percent")
+            bd = f"Pair {bd['Pair']:.0f}%, Comm {bd['Comm']:.0f}%, Modify {bd['Modify']:.0f}%" \
+                if bd else ""
+            label = label + (" + `table`" if t["alpha"] > 0 and k in ("granular", "gran/hooke")
+                             else "")
+            out.append(f"| {t['alpha']} | {label} | {_M(r['atom_steps_per_s'])} | "
+                       f"{_M(r['atom_steps_per_cpu_s'])} | {ratio} | {bd} | {_load_str(t)} |")
+    return "\n".join(out)
+
+
+def checks(name="lammps_compare_1core.json"):
+    d = _load(name)
+    if d is None or "collisions" not in d:
+        return ""
+    out = ["| check | α | LAMMPS model | result |", "|---|---|---|---|"]
+    for c in d["collisions"]:
+        out.append(f"| two-particle oblique collision, speed {c['speed']}, {c['steps']} steps "
+                   f"(closest approach r = {c['closest_approach']:.3f}) | {c['alpha']} | "
+                   f"{c['variant']} | max \\|Δx\\| = {c['max_abs_position_difference']:.1e} |")
+    for c in d.get("collision_controls", []):
+        out.append(f"| control: the same collision with another damping convention | 0 | "
+                   f"`{c['lammps_model'].split(' tangential')[0]}` | max \\|Δx\\| = "
+                   f"{c['max_abs_position_difference']:.2g} (must differ) |")
+    for e in d["kernel"]:
+        for f in e.get("force_check", []):
+            out.append(f"| N = {f['N']} benchmark configuration with velocities: per-particle "
+                       f"force (max \\|F\\| = {f['max_abs_force']:.1e}) | {f['alpha']} | "
+                       f"{f['variant']} | max \\|ΔF_i\\| = {f['max_abs_force_difference']:.1e}; "
+                       f"virial p {f['p_virial_engine']:.6e} vs {f['p_virial_lammps']:.6e} "
+                       f"(rel. {f['p_relative_difference']:.0e}); T_xy "
+                       f"{f['Txy_engine']:.6e} vs {f['Txy_lammps']:.6e}; static p rel. "
+                       f"{f['p_static_relative_difference']:.0e} |")
+    return "\n".join(out)
+
+
+def two_cores(name="lammps_compare_2core.json"):
+    d = _load(name)
+    if d is None:
+        return ""
+    out = [f"From `{name}` ({_prov(d)}).", "",
+           "| α | what | atom-steps/s (wall) | load 1-min |", "|---|---|---|---|"]
+    for e in d["kernel"]:
+        a = e["timing"]["alpha"]
+        r1 = e.get("lammps_1rank_executable", {})
+        r2 = e.get("lammps_ranks", {})
+        ep = e.get("engine_processes", {})
+        if "atom_steps_per_s" in r1:
+            out.append(f"| {a} | LAMMPS granular, 1 MPI rank (`lmp` executable) | "
+                       f"{_M(r1['atom_steps_per_s'])} | {_load_str(r1)} |")
+        if "atom_steps_per_s" in r2:
+            out.append(f"| {a} | LAMMPS granular, 2 MPI ranks, one run | "
+                       f"{_M(r2['atom_steps_per_s'])} ({r2['atom_steps_per_s'] / r1.get('atom_steps_per_s', np.nan):.2f}×) | "
+                       f"{_load_str(r2)} |")
+        if ep:
+            out.append(f"| {a} | jamsweep, 2 independent one-thread processes (aggregate) | "
+                       f"{_M(ep['aggregate_atom_steps_per_s'])} | {_load_str(ep)} |")
+            out.append(f"| {a} | jamsweep, one run on 2 threads | = one thread (the kernels "
+                       f"are serial) | |")
+    return "\n".join(out)
+
+
+def scaling(name="scaling.json"):
+    d = _load(name)
+    if d is None:
+        return ""
+    out = [f"From `{name}` ({_prov(d)}).", "",
+           "| N | atom-steps/s (wall) | per CPU-s | ns per atom-step (CPU) | list pairs / particle "
+           "| rebuild (ms, ns/atom) | measure_state (ms) | linear-response G (s) | arrays (MB) | "
+           "peak RSS (MB) | load 1-min |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in d["results"]:
+        if "error" in r:
+            out.append(f"| {r['N']} | error | | | | | | | | | |")
+            continue
+        g = r.get("G_linear_response_s_cpu")
+        out.append(f"| {r['N']} | {_M(r['atom_steps_per_s'])} | {_M(r['atom_steps_per_cpu_s'])}"
+                   f" | {r['ns_per_atom_step_cpu']:.0f} | {r['list_pairs_per_particle']:.2f} | "
+                   f"{r['rebuild_ms_cpu']:.1f}, {r['rebuild_ns_per_atom']:.0f} | "
+                   f"{r['measure_state_ms_cpu']:.1f} | {'' if g is None else f'{g:.2f}'} | "
+                   f"{r['simulation_arrays_MB']:.2f} | "
+                   f"{max(r['peak_rss_MB'].values()):.0f} | {_load_str(r)} |")
+    return "\n".join(out)
+
+
+def windows(alpha):
+    d = _load(f"protocol_N4000_a{alpha}.json")
+    if d is None:
+        return ""
+    modes = list(d["windows"])
+    out = [f"From `protocol_N4000_a{alpha}.json` ({_prov(d)}). CPU s per state (mean of "
+           f"{d['method']['states']} timed states after {d['method']['burn']} untimed), MD+FIRE "
+           "steps per state, and for the converged modes the fraction of states at rest.", "",
+           "| branch | φ window | " + " | ".join(f"{m}: CPU s, steps" for m in modes)
+           + " | engine per step (ms) | LAMMPS per step (ms) | G (s) |",
+           "|---|---|" + "---|" * len(modes) + "---|---|---|"]
+    ps = d.get("per_step", {}).get("per_window", {})
+    for key in d["windows"][modes[0]]:
+        b, p = key.split(":")
+        cells = []
+        for m in modes:
+            s = d["windows"][m][key]
+            conv = f", {s['converged_fraction']:.0%} at rest" if m != "fixed" else ""
+            cells.append(f"{s['cpu']:.3f}, {s['steps']:.0f}{conv}")
+        pw = ps.get(f"{b}:{float(p)}", {})
+        g = next((d["windows"][m][key].get("G_cpu") for m in modes
+                  if "G_cpu" in d["windows"][m][key]), None)
+        out.append(f"| {b} | {float(p):.3f} | " + " | ".join(cells)
+                   + f" | {1e3 * pw.get('engine_step_cpu', np.nan):.3f} | "
+                     f"{1e3 * pw.get('lammps_step_cpu', np.nan):.3f} | "
+                     f"{'' if g is None else f'{g:.2f}'} |")
+    return "\n".join(out)
+
+
+def protocol_estimates(alpha):
+    d = _load(f"protocol_N4000_a{alpha}.json")
+    if d is None:
+        return ""
+    e = d["estimate"]
+    out = ["| mode | CPU (h) | wall (h, as loaded) | MD+FIRE steps | skipped exactly |",
+           "|---|---|---|---|---|"]
+    for m, r in e.items():
+        if not isinstance(r, dict) or "cpu_s" not in r:
+            continue
+        out.append(f"| {m} | {r['cpu_s'] / 3600:.2f} | {r['wall_s'] / 3600:.2f} | "
+                   f"{r['md_steps']:.3g} | {r['skipped_steps']:.3g} |")
+        if "with_G_cpu_s" in r:
+            out.append(f"| {m} + linear-response G every {r['G_every']} states | "
+                       f"{r['with_G_cpu_s'] / 3600:.2f} | {r['with_G_wall_s'] / 3600:.2f} | | |")
+    ps = d.get("per_step")
+    if ps:
+        out.append(f"| every step of T_R integrated, engine kernel (no shortcuts, no "
+                   f"measurements) | {ps['engine_no_shortcuts_cpu_s'] / 3600:.2f} | | "
+                   f"{d['estimate']['no_shortcut_estimate']['md_steps']:.3g} | 0 |")
+        if "lammps_cpu_s" in ps:
+            out.append(f"| every step of T_R integrated, LAMMPS granular (no measurements) | "
+                       f"{ps['lammps_cpu_s'] / 3600:.2f} | | "
+                       f"{d['estimate']['no_shortcut_estimate']['md_steps']:.3g} | 0 |")
+    return "\n".join(out)
+
+
+def full_runs(N=4000):
+    rows = []
+    for p in sorted(C.OUT.glob(f"protocol_N{N}_a*_full*.json")):
+        d = json.loads(p.read_text())
+        for m, r in d["full"].items():
+            if m == "agreement" or "wall_s" not in r:
+                continue
+            steps = float(np.sum(r.get("relax_steps", [np.nan])))
+            skipped = float(np.sum(r.get("relax_skipped", [np.nan])))
+            conv = float(np.mean(r.get("converged", [np.nan])))
+            g = f", G at {r['G_states']} states ({r['G_nonzero_states']} rigid)" \
+                if "G_states" in r else ""
+            rows.append(f"| {d['alpha']} | {m}{g} | {r['states']} | {r['wall_s'] / 60:.1f} | "
+                        f"{r['cpu_s'] / 60:.1f} | {steps:.3g} | {skipped:.3g} | {conv:.0%} | "
+                        f"{_load_str(r)} | `{p.name}` ({d['provenance']['git_commit']}) |")
+    if not rows:
+        return ""
+    return "\n".join(["| α | mode | states | wall (min) | CPU (min) | MD+FIRE steps | skipped "
+                      "exactly | states converged | load 1-min | file (commit) |",
+                      "|---|---|---|---|---|---|---|---|---|---|"] + rows)
+
+
+def full_agreement(N=4000):
+    """p and Z of the fixed and converged full runs at matching phi."""
+    out = []
+    for alpha in (0.0, 0.001):
+        runs = {}
+        for p in C.OUT.glob(f"protocol_N{N}_a{alpha}_full*.json"):
+            d = json.loads(p.read_text())
+            for m, r in d["full"].items():
+                if m != "agreement" and "p" in r:
+                    runs[m] = r
+        if "fixed" not in runs or "converged" not in runs:
+            continue
+        f, c = runs["fixed"], runs["converged"]
+        n = min(len(f["p"]), len(c["p"]))
+        pf, pc = np.array(f["p"][:n]), np.array(c["p"][:n])
+        zf, zc = np.array(f["Z"][:n]), np.array(c["Z"][:n])
+        phi, br = np.array(f["phi"][:n]), np.array(f["branch"][:n])
+        for b in ("compression", "decompression"):
+            for lo, hi in ((0.0, 0.5), (0.5, 0.6), (0.6, 0.64), (0.64, 0.66), (0.66, 0.681)):
+                s = (br == b) & (phi >= lo) & (phi < hi)
+                if not s.any():
+                    continue
+                dp = np.abs(pf[s] - pc[s])
+                rel = dp / np.maximum(np.abs(pc[s]), 1e-7)
+                out.append(f"| {alpha} | {b} | [{lo}, {hi}) | {s.sum()} | {np.median(dp):.1e} / "
+                           f"{dp.max():.1e} | {np.median(rel):.1e} / {rel.max():.1e} | "
+                           f"{np.median(np.abs(zf[s] - zc[s])):.3f} / "
+                           f"{np.abs(zf[s] - zc[s]).max():.3f} |")
+    if not out:
+        return ""
+    return "\n".join(["| α | branch | φ range | states | \\|Δp\\| median / max | "
+                      "\\|Δp\\|/p median / max | \\|ΔZ\\| median / max |",
+                      "|---|---|---|---|---|---|---|"] + out)
+
+
+def equivalent(alpha):
+    d = _load(f"protocol_N4000_a{alpha}.json")
+    if d is None or "equivalent_fixed" not in d:
+        return ""
+    e = d["equivalent_fixed"]
+    out = ["| branch | φ | damped time to max \\|F\\| < 1e-10 (τ) | CPU s | fixed T_R = 100: "
+           "max \\|F\\| at the end | converged mode CPU s/state |",
+           "|---|---|---|---|---|---|"]
+    for s in e["states"]:
+        key = f"{s['branch']}:{s['phi0']}"
+        wf = d["windows"]["fixed"].get(key, {})
+        wc = d["windows"].get("converged", {}).get(key, {})
+        fmax = max((r["max_force"] for r in wf.get("rows", [])), default=np.nan)
+        t = f"{s['time_needed']:.0f}" + ("" if s["converged"] else " (not reached)")
+        out.append(f"| {s['branch']} | {s['phi0']} | {t} | {s['cpu_s']:.1f} | {fmax:.1e} | "
+                   f"{wc.get('cpu', np.nan):.2f} |")
+    return "\n".join(out)
+
+
+def throughput(name="sweep_throughput.json"):
+    d = _load(name)
+    if d is None:
+        return ""
+    out = [f"From `{name}` ({_prov(d)}); {len(d['sweeps'])} sweeps, N = {d['N']}, dphi = "
+           f"{d['dphi']}.", "",
+           "| workers | sweep wall (s) | runs/hour | engine time in the tasks (s) | Dask overhead "
+           "per run (s) | load 1-min |", "|---|---|---|---|---|---|"]
+    for r in d["sweeps"]:
+        out.append(f"| {r['workers']} | {r['wall_s']:.1f} | {r['runs_per_hour']:.0f} | "
+                   f"{r['engine_s']:.1f} | {r['dask_overhead_per_run_s']:.2f} | {_load_str(r)} |")
+    s = d["serial_in_process"]
+    out.append(f"| in-process, no Dask | {s['wall_s']:.1f} | {3600 * s['runs'] / s['wall_s']:.0f} "
+               f"| {s['wall_s']:.1f} | – | {_load_str(s)} |")
+    out += ["", f"Best speedup 2 workers / 1 worker: **{d['speedup_2_over_1']:.2f}×**. Empty "
+            "LocalCluster start + stop: " + ", ".join(f"{c['workers']} worker(s) "
+                                                     f"{c['start_stop_s']:.1f} s"
+                                                     for c in d["empty_cluster"])
+            + (f"; a fresh process: imports {d['fresh_process']['import_s']:.1f} s, first run "
+               f"{d['fresh_process']['first_run_extra_s']:.1f} s longer than the second "
+               "(Numba cache loading)." if "fresh_process" in d else ".")]
+    return "\n".join(out)
+
+
+def profile(name="profile_N4000.json"):
+    d = _load(name)
+    if d is None:
+        return ""
+    out = [f"From `{name}` ({_prov(d)}). µs per step, N = 4000, φ = 0.66, thread CPU time, "
+           "best of n.", "",
+           "| part | α = 0 | α = 0.001 |", "|---|---|---|"]
+    a0, a1 = d.get("alpha=0.0", {}), d.get("alpha=0.001", {})
+    keys = list(a1.get("phases", a0.get("phases", {})).get("per_step", {}))
+    for k in keys:
+        v0 = a0.get("phases", {}).get("per_step", {}).get(k, {}).get("cpu_us")
+        v1 = a1.get("phases", {}).get("per_step", {}).get(k, {}).get("cpu_us")
+        f0 = a0.get("phases", {}).get("fraction_of_full_kernel", {}).get(k)
+        f1 = a1.get("phases", {}).get("fraction_of_full_kernel", {}).get(k)
+        c0 = "" if v0 is None else f"{v0:.1f}" + ("" if f0 is None else f" ({f0:.0%})")
+        c1 = "" if v1 is None else f"{v1:.1f}" + ("" if f1 is None else f" ({f1:.0%})")
+        out.append(f"| {k} | {c0} | {c1} |")
+    for a, lab in ((a0, "α = 0"), (a1, "α = 0.001")):
+        if not a:
+            continue
+        p = a["phases"]
+        out.append("")
+        out.append(f"{lab}: {p['list_pairs_per_particle']:.2f} listed pairs per particle, "
+                   f"{p['pairs_within_ell_c_per_particle']:.2f} within ℓc; "
+                   f"{p['ns_per_listed_pair_per_step']:.1f} ns per listed pair per step; list "
+                   f"traversal alone {p['pair_list_traversal_over_pair_forces']:.0%} of the pair "
+                   f"loop; rebuild {a['rebuild']['rebuild_ms_cpu']:.1f} ms; "
+                   "ordering (M atom-steps per CPU-s): " + ", ".join(
+                       f"{k} {v['atom_steps_per_cpu_s'] / 1e6:.1f}" for k, v in a["ordering"].items())
+                   + "; skin (M per CPU-s, listed pairs): " + ", ".join(
+                       f"{k}: {v['atom_steps_per_cpu_s'] / 1e6:.1f}, {v['list_pairs_per_particle']:.2f}"
+                       for k, v in a["skin"].items())
+                   + "; per-state measurements (ms CPU): " + ", ".join(
+                       f"{k} {v['ms_cpu']:.1f}" for k, v in a["measurements"].items()))
+    co = d.get("call_overhead")
+    if co:
+        out.append("")
+        out.append(f"Fixed cost of one kernel call (N = 2): {co['kernel_call_us']:.1f} µs; of one "
+                   f"`Simulation.advance` call: {co['advance_call_us']:.0f} µs.")
+    return "\n".join(out)
+
+
+def pyspy(alpha):
+    d = _load(f"pyspy_a{alpha}.json")
+    if d is None:
+        return ""
+    out = ["| profile | samples | top functions (inclusive share of the measured function) |",
+           "|---|---|---|"]
+    for k, v in d.items():
+        if "inclusive" not in v:
+            continue
+        keep = [(n, f) for n, f in v["inclusive"] if not any(
+            s in n for s in ("numba/", "llvmlite", "importlib", "frozen", "_clock", "_since"))]
+        out.append(f"| {k} | {v['root_samples']} | " + "; ".join(
+            f"{n.split(' (')[0]} {f:.0%}" for n, f in keep[1:9]) + " |")
+    return "\n".join(out)
+
+
+SECTIONS = {"kernel": kernel, "checks": checks, "two_cores": two_cores, "scaling": scaling,
+            "windows0": lambda: windows(0.0), "windows1": lambda: windows(0.001),
+            "estimates0": lambda: protocol_estimates(0.0),
+            "estimates1": lambda: protocol_estimates(0.001),
+            "full": full_runs, "agreement": full_agreement,
+            "equivalent0": lambda: equivalent(0.0), "equivalent1": lambda: equivalent(0.001),
+            "throughput": throughput, "profile": profile,
+            "pyspy0": lambda: pyspy(0.0), "pyspy1": lambda: pyspy(0.001)}
+
+
+def main(argv=None):
+    names = (argv if argv is not None else sys.argv[1:]) or list(SECTIONS)
+    for n in names:
+        text = SECTIONS[n]()
+        if text:
+            print(f"<!-- {n} -->\n{text}\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
