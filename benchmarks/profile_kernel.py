@@ -592,7 +592,10 @@ def main(argv=None):
                 "skin": skin_experiment(pk, 2 * ns.steps, max(3, ns.repeats // 2)),
             }
     if ns.pyspy or ns.pyspy_only:
-        out["pyspy"] = {f"alpha={a}": pyspy_profiles(ns.N, a) for a in alphas}
+        out["pyspy"] = {}
+        for a in alphas:
+            out["pyspy"][f"alpha={a}"] = pyspy_profiles(ns.N, a)
+            C.dump(out["pyspy"][f"alpha={a}"], C.OUT / f"pyspy_a{a}.json")
     out["load_at_end"] = C.loadavg()
     path = ns.json or C.OUT / f"profile_N{ns.N}.json"
     print(C.dump(out, path))
