@@ -32,6 +32,8 @@ def min_image(dx, dy, dz, L, offset):
 def wrap(x, L, offset):
     """Put every particle back into [0, L)^3, shifting x across the sheared y faces."""
     for i in range(x.shape[0]):
+        if 0.0 <= x[i, 0] < L and 0.0 <= x[i, 1] < L and 0.0 <= x[i, 2] < L:
+            continue  # most particles never leave the box in a step
         ny = np.floor(x[i, 1] / L)
         if ny != 0.0:
             x[i, 1] -= ny * L

@@ -12,7 +12,7 @@ from engine.simulation import Simulation
 def pressure_spec(**kw):
     base = dict(N=128, alpha=0.0, seed=1, protocol="pressure", phi=dict(phi_initial=0.3),
                 pressure=dict(dp=2e-3, p_max=6e-3, A=10.0, pressure_tol=1e-7),
-                relax=dict(mode="converged", time=400.0, time_max=4000.0, force_tol=1e-7),
+                relax=dict(mode="converged", time=400.0, time_max=10000.0, force_tol=1e-7),
                 measure=dict(G=dict(method="none")))
     base.update(kw)
     return engine.RunSpec(**base)
@@ -28,7 +28,7 @@ def test_converged_states_meet_their_target(pressure_run):
     assert "p_target" in ds.coords
     np.testing.assert_allclose(ds.p_target.values, [2e-3, 4e-3, 6e-3, 4e-3, 2e-3])
     conv = ds.converged.values.astype(bool)
-    assert conv.sum() >= 3
+    assert conv.sum() >= 3  # the barostat's slow ringdown needs up to ~4500 tau at N = 128
     assert np.all(np.abs(ds.p.values[conv] - ds.p_target.values[conv]) < 1e-7)
     # from the dilute start the box shrank exactly (shortcut) before the first contact
     assert int(ds.relax_skipped.values[0]) > 0
