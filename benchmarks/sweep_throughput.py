@@ -17,6 +17,8 @@ Figures:
   writes, progress files, idle time at the tail), per run;
 - the same eight runs in this process, one after the other, with ``engine.run`` (no Dask, no
   store): the serial baseline;
+- the marginal overhead: the cost of one more (tiny) run in a running one-worker sweep, with the
+  cluster and worker start-up separated out (``marginal_overhead``);
 - the start and stop of an empty LocalCluster of k workers, and a fresh process's imports and
   the extra time of its first run (loading the Numba cache), for reference.
 Two workers can reach 2x only on two otherwise idle cores: the load averages are recorded, and
@@ -41,15 +43,15 @@ SWEEP = """
 name = "{name}"
 description = "benchmark: eight equal small runs"
 [grid]
-seed = [1, 2, 3, 4, 5, 6, 7, 8]
+seed = {seeds}
 [defaults]
 N = {N}
 alpha = 0.001
 protocol = "phi"
 [phi]
 phi_initial = 0.30
-phi_max = 0.70
-phi_min = 0.55
+phi_max = {phi_max}
+phi_min = {phi_min}
 dphi = {dphi}
 [relax]
 mode = "converged"
@@ -67,10 +69,11 @@ every_seconds = 60.0
 """
 
 
-def make_sweep(name, N, dphi):
+def make_sweep(name, N, dphi, runs=8, phi_max=0.70, phi_min=0.55):
     import tomllib
     from workflow.sweep import parse_sweep
-    text = SWEEP.format(name=name, N=N, dphi=dphi)
+    text = SWEEP.format(name=name, N=N, dphi=dphi, seeds=list(range(1, runs + 1)),
+                        phi_max=phi_max, phi_min=phi_min)
     return parse_sweep(tomllib.loads(text), f"<{name}>", text)
 
 
@@ -84,10 +87,10 @@ def engine_seconds(results_dir, sweep):
     return total
 
 
-def sweep_once(workers, N, dphi):
+def sweep_once(workers, N, dphi, **kw):
     from workflow.runner import run_sweep
     with tempfile.TemporaryDirectory(prefix="jamsweep-throughput-") as td:
-        sweep = make_sweep("throughput", N, dphi)
+        sweep = make_sweep("throughput", N, dphi, **kw)
         with C.Load() as ld:
             t0 = time.perf_counter()
             summary = run_sweep(sweep, td, workers=workers, out=io.StringIO(), interval=3600)
@@ -140,6 +143,21 @@ def fresh_process(N, dphi):
     return r
 
 
+def marginal_overhead(small=4, large=24):
+    """The cost of one more task in a running sweep, without the one-time start-up.
+
+    Sweeps of ``small`` and of ``large`` tiny runs (N = 64, phi 0.30 -> 0.32 -> 0.31 in steps of
+    0.01: a few ms of engine time each) on one worker: (T_large - T_small - engine time of the
+    extra runs) / (large - small) is the per-run overhead of dispatch, result and progress files,
+    netCDF write and lock handling; the cluster and worker start-up cancel in the difference.
+    """
+    a = sweep_once(1, 64, 0.01, runs=small, phi_max=0.32, phi_min=0.31)
+    b = sweep_once(1, 64, 0.01, runs=large, phi_max=0.32, phi_min=0.31)
+    per_run = (b["wall_s"] - a["wall_s"] - (b["engine_s"] - a["engine_s"])) / (large - small)
+    return {"small": a, "large": b, "per_run_s": per_run,
+            "fixed_s": a["wall_s"] - a["engine_s"] - small * per_run}
+
+
 def empty_cluster(workers):
     from distributed import Client, LocalCluster
     t0 = time.perf_counter()
@@ -166,6 +184,9 @@ def main(argv=None):
     out["empty_cluster"] = [empty_cluster(k) for k in (1, 2)]
     out["serial_in_process"] = serial_baseline(N, dphi)
     out["fresh_process"] = fresh_process(N, dphi)
+    out["marginal_overhead"] = m = marginal_overhead()
+    print(f"marginal Dask overhead {m['per_run_s']:.3f} s/run, fixed {m['fixed_s']:.1f} s",
+          file=sys.stderr, flush=True)
     runs = []
     for _ in range(ns.repeats):
         for k in (1, 2):

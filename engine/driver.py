@@ -103,6 +103,7 @@ def run(spec, *, checkpoint=None, progress=None, initial=None, shortcuts=True, s
     from . import mechanics
     run_id = spec.run_id
     steps = protocols.plan(spec)
+    t_run = time.perf_counter()
     pk0 = initial if initial is not None else initial_packing(spec)
     if pk0.alpha != spec.alpha or pk0.N != spec.N:
         raise ValueError("initial: packing must have the spec's N and alpha")
@@ -117,7 +118,6 @@ def run(spec, *, checkpoint=None, progress=None, initial=None, shortcuts=True, s
         first, unjammed = int(state["next"]), int(state["unjammed"])
         rows = {k[4:]: list(state[k]) for k in state if k.startswith("row_")}
         extra = mechanics.extras_from_checkpoint(state)
-    t_run = time.perf_counter()
     n_done = first
     for i in range(first, len(steps)):
         step = steps[i]

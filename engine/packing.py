@@ -4,7 +4,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .box import min_image_array
+from numba import njit
+
 from .forces import check_alpha
 
 #: Random sequential addition jams near phi = 0.38; beyond this placement is refused.
@@ -105,31 +106,61 @@ def random_packing(N, phi, seed, alpha=0.0):
     d = 1.0 - alpha
     ncell = max(1, int(L // d))
     h = L / ncell
-    cells = {}
     x = np.empty((N, 3))
+    head = np.full(ncell**3, -1, np.int64)
+    link = np.empty(N, np.int64)
     placed, tries = 0, 0
     while placed < N:
-        tries += 1
-        if tries > 10000 * N:
+        # candidates in blocks: the same stream as one rng.random(3) per trial
+        block = rng.random((max(64, 2 * (N - placed)), 3)) * L
+        placed = _place(block, x, placed, L, d, ncell, head, link)
+        tries += block.shape[0]
+        if placed < N and tries > 10000 * N:
             raise ValueError(f"phi = {phi}: random placement failed after {tries} trials")
-        p = rng.random(3) * L
-        c = tuple((p // h).astype(int) % ncell)
-        ok = True
-        near = []
-        for dx in (-1, 0, 1):
-            for dy in (-1, 0, 1):
-                for dz in (-1, 0, 1):
-                    near.extend(cells.get(((c[0] + dx) % ncell, (c[1] + dy) % ncell,
-                                           (c[2] + dz) % ncell), ()))
-        if near:
-            sep = min_image_array(x[near] - p, L, 0.0)
-            ok = np.min(np.einsum("ij,ij->i", sep, sep)) >= d * d
-        if ok:
-            x[placed] = p
-            cells.setdefault(c, []).append(placed)
-            placed += 1
     order = np.lexsort((x[:, 0], x[:, 1], (x[:, 2] // h)))  # spatial order: cache-friendly
     return Packing(x[order], L, alpha)
+
+
+@njit(cache=True)
+def _place(cand, x, placed, L, d, ncell, head, link):
+    """Random sequential addition of the candidates in order; returns the number placed.
+
+    Linked cells of side h = L / ncell >= d: every particle closer than d to a candidate lies in
+    the candidate's cell or one of its 26 neighbours (periodic).
+    """
+    N = x.shape[0]
+    h = L / ncell
+    d2 = d * d
+    for t in range(cand.shape[0]):
+        if placed == N:
+            break
+        px, py, pz = cand[t, 0], cand[t, 1], cand[t, 2]
+        cx = int(px / h) % ncell
+        cy = int(py / h) % ncell
+        cz = int(pz / h) % ncell
+        ok = True
+        for ax in range(-1, 2):
+            for ay in range(-1, 2):
+                for az in range(-1, 2):
+                    c = (((cx + ax) % ncell) * ncell + (cy + ay) % ncell) * ncell + (cz + az) % ncell
+                    j = head[c]
+                    while j >= 0 and ok:
+                        dx = px - x[j, 0]
+                        dy = py - x[j, 1]
+                        dz = pz - x[j, 2]
+                        dx -= np.floor(dx / L + 0.5) * L
+                        dy -= np.floor(dy / L + 0.5) * L
+                        dz -= np.floor(dz / L + 0.5) * L
+                        if dx * dx + dy * dy + dz * dz < d2:
+                            ok = False
+                        j = link[j]
+        if ok:
+            x[placed, 0], x[placed, 1], x[placed, 2] = px, py, pz
+            c = (cx * ncell + cy) * ncell + cz
+            link[placed] = head[c]
+            head[c] = placed
+            placed += 1
+    return placed
 
 
 def lattice_packing(kind, cells, phi, alpha=0.0):

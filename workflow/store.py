@@ -55,6 +55,7 @@ import threading
 import time
 from pathlib import Path
 
+import dask
 import numpy as np
 
 COMPLETE, FAILED, CORRUPT, RUNNING, PENDING = "complete", "failed", "corrupt", "running", "pending"
@@ -306,7 +307,10 @@ class Store:
         dst = self.nc_path(run_id)
         tmp = dst.with_name(f"{dst.name}.tmp-{secrets.token_hex(4)}")
         try:
-            with NC_LOCK:
+            # in a Dask worker xarray would guard the write with a distributed.Lock (a scheduler
+            # round trip per file access, ~0.4 s per run); the data are in memory and the file is
+            # this task's own, so a process-local lock is enough
+            with NC_LOCK, dask.config.set(scheduler="synchronous"):
                 ds.to_netcdf(tmp, engine="netcdf4")
             with open(tmp, "rb+") as f:
                 os.fsync(f.fileno())
