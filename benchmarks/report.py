@@ -294,6 +294,12 @@ def throughput(name="sweep_throughput.json"):
             + (f"; a fresh process: imports {d['fresh_process']['import_s']:.1f} s, first run "
                f"{d['fresh_process']['first_run_extra_s']:.1f} s longer than the second "
                "(Numba cache loading)." if "fresh_process" in d else ".")]
+    m = d.get("marginal_overhead")
+    if m:
+        out += ["", f"Marginal overhead (one more tiny run in a running one-worker sweep; "
+                f"{m['small']['runs']} against {m['large']['runs']} runs): **"
+                f"{m['per_run_s']:.2f} s per run**; one-time start-up (cluster, worker imports, "
+                f"Numba cache): {m['fixed_s']:.1f} s."]
     return "\n".join(out)
 
 

@@ -287,7 +287,7 @@ def cmd_validate(args):
     longest_hi = max(c.seconds()[1] for c in costs)
     print(f"estimated cost: {lo:.3g}-{hi:.3g} atom-steps (states x relaxation steps x N) = "
           f"{_span(t_lo, t_hi)} of one core at {THROUGHPUT_ATOM_STEPS_PER_S:.3g} atom-steps/s "
-          f"(a placeholder until docs/benchmarks.md); on {w_eff} worker"
+          f"(measured by jamsweep bench, docs/benchmarks.md); on {w_eff} worker"
           f"{'s' if w_eff != 1 else ''}: about "
           f"{_span(max(t_lo / w_eff, longest_lo), max(t_hi / w_eff, longest_hi))} wall time",
           file=out)

@@ -64,9 +64,10 @@ from pydantic import BaseModel
 from engine.protocols import plan as protocol_plan
 from engine.spec import RunSpec, flat_paths
 
-#: Placeholder throughput (atom-steps per second per core) for ``jamsweep validate``'s estimated
-#: cost, until docs/benchmarks.md measures it (DESIGN.md's LAMMPS reference is 5-13 M on 1 core).
-THROUGHPUT_ATOM_STEPS_PER_S = 20e6
+#: Throughput (atom-steps per second per core) for ``jamsweep validate``'s estimated cost: the
+#: ``jamsweep bench`` figure of docs/benchmarks.md (5-8 M on the project's 2.0 GHz Xeon, eta = 1,
+#: N = 4000, phi = 0.66), rounded down; dilute states cost less (free-flight shortcut).
+THROUGHPUT_ATOM_STEPS_PER_S = 6e6
 
 #: Largest number of runs one sweep file may define (a typo like seed = [1..1e6] is caught).
 MAX_RUNS = 100_000
