@@ -131,6 +131,63 @@ def full_list(start, nbr):
 
 
 @njit(cache=True, error_model="numpy")
+def _pairs_branch_free(x, v, F, start, nbr, L, alpha, eta, cohesive, damped, reps):
+    """An experiment (commit 42993e5, reverted): rint minimum image, every listed pair
+    evaluated and pairs beyond the cutoff zeroed by a select instead of a branch."""
+    N = x.shape[0]
+    d = 1.0 - alpha
+    sig = 1.0 - 2.0 * alpha
+    invL = 1.0 / L
+    rc2 = 1.0 if cohesive else d * d
+    virial = 0.0
+    for _ in range(reps):
+        for i in range(N):
+            xi0 = x[i, 0]
+            xi1 = x[i, 1]
+            xi2 = x[i, 2]
+            fx = 0.0
+            fy = 0.0
+            fz = 0.0
+            for k in range(start[i], start[i + 1]):
+                j = nbr[k]
+                dx = xi0 - x[j, 0]
+                dy = xi1 - x[j, 1]
+                dz = xi2 - x[j, 2]
+                dx -= L * np.rint(dx * invL)
+                dy -= L * np.rint(dy * invL)
+                dz -= L * np.rint(dz * invL)
+                r2 = dx * dx + dy * dy + dz * dz
+                inside = r2 < rc2
+                r = np.sqrt(r2)
+                inv_r = 1.0 / r
+                if cohesive:
+                    f = sig - r if r < d else r - 1.0
+                else:
+                    f = sig - r
+                if damped:
+                    rvx = v[i, 0] - v[j, 0]
+                    rvy = v[i, 1] - v[j, 1]
+                    rvz = v[i, 2] - v[j, 2]
+                    fd = -eta * (rvx * dx + rvy * dy + rvz * dz) * inv_r
+                    if cohesive:
+                        fd = fd if r < d else 0.0
+                    f += fd
+                f = f if inside else 0.0
+                virial += f * r
+                f *= inv_r
+                fx += f * dx
+                fy += f * dy
+                fz += f * dz
+                F[j, 0] -= f * dx
+                F[j, 1] -= f * dy
+                F[j, 2] -= f * dz
+            F[i, 0] += fx
+            F[i, 1] += fy
+            F[i, 2] += fz
+    return virial
+
+
+@njit(cache=True, error_model="numpy")
 def _pairs(x, v, F, start, nbr, L, alpha, eta, cohesive, damped, reps):
     """The pair loop: minimum image by one conditional shift, force law, damping, both sides."""
     N = x.shape[0]
@@ -305,6 +362,7 @@ def kernel_phases(pk, steps, repeats):
     # warm up (compile or load from cache)
     _zero(F, 1)
     _pairs(x0, v0, F, sim.start, sim.nbr, sim.L, pk.alpha, 1.0, cohesive, damped, 1)
+    _pairs_branch_free(x0, v0, F, sim.start, sim.nbr, sim.L, pk.alpha, 1.0, cohesive, damped, 1)
     _pairs_geometry(x0, sim.start, sim.nbr, sim.L, 1)
     _integrate(xs, vs, F, ds, 0.05, 1)
     _wrap_reps(xs, sim.L, 1)
@@ -320,6 +378,9 @@ def kernel_phases(pk, steps, repeats):
         res["pair_forces"] = timed(lambda: _pairs(x0, v0, F, sim.start, sim.nbr, sim.L,
                                                   pk.alpha, 1.0, cohesive, damped, steps),
                                    repeats)
+        res["pair_forces, branch-free select (tried, reverted)"] = timed(
+            lambda: _pairs_branch_free(x0, v0, F, sim.start, sim.nbr, sim.L, pk.alpha, 1.0,
+                                   cohesive, damped, steps), repeats)
         res["pair_list_traversal"] = timed(lambda: _pairs_geometry(x0, sim.start, sim.nbr,
                                                                    sim.L, steps), repeats)
         # the integration with a tiny force so that nothing drifts far over the repetitions

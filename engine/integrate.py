@@ -65,7 +65,6 @@ def _make(cohesive, damped, sheared, rated):
         skin = par[P_SKIN]
         r_list = par[P_RLIST]
         ftol2 = par[P_FTOL] * par[P_FTOL]
-        rc2 = 1.0 if cohesive else d * d
         maxd2 = 0.0
         for i in range(N):
             u2 = disp[i, 0] ** 2 + disp[i, 1] ** 2 + disp[i, 2] ** 2
@@ -73,7 +72,7 @@ def _make(cohesive, damped, sheared, rated):
                 maxd2 = u2
         for n in range(nsteps):
             L = box[B_L]
-            invL = 1.0 / L
+            halfL = 0.5 * L
             off = le_offset(L, box[B_GAMMA]) if sheared else 0.0
             gdot = 0.0
             if sheared:
@@ -97,41 +96,51 @@ def _make(cohesive, damped, sheared, rated):
                     if sheared:
                         dx, dy, dz = min_image(xi0 - x[j, 0], xi1 - x[j, 1], xi2 - x[j, 2], L, off)
                     else:
-                        # positions are wrapped into [0, L): |dx| < L, one rounded shift suffices
+                        # positions are wrapped into [0, L): one conditional shift suffices
                         dx = xi0 - x[j, 0]
                         dy = xi1 - x[j, 1]
                         dz = xi2 - x[j, 2]
-                        dx -= L * np.rint(dx * invL)
-                        dy -= L * np.rint(dy * invL)
-                        dz -= L * np.rint(dz * invL)
+                        if dx > halfL:
+                            dx -= L
+                        elif dx < -halfL:
+                            dx += L
+                        if dy > halfL:
+                            dy -= L
+                        elif dy < -halfL:
+                            dy += L
+                        if dz > halfL:
+                            dz -= L
+                        elif dz < -halfL:
+                            dz += L
                     r2 = dx * dx + dy * dy + dz * dz
-                    # branch-free: every listed pair is evaluated and pairs beyond the cutoff are
-                    # zeroed by a select (about a quarter of listed pairs; cheaper than the
-                    # mispredicted branch, see docs/benchmarks.md)
-                    inside = r2 < rc2
+                    if cohesive:
+                        if r2 >= 1.0:
+                            continue
+                    else:
+                        if r2 >= d * d:
+                            continue
                     r = np.sqrt(r2)
                     inv_r = 1.0 / r
+                    ninter += 1
                     if cohesive:
                         f = sig - r if r < d else r - 1.0
                     else:
                         f = sig - r
-                    if damped:
-                        rvx = v[i, 0] - v[j, 0]
-                        rvy = v[i, 1] - v[j, 1]
-                        rvz = v[i, 2] - v[j, 2]
-                        if sheared:
-                            rvx += gdot * dy
-                        if rated:
-                            rvx += edot * dx
-                            rvy += edot * dy
-                            rvz += edot * dz
-                        fd = -eta * (rvx * dx + rvy * dy + rvz * dz) * inv_r
-                        if cohesive:
-                            fd = fd if r < d else 0.0
-                        f += fd
-                    f = f if inside else 0.0
-                    ninter += 1 if inside else 0
                     virial += f * r
+                    if damped:
+                        if r < d:
+                            rvx = v[i, 0] - v[j, 0]
+                            rvy = v[i, 1] - v[j, 1]
+                            rvz = v[i, 2] - v[j, 2]
+                            if sheared:
+                                rvx += gdot * dy
+                            if rated:
+                                rvx += edot * dx
+                                rvy += edot * dy
+                                rvz += edot * dz
+                            fd = -eta * (rvx * dx + rvy * dy + rvz * dz) * inv_r
+                            virial += fd * r
+                            f += fd
                     f *= inv_r
                     fx += f * dx
                     fy += f * dy
