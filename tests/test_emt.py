@@ -144,7 +144,11 @@ def test_asymptotic_result_is_eq_G_with_E0(dZ, Z0, frac, Pi0):
     pc = p_c(6 + dZ, Pi0)
     expected = G_emt(6 + dZ, frac * pc, Pi0, 1 / (2 * (Z0 - 6)))
     assert not np.ma.is_masked(expected)
-    assert G_asymptotic(dZ, Z0, e) == pytest.approx(float(expected), rel=1e-12)
+    # both forms take sqrt(u), u = 1 - e/e_c, from u rounded to ~eps (absolute): near e = e_c
+    # the square root amplifies that to eps / sqrt(u) relative (the conditioning, not a bug)
+    eps = np.finfo(float).eps
+    rel = 1e-12 + 4 * eps / np.sqrt(max(1.0 - frac, eps))
+    assert G_asymptotic(dZ, Z0, e) == pytest.approx(float(expected), rel=rel)
 
 
 def test_G_asymptotic_rejects_no_solution():
