@@ -1377,8 +1377,9 @@ def write_report(df, out, command, elapsed=None):
                  "seeds, every case of the G methods, linear response near jamming up to N = 4000 "
                  "and the vDOS up to N = 4000"
                  + (f"; estimated at ≈ {est / 3600:.1f} CPU-hours (this run's CPU per planned "
-                    "atom-step, per knob, applied to the full plan: a rough figure), about half "
-                    "that in wall time on two idle cores." if est else "."))
+                    "atom-step, per knob, applied to the full plan: a rough figure and a lower "
+                    "bound, since relaxation near jamming slows with N and the quick runs are "
+                    "small), about half that in wall time on two idle cores." if est else "."))
     L.append("")
     L.append("How to read it: every knob is measured against the reference named in the table, on "
              "the states named in the detailed tables. *error* is the knob's primary error "
