@@ -130,125 +130,100 @@ def full_list(start, nbr):
     return np.cumsum(fstart), b.astype(np.int64)
 
 
-@njit(cache=True, error_model="numpy")
-def _pairs_branch_free(x, v, F, start, nbr, L, alpha, eta, cohesive, damped, reps):
-    """An experiment (commit 42993e5, reverted): rint minimum image, every listed pair
-    evaluated and pairs beyond the cutoff zeroed by a select instead of a branch."""
-    N = x.shape[0]
-    d = 1.0 - alpha
-    sig = 1.0 - 2.0 * alpha
-    invL = 1.0 / L
-    rc2 = 1.0 if cohesive else d * d
-    virial = 0.0
-    for _ in range(reps):
-        for i in range(N):
-            xi0 = x[i, 0]
-            xi1 = x[i, 1]
-            xi2 = x[i, 2]
-            fx = 0.0
-            fy = 0.0
-            fz = 0.0
-            for k in range(start[i], start[i + 1]):
-                j = nbr[k]
-                dx = xi0 - x[j, 0]
-                dy = xi1 - x[j, 1]
-                dz = xi2 - x[j, 2]
-                dx -= L * np.rint(dx * invL)
-                dy -= L * np.rint(dy * invL)
-                dz -= L * np.rint(dz * invL)
-                r2 = dx * dx + dy * dy + dz * dz
-                inside = r2 < rc2
-                r = np.sqrt(r2)
-                inv_r = 1.0 / r
-                if cohesive:
-                    f = sig - r if r < d else r - 1.0
-                else:
-                    f = sig - r
-                if damped:
-                    rvx = v[i, 0] - v[j, 0]
-                    rvy = v[i, 1] - v[j, 1]
-                    rvz = v[i, 2] - v[j, 2]
-                    fd = -eta * (rvx * dx + rvy * dy + rvz * dz) * inv_r
+def _make_pairs(branch_free):
+    """The pair loop, specialised at compile time (closure constant, as ``engine.integrate``).
+
+    ``branch_free`` False: the kernel's loop (minimum image by one conditional shift, a branch at
+    the cutoff, force law, damping, both sides). True: an experiment (commit 42993e5, reverted):
+    ``rint`` minimum image, every listed pair evaluated and pairs beyond the cutoff zeroed by a
+    select instead of the branch.
+    """
+    @njit(cache=True, error_model="numpy")
+    def pairs(x, v, F, start, nbr, L, alpha, eta, cohesive, damped, reps):
+        N = x.shape[0]
+        d = 1.0 - alpha
+        sig = 1.0 - 2.0 * alpha
+        halfL = 0.5 * L
+        invL = 1.0 / L
+        cut2 = 1.0 if cohesive else d * d
+        virial = 0.0
+        for _ in range(reps):
+            for i in range(N):
+                xi0 = x[i, 0]
+                xi1 = x[i, 1]
+                xi2 = x[i, 2]
+                fx = 0.0
+                fy = 0.0
+                fz = 0.0
+                for k in range(start[i], start[i + 1]):
+                    j = nbr[k]
+                    dx = xi0 - x[j, 0]
+                    dy = xi1 - x[j, 1]
+                    dz = xi2 - x[j, 2]
+                    if branch_free:
+                        dx -= L * np.rint(dx * invL)
+                        dy -= L * np.rint(dy * invL)
+                        dz -= L * np.rint(dz * invL)
+                    else:
+                        if dx > halfL:
+                            dx -= L
+                        elif dx < -halfL:
+                            dx += L
+                        if dy > halfL:
+                            dy -= L
+                        elif dy < -halfL:
+                            dy += L
+                        if dz > halfL:
+                            dz -= L
+                        elif dz < -halfL:
+                            dz += L
+                    r2 = dx * dx + dy * dy + dz * dz
+                    inside = r2 < cut2
+                    if not branch_free and not inside:
+                        continue
+                    r = np.sqrt(r2)
+                    inv_r = 1.0 / r
                     if cohesive:
-                        fd = fd if r < d else 0.0
-                    f += fd
-                f = f if inside else 0.0
-                virial += f * r
-                f *= inv_r
-                fx += f * dx
-                fy += f * dy
-                fz += f * dz
-                F[j, 0] -= f * dx
-                F[j, 1] -= f * dy
-                F[j, 2] -= f * dz
-            F[i, 0] += fx
-            F[i, 1] += fy
-            F[i, 2] += fz
-    return virial
+                        f = sig - r if r < d else r - 1.0
+                    else:
+                        f = sig - r
+                    if branch_free:
+                        if damped:
+                            rvx = v[i, 0] - v[j, 0]
+                            rvy = v[i, 1] - v[j, 1]
+                            rvz = v[i, 2] - v[j, 2]
+                            fd = -eta * (rvx * dx + rvy * dy + rvz * dz) * inv_r
+                            if cohesive:
+                                fd = fd if r < d else 0.0
+                            f += fd
+                        f = f if inside else 0.0
+                        virial += f * r
+                    else:
+                        virial += f * r
+                        if damped and r < d:
+                            rvx = v[i, 0] - v[j, 0]
+                            rvy = v[i, 1] - v[j, 1]
+                            rvz = v[i, 2] - v[j, 2]
+                            fd = -eta * (rvx * dx + rvy * dy + rvz * dz) * inv_r
+                            virial += fd * r
+                            f += fd
+                    f *= inv_r
+                    fx += f * dx
+                    fy += f * dy
+                    fz += f * dz
+                    F[j, 0] -= f * dx
+                    F[j, 1] -= f * dy
+                    F[j, 2] -= f * dz
+                F[i, 0] += fx
+                F[i, 1] += fy
+                F[i, 2] += fz
+        return virial
+
+    return pairs
 
 
-@njit(cache=True, error_model="numpy")
-def _pairs(x, v, F, start, nbr, L, alpha, eta, cohesive, damped, reps):
-    """The pair loop: minimum image by one conditional shift, force law, damping, both sides."""
-    N = x.shape[0]
-    d = 1.0 - alpha
-    sig = 1.0 - 2.0 * alpha
-    halfL = 0.5 * L
-    cut2 = 1.0 if cohesive else d * d
-    virial = 0.0
-    for _ in range(reps):
-        for i in range(N):
-            xi0 = x[i, 0]
-            xi1 = x[i, 1]
-            xi2 = x[i, 2]
-            fx = 0.0
-            fy = 0.0
-            fz = 0.0
-            for k in range(start[i], start[i + 1]):
-                j = nbr[k]
-                dx = xi0 - x[j, 0]
-                dy = xi1 - x[j, 1]
-                dz = xi2 - x[j, 2]
-                if dx > halfL:
-                    dx -= L
-                elif dx < -halfL:
-                    dx += L
-                if dy > halfL:
-                    dy -= L
-                elif dy < -halfL:
-                    dy += L
-                if dz > halfL:
-                    dz -= L
-                elif dz < -halfL:
-                    dz += L
-                r2 = dx * dx + dy * dy + dz * dz
-                if r2 >= cut2:
-                    continue
-                r = np.sqrt(r2)
-                inv_r = 1.0 / r
-                if cohesive:
-                    f = sig - r if r < d else r - 1.0
-                else:
-                    f = sig - r
-                virial += f * r
-                if damped and r < d:
-                    rvx = v[i, 0] - v[j, 0]
-                    rvy = v[i, 1] - v[j, 1]
-                    rvz = v[i, 2] - v[j, 2]
-                    fd = -eta * (rvx * dx + rvy * dy + rvz * dz) * inv_r
-                    virial += fd * r
-                    f += fd
-                f *= inv_r
-                fx += f * dx
-                fy += f * dy
-                fz += f * dz
-                F[j, 0] -= f * dx
-                F[j, 1] -= f * dy
-                F[j, 2] -= f * dz
-            F[i, 0] += fx
-            F[i, 1] += fy
-            F[i, 2] += fz
-    return virial
+_pairs = _make_pairs(False)
+_pairs_branch_free = _make_pairs(True)
 
 
 @njit(cache=True)

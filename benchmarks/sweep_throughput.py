@@ -41,7 +41,7 @@ import _common as C  # noqa: E402
 
 SWEEP = """
 name = "{name}"
-description = "benchmark: eight equal small runs"
+description = "benchmark: equal small runs"
 [grid]
 seed = {seeds}
 [defaults]

@@ -6,6 +6,7 @@ import numpy as np
 
 from numba import njit
 
+from .box import min_image
 from .forces import check_alpha
 
 #: Random sequential addition jams near phi = 0.38; beyond this placement is refused.
@@ -145,12 +146,7 @@ def _place(cand, x, placed, L, d, ncell, head, link):
                     c = (((cx + ax) % ncell) * ncell + (cy + ay) % ncell) * ncell + (cz + az) % ncell
                     j = head[c]
                     while j >= 0 and ok:
-                        dx = px - x[j, 0]
-                        dy = py - x[j, 1]
-                        dz = pz - x[j, 2]
-                        dx -= np.floor(dx / L + 0.5) * L
-                        dy -= np.floor(dy / L + 0.5) * L
-                        dz -= np.floor(dz / L + 0.5) * L
+                        dx, dy, dz = min_image(px - x[j, 0], py - x[j, 1], pz - x[j, 2], L, 0.0)
                         if dx * dx + dy * dy + dz * dz < d2:
                             ok = False
                         j = link[j]
