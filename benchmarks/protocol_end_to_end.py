@@ -99,7 +99,7 @@ def run_state(sim, spec, phi, branch, G_spec=None):
     t1 = _clock()
     rx = spec.relax
     relax = sim.relax(rx.time, mode=rx.mode, force_tol=rx.force_tol, ke_tol=rx.ke_tol,
-                      time_max=rx.time_max)
+                      time_max=rx.time_max, fire_first=rx.fire_first)
     t_relax = _since(t1)
     t2 = _clock()
     pk, c, row = protocols.measure_state(sim, spec.engine.eta)

@@ -131,7 +131,7 @@ def run(spec, *, checkpoint=None, progress=None, initial=None, shortcuts=True, s
                 sim.rebuild()
                 rx = spec.relax
                 relax = sim.relax(rx.time, mode=rx.mode, force_tol=rx.force_tol, ke_tol=rx.ke_tol,
-                                  time_max=rx.time_max)
+                                  time_max=rx.time_max, fire_first=rx.fire_first)
             else:
                 sim.rebuild()
                 relax = protocols.relax_at_pressure(sim, step.p_target, spec)

@@ -48,8 +48,9 @@ def elastic_forces(x, start, nbr, L, gamma, alpha, F):
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
-def fire_steps(x, v, F, disp, start, nbr, L, gamma, alpha, state, ftol, skin, nsteps):
-    """Up to ``nsteps`` FIRE steps. ``state`` = [dt, dt_max, a, n_positive, time] is updated.
+def fire_steps(x, v, F, disp, start, nbr, L, gamma, alpha, state, ftol, skin, nsteps, time_max):
+    """Up to ``nsteps`` FIRE steps, stopping once the FIRE time ``state[4]`` reaches
+    ``time_max``. ``state`` = [dt, dt_max, a, n_positive, time] is updated.
 
     Returns (steps, status). Positions move by dt v; ``disp`` accumulates the moves for the
     Verlet-list drift bound (rebuild requested when 2 max|disp| >= skin).
@@ -106,6 +107,9 @@ def fire_steps(x, v, F, disp, start, nbr, L, gamma, alpha, state, ftol, skin, ns
             if u2 > maxd2:
                 maxd2 = u2
         state[4] += dt
+        if state[4] >= time_max:
+            state[0], state[2], state[3] = dt, a, npos
+            return n + 1, FIRE_DONE
         if 2.0 * np.sqrt(maxd2) >= skin:
             state[0], state[2], state[3] = dt, a, npos
             return n + 1, FIRE_REBUILD

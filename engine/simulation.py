@@ -37,6 +37,21 @@ def max_stable_dt(eta, m=1.0, k=1.0, lam_max=16.0):
     return (-2 * c + np.sqrt(4 * c * c + 16 * lam)) / (2 * lam)
 
 
+# FIRE's largest step: 8 MD steps (a smaller dt asks for a finer path, as for the violent
+# collapse of strong cohesion), at most 0.8 of the bound 2 / sqrt(lam_max) = max_stable_dt(0) of
+# FIRE's undamped semi-implicit Euler steps. Measured (N = 500, alpha = 1e-3, dt = 0.05, one
+# protocol step of 1e-4 from rigid states at phi = 0.3-0.678): 8 dt = 0.4 needs 1.2-2.9x fewer
+# FIRE steps than 4 dt (the earlier choice); 10 dt, at the bound itself, gains little more.
+FIRE_DT_MAX, FIRE_DT_MAX_STEPS = 0.8 * max_stable_dt(0.0), 8.0
+
+
+# FIRE-first (``Simulation.relax``) only for small steps from a minimum: |d ln L| <= 2e-3 is
+# dphi / phi <= 6e-3, which takes the seed's dphi = 1e-4 and the quick sweeps' 1e-3 everywhere
+# above phi = 0.17; a packing handed over is at rest if v = 0 and max |F_i| < AT_REST_FORCE.
+FIRE_FIRST_MAX_STRAIN = 2e-3
+AT_REST_FORCE = 1e-6
+
+
 @dataclass
 class Relaxation:
     """What one relaxation did: time used, steps integrated, steps skipped, whether converged."""
@@ -69,7 +84,12 @@ class Simulation:
         self.kemask = np.ones(self.x.shape[0])
         self.run_id, self.shortcuts, self.specialise = run_id, shortcuts, specialise
         self.phi_label = None  # the protocol's nominal phi, for error messages
+        self.fire_first_restored = 0  # relaxations where FIRE-first was undone (``relax``)
         self.rebuild()
+        # at a minimum (``relax``, fire_first): handed over at rest, or the last relaxation
+        # converged; ``strain_since_rest`` sums |d ln L| of the rescales since then
+        self.at_rest = bool(np.all(self.v == 0.0)) and self._elastic_max_force() < AT_REST_FORCE
+        self.strain_since_rest = 0.0
 
     # --- state -------------------------------------------------------------------------------
     @property
@@ -114,6 +134,7 @@ class Simulation:
         """Affine change of L and positions to packing fraction phi (seed protocol step)."""
         L = box_length(self.N, phi, self.alpha)
         neighbours.check_box(L, self.r_list)  # ValueError: this phi is too dense for N
+        self.strain_since_rest += abs(np.log(L / self.L))
         self.x *= L / self.L
         self.box[ig.B_L] = L
         if neighbours.drift_bound(self._max_disp(), L, self.box[ig.B_L0], self.gamma,
@@ -150,6 +171,7 @@ class Simulation:
         """
         if sheared is None:  # a strained box needs the Lees–Edwards kernel even at gdot = 0
             sheared = gdot != 0.0 or le_offset(self.L, self.gamma) != 0.0
+        self.at_rest = False  # any dynamics leaves the minimum (``relax`` sets it again)
         rated = barostat is not None
         p_target, A, edot_max, ptol = barostat if rated else (0.0, 1.0, 0.0, 0.0)
         par = self._par(gdot, omega, p_target, A, edot_max, ftol, ketol)
@@ -262,17 +284,35 @@ class Simulation:
         return k
 
     def relax(self, time, *, mode="fixed", force_tol=1e-10, ke_tol=None, time_max=None,
-              check_every=10):
+              check_every=10, fire_first=True):
         """Damped relaxation at fixed box (seed: run T_R = ``time``).
 
         ``fixed``: integrate exactly ``time`` (with exact shortcuts where nothing interacts).
-        ``converged``: the seed's damped dynamics for at most ``time``, stopped as soon as the
-        packing is at rest — max |F_i| < force_tol and kinetic energy per particle (rattlers of a
-        rigid packing excluded) < ke_tol (default force_tol^2), checked every ``check_every``
-        steps. A granular gas that still moves at ``time`` is not cut short and not prolonged: it
-        stops at ``time`` like the fixed mode (unconverged). A packing with a rigid (non-rattler)
-        contact network not yet at rest is then brought to mechanical equilibrium by FIRE
-        (``minimize``), for at most ``time_max - time`` of FIRE time (default time_max 10 time).
+        ``converged``: stop as soon as the packing is at rest — max |F_i| < force_tol and kinetic
+        energy per particle (rattlers of a rigid packing excluded) < ke_tol (default
+        force_tol^2).
+
+        - A small protocol step of a packing at a minimum is a small perturbation of that
+          minimum, which FIRE relaxes in far fewer steps than damped dynamics. So with
+          ``fire_first`` (the default) a packing goes to mechanical equilibrium by FIRE at once
+          when it is rigid (has a non-rattler contact network), was at rest before the step
+          (``at_rest``: the last relaxation converged, or the packing was handed over with zero
+          velocities and max |F_i| < AT_REST_FORCE) and the rescales since then sum to
+          |d ln L| <= FIRE_FIRST_MAX_STRAIN. The result is kept only if it is converged and
+          still rigid; otherwise (the step unjammed the packing, or FIRE ran out of time) the
+          state is restored exactly and relaxed as below, so that a packing that unjams becomes
+          a moving gas as in the seed's dynamics, never a frozen one. Far from a minimum (a
+          random placement, a large step) the damped dynamics decide where the packing goes:
+          a quench by FIRE would stop in the nearest local minimum (for strong cohesion a loose
+          network instead of the collapsed cluster the dynamics reach).
+        - Otherwise the seed's damped dynamics run for at most ``time``, checked every
+          ``check_every`` steps. A granular gas that still moves at ``time`` is not cut short
+          and not prolonged: it stops at ``time`` like the fixed mode (unconverged). A packing
+          with a rigid contact network not yet at rest is then finished by FIRE
+          (``minimize``).
+
+        FIRE gets at most ``time_max`` (default 10 ``time``) of FIRE time, less the damped time
+        already used.
         """
         ke_tol = force_tol**2 if ke_tol is None else ke_tol
         nsteps = int(round(time / self.dt))
@@ -280,17 +320,38 @@ class Simulation:
             done, skipped, _ = self.advance(nsteps)
             conv = self.is_at_rest(force_tol, ke_tol)
         else:
+            small = self.at_rest and self.strain_since_rest <= FIRE_FIRST_MAX_STRAIN
+            if fire_first and small and self.rigid():
+                r = self._fire_first(force_tol, 10 * time if time_max is None else time_max)
+                if r is not None:
+                    self.at_rest, self.strain_since_rest = True, 0.0
+                    return r
             done, skipped, conv = self.advance(nsteps, ftol=force_tol, ketol=ke_tol,
                                                check_every=check_every, kemask_rattlers=True)
             if not conv and self.rigid():
                 tmax = 10 * time if time_max is None else time_max
                 steps, conv, t_fire = self.minimize(force_tol, max(tmax - time, 0.0))
                 self._forces_now()
+                self.at_rest, self.strain_since_rest = conv, 0.0
                 return Relaxation((done + skipped) * self.dt + t_fire, done + steps, skipped,
                                   conv, float(np.sqrt(self.out[ig.O_MAXF2])), 0.0)
         self._forces_now()
+        self.at_rest, self.strain_since_rest = bool(conv), 0.0
         return Relaxation((done + skipped) * self.dt, done, skipped, conv,
                           float(np.sqrt(self.out[ig.O_MAXF2])), float(self.out[ig.O_KE] / self.N))
+
+    def _fire_first(self, force_tol, time_max):
+        """FIRE at once on a rigid packing; None (state restored exactly) unless it ends
+        converged and rigid (``relax``)."""
+        saved = (self.x.copy(), self.v.copy(), self.disp.copy(), self.box.copy())
+        steps, conv, t_fire = self.minimize(force_tol, time_max)
+        if conv and self.rigid():
+            self._forces_now()
+            return Relaxation(t_fire, steps, 0, True, float(np.sqrt(self.out[ig.O_MAXF2])), 0.0)
+        self.x[:], self.v[:], self.disp[:], self.box[:] = saved
+        self.rebuild()
+        self.fire_first_restored += 1
+        return None
 
     def minimize(self, force_tol, time_max):
         """FIRE to max |F_i| < force_tol at fixed box (``engine.minimize``); velocities end at 0.
@@ -299,13 +360,14 @@ class Simulation:
         """
         from .minimize import FIRE_CONVERGED, FIRE_NONFINITE, FIRE_REBUILD, fire_steps
         self.rebuild()
-        state = np.array([self.dt, 4.0 * self.dt, 0.1, 0.0, 0.0])
+        dt_max = min(FIRE_DT_MAX_STEPS * self.dt, FIRE_DT_MAX)
+        state = np.array([min(self.dt, dt_max), dt_max, 0.1, 0.0, 0.0])
         self.v[:] = 0.0
         steps = 0
         while state[4] < time_max:
             n, status = fire_steps(self.x, self.v, self.F, self.disp, self.start, self.nbr,
                                    self.L, self.gamma, self.alpha, state, force_tol, self.skin,
-                                   2000)
+                                   2000, time_max)
             steps += n
             if status == FIRE_NONFINITE:
                 raise EngineError("non-finite force during FIRE minimisation", step=steps,

@@ -113,7 +113,11 @@ def test_bulk_modulus_matches_pressure_finite_difference(jammed, alpha):
 
 def test_oscillatory_storage_modulus_tends_to_linear_response(jammed):
     """The seed's storage modulus approaches the quasistatic G as Omega decreases, and the loss
-    tangent (the residual) decreases ~ Omega."""
+    tangent (the residual) decreases ~ Omega.
+
+    At low Omega G' - G vanishes faster than Omega (viscous and inertial corrections are
+    ~ Omega^2); at Omega = 0.1 those corrections can have either sign and G' can cross G, so the
+    check is on the two lowest frequencies."""
     pk = jammed(alpha=0.0)
     G = shear_modulus_details(pk).value
     errs, tans = [], []
@@ -122,7 +126,7 @@ def test_oscillatory_storage_modulus_tends_to_linear_response(jammed):
         errs.append(abs(m.value - G) / G)
         tans.append(m.residual)
         assert m.info["loss_modulus"] > 0
-    assert errs[0] > errs[1] > errs[2]
+    assert errs[2] < errs[1] / 3 and errs[2] < 2e-3
     assert tans[0] > tans[1] > tans[2]
     assert errs[-1] < 0.02
 

@@ -36,3 +36,56 @@ def test_relax_reports_failure():
     pk = engine.random_packing(150, 0.3, 4).rescaled(0.68)
     with pytest.raises(engine.EngineError, match="not converged"):
         engine.relax(pk, force_tol=1e-14, time_max=1.0)
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.001])
+def test_fire_first_reaches_the_damped_first_state_in_fewer_steps(jammed, alpha):
+    """Converged mode on a rigid packing: FIRE at once (the default) and the seed's damped
+    dynamics first (then FIRE) end in the same minimum; FIRE at once takes fewer steps."""
+    out = {}
+    for fire_first in (True, False):
+        sim = Simulation(jammed(alpha=alpha), eta=1.0, dt=0.05)
+        assert sim.at_rest  # handed over relaxed
+        sim.rescale(0.70 + 1e-4)  # a small protocol step from the minimum
+        r = sim.relax(100.0, mode="converged", force_tol=1e-11, fire_first=fire_first)
+        assert r.converged and r.max_force < 1e-11
+        out[fire_first] = (r, sim.packing())
+    (ra, a), (rb, b) = out[True], out[False]
+    d = engine.box.min_image_array(a.positions - b.positions, a.L, 0.0)
+    assert np.abs(d).max() < 1e-6
+    assert engine.pressure(a) == pytest.approx(engine.pressure(b), rel=1e-6)
+    assert ra.steps < rb.steps
+
+
+def test_fire_first_is_undone_exactly_when_it_does_not_converge(jammed):
+    """FIRE-first that runs out of time restores the state bit for bit and relaxes as without
+    it (fire_first=False), so the shortcut never changes what an unconverged step does."""
+    res = {}
+    for fire_first in (True, False):
+        sim = Simulation(jammed(alpha=0.001), eta=1.0, dt=0.05)
+        sim.rescale(0.70 + 1e-3)
+        r = sim.relax(1.0, mode="converged", force_tol=1e-11, time_max=1.0,
+                      fire_first=fire_first)
+        res[fire_first] = (r, sim.x.copy(), sim.v.copy(), sim.fire_first_restored)
+    (ra, xa, va, na), (rb, xb, vb, nb) = res[True], res[False]
+    assert not ra.converged and (na, nb) == (1, 0)
+    assert ra == rb
+    assert np.array_equal(xa, xb) and np.array_equal(va, vb)
+
+
+def test_fire_first_only_from_a_minimum_and_for_small_steps(jammed):
+    """A random placement or a large step is relaxed by the damped dynamics (FIRE at once would
+    be a quench): the relaxation is then bitwise the one without fire_first."""
+    cases = {"random placement": lambda: Simulation(engine.random_packing(120, 0.3, 2, 0.3), dt=0.01),
+             "large step": lambda: Simulation(jammed(alpha=0.001))}
+    for name, make in cases.items():
+        runs = []
+        for fire_first in (True, False):
+            sim = make()
+            if name == "large step":
+                sim.rescale(0.72)  # |d ln L| = 9e-3
+            assert sim.rigid(), name
+            r = sim.relax(50.0, mode="converged", force_tol=1e-9, fire_first=fire_first)
+            runs.append((r, sim.x.copy()))
+        assert runs[0][0] == runs[1][0], name
+        assert np.array_equal(runs[0][1], runs[1][1]), name

@@ -11,7 +11,7 @@ Format
     alpha = [0.0, 0.001]          # keys are RunSpec flat names (engine.spec.flat_paths()):
     N = [256]                     #   protocol N alpha seed p_tol phi_initial phi_max phi_min dphi
     protocol = ["phi"]            #   stop_after_unjammed p_max dp p_min A pressure_tol relax_mode
-    seed = [1, 2]                 #   relax_time relax_time_max relax_force_tol relax_ke_tol
+    seed = [1, 2]                 #   relax_time relax_time_max relax_force_tol relax_ke_tol relax_fire_first
                                   #   G_method G_every G_gamma0 G_omega G_cycles vdos_phi vdos_branch
                                   #   vdos_bins gr_phi gr_branch gr_bins gr_r_max snapshot_phi
                                   #   snapshot_branch dt eta skin
@@ -22,7 +22,7 @@ Format
     phi_initial = 0.30            #   phi_initial phi_max phi_min dphi stop_after_unjammed
     [pressure]                    #   p_max dp p_min A pressure_tol
     p_max = 0.017
-    [relax]                       #   mode time time_max force_tol ke_tol  (flat: relax_mode, ...)
+    [relax]                       #   mode time time_max force_tol ke_tol fire_first  (flat: relax_mode, ...)
     mode = "converged"
     [measure]                     #   G = {method, every, gamma0, omega, cycles}   (flat: G_method, ...)
     G = { method = "linear_response", every = 1 }

@@ -21,7 +21,7 @@ from engine.spec import flat_paths
 NAN, INF = math.nan, math.inf
 
 # leaf path -> (kind, lower, lower_open, upper, upper_open, optional)
-FLOAT, INT, LIT, LIST = "float", "int", "literal", "list"
+FLOAT, INT, LIT, LIST, BOOL = "float", "int", "literal", "list", "bool"
 FIELDS = {
     ("N",): (INT, 2, False, 10_000_000, False, False),
     ("alpha",): (FLOAT, 0.0, False, 0.5, True, False),
@@ -42,6 +42,7 @@ FIELDS = {
     ("relax", "time_max"): (FLOAT, 0.0, True, 1e8, False, True),
     ("relax", "force_tol"): (FLOAT, 0.0, True, 1.0, True, False),
     ("relax", "ke_tol"): (FLOAT, 0.0, True, 1.0, True, True),
+    ("relax", "fire_first"): (BOOL,),
     ("measure", "G", "method"): (LIT, ("linear_response", "oscillatory", "quasistatic", "none")),
     ("measure", "G", "every"): (INT, 1, False, None, False, False),
     ("measure", "G", "gamma0"): (FLOAT, 0.0, True, 0.1, False, False),
@@ -100,6 +101,8 @@ def invalid_value(draw, path):
         good = spec[1]
         return draw(st.one_of(st.text(max_size=12).filter(lambda s: s not in good),
                               st.integers(), st.none(), st.just(True), WRONG_TYPES))
+    if kind == BOOL:  # strict: only True and False
+        return draw(st.one_of(st.integers(), st.floats(), st.none(), WRONG_TYPES))
     if kind == LIST:
         bad_item = st.one_of(st.just(NAN), st.just(INF), st.just(-INF),
                              st.floats(max_value=0.0), st.floats(min_value=0.9, allow_infinity=False,

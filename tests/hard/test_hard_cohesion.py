@@ -91,9 +91,11 @@ def test_alpha_01_gel_protocol_completes_under_tension():
     assert np.all(np.isfinite(ds.G.values))
     dec = ds.branch.values == "decompression"
     assert np.all(ds.p.values[dec] < 0)               # the gel holds tension on decompression
-    assert np.all(ds.p.values[:3] < 0)                # ... and already in the dilute gel
-    assert np.all(ds.n_contacts.values > 0)           # ... and stays connected
     conv = ds.converged.values.astype(bool)
+    # ... and already in the dilute gel, once at rest (the first state, the random placement,
+    # is still relaxing at time_max: its p is a residue either side of the converged ~ -1e-11)
+    assert conv[1:3].all() and np.all(ds.p.values[1:3] < -spec.p_tol)
+    assert np.all(ds.n_contacts.values > 0)           # ... and stays connected
     assert np.all(ds.G.values[conv] > 0)              # stable states are shear rigid
     assert np.all(ds.max_force.values[conv] < spec.relax.force_tol)
 
