@@ -147,7 +147,7 @@ def measure_pressure(sim):
 def measure_state(sim, eta):
     """The per-state observables of the run dataset (DESIGN.md 'Run dataset')."""
     pk = sim.packing()
-    pairs = pairs_within_cutoff(pk)
+    pairs = sim.pairs()
     T = stress_tensor(pk, kinetic=True, eta=eta, pairs=pairs)
     c = contacts(pk, pairs)
     F = net_forces(pk, pairs)

@@ -13,7 +13,7 @@ import numpy as np
 
 from . import integrate as ig
 from . import neighbours
-from .box import wrap, le_offset
+from .box import le_offset, min_image_array, wrap
 import warnings
 
 from .errors import EnergyDriftWarning, EngineError
@@ -47,9 +47,14 @@ FIRE_DT_MAX, FIRE_DT_MAX_STEPS = 0.8 * max_stable_dt(0.0), 8.0
 
 # FIRE-first (``Simulation.relax``) only for small steps from a minimum: |d ln L| <= 2e-3 is
 # dphi / phi <= 6e-3, which takes the seed's dphi = 1e-4 and the quick sweeps' 1e-3 everywhere
-# above phi = 0.17; a packing handed over is at rest if v = 0 and max |F_i| < AT_REST_FORCE.
+# above phi = 0.17; a packing handed over is at rest if max |F_i| < AT_REST_FORCE and its
+# kinetic energy per particle < AT_REST_FORCE^2 (the converged mode's default ke_tol).
 FIRE_FIRST_MAX_STRAIN = 2e-3
+# ... and for a packing without a rigid network, whose bonds must not change (``_fire_first``),
+# |d ln L| <= 1e-2: the seed's dphi = 1e-4 from phi = 0.0033, the quick sweeps' 1e-3 from 0.033
+FIRE_FIRST_MAX_STRAIN_GAS = 1e-2
 AT_REST_FORCE = 1e-6
+PREDICT_MAX_RATIO = 2.0  # the predictor (``Simulation._fire_first``) only between similar steps
 
 
 @dataclass
@@ -88,8 +93,11 @@ class Simulation:
         self.rebuild()
         # at a minimum (``relax``, fire_first): handed over at rest, or the last relaxation
         # converged; ``strain_since_rest`` sums |d ln L| of the rescales since then
-        self.at_rest = bool(np.all(self.v == 0.0)) and self._elastic_max_force() < AT_REST_FORCE
-        self.strain_since_rest = 0.0
+        self.at_rest = bool(0.5 * np.sum(self.v * self.v) < AT_REST_FORCE**2 * self.N
+                            and self._elastic_max_force() < AT_REST_FORCE)
+        self.strain_since_rest = self.dlnL_since_rest = 0.0
+        self._response = None  # (non-affine displacement, d ln L) of the last FIRE-first step
+        self._rest_pairs = self._pair_keys() if self.at_rest else None
 
     # --- state -------------------------------------------------------------------------------
     @property
@@ -135,6 +143,7 @@ class Simulation:
         L = box_length(self.N, phi, self.alpha)
         neighbours.check_box(L, self.r_list)  # ValueError: this phi is too dense for N
         self.strain_since_rest += abs(np.log(L / self.L))
+        self.dlnL_since_rest += np.log(L / self.L)
         self.x *= L / self.L
         self.box[ig.B_L] = L
         if neighbours.drift_bound(self._max_disp(), L, self.box[ig.B_L0], self.gamma,
@@ -172,6 +181,7 @@ class Simulation:
         if sheared is None:  # a strained box needs the Lees–Edwards kernel even at gdot = 0
             sheared = gdot != 0.0 or le_offset(self.L, self.gamma) != 0.0
         self.at_rest = False  # any dynamics leaves the minimum (``relax`` sets it again)
+        self._response = None
         rated = barostat is not None
         p_target, A, edot_max, ptol = barostat if rated else (0.0, 1.0, 0.0, 0.0)
         par = self._par(gdot, omega, p_target, A, edot_max, ftol, ketol)
@@ -296,10 +306,12 @@ class Simulation:
           minimum, which FIRE relaxes in far fewer steps than damped dynamics. So with
           ``fire_first`` (the default) a packing goes to mechanical equilibrium by FIRE at once
           when it is rigid (has a non-rattler contact network), was at rest before the step
-          (``at_rest``: the last relaxation converged, or the packing was handed over with zero
-          velocities and max |F_i| < AT_REST_FORCE) and the rescales since then sum to
-          |d ln L| <= FIRE_FIRST_MAX_STRAIN. The result is kept only if it is converged and
-          still rigid; otherwise (the step unjammed the packing, or FIRE ran out of time) the
+          (``at_rest``: the last relaxation converged, or the packing was handed over with
+          max |F_i| < AT_REST_FORCE and kinetic energy per particle < AT_REST_FORCE^2) and the rescales since then sum to
+          |d ln L| <= FIRE_FIRST_MAX_STRAIN; the same for a packing without a rigid network
+          whose interacting pairs (bonded clusters of a cohesive gas) neither break nor form
+          (``_fire_first``), up to |d ln L| <= FIRE_FIRST_MAX_STRAIN_GAS. The result is kept only if it is converged and still rigid (or
+          has the same pairs); otherwise (the step unjammed the packing, or FIRE ran out of time) the
           state is restored exactly and relaxed as below, so that a packing that unjams becomes
           a moving gas as in the seed's dynamics, never a frozen one. Far from a minimum (a
           random placement, a large step) the damped dynamics decide where the packing goes:
@@ -320,11 +332,10 @@ class Simulation:
             done, skipped, _ = self.advance(nsteps)
             conv = self.is_at_rest(force_tol, ke_tol)
         else:
-            small = self.at_rest and self.strain_since_rest <= FIRE_FIRST_MAX_STRAIN
-            if fire_first and small and self.rigid():
+            if fire_first and self.at_rest and self.strain_since_rest <= FIRE_FIRST_MAX_STRAIN_GAS:
                 r = self._fire_first(force_tol, 10 * time if time_max is None else time_max)
                 if r is not None:
-                    self.at_rest, self.strain_since_rest = True, 0.0
+                    self._rested()
                     return r
             done, skipped, conv = self.advance(nsteps, ftol=force_tol, ketol=ke_tol,
                                                check_every=check_every, kemask_rattlers=True)
@@ -332,21 +343,69 @@ class Simulation:
                 tmax = 10 * time if time_max is None else time_max
                 steps, conv, t_fire = self.minimize(force_tol, max(tmax - time, 0.0))
                 self._forces_now()
-                self.at_rest, self.strain_since_rest = conv, 0.0
+                self._rested(conv)
                 return Relaxation((done + skipped) * self.dt + t_fire, done + steps, skipped,
                                   conv, float(np.sqrt(self.out[ig.O_MAXF2])), 0.0)
         self._forces_now()
-        self.at_rest, self.strain_since_rest = bool(conv), 0.0
+        self._rested(conv)
         return Relaxation((done + skipped) * self.dt, done, skipped, conv,
                           float(np.sqrt(self.out[ig.O_MAXF2])), float(self.out[ig.O_KE] / self.N))
 
+    def _rested(self, at_rest=True):
+        """Bookkeeping at the end of a relaxation: at a minimum or not; its interacting pairs."""
+        self.at_rest = bool(at_rest)
+        self.strain_since_rest = self.dlnL_since_rest = 0.0
+        self._rest_pairs = self._pair_keys() if self.at_rest else None
+
+    def _pair_keys(self, pairs=None):
+        p = self.pairs() if pairs is None else pairs
+        return np.sort(np.minimum(p.i, p.j) * self.N + np.maximum(p.i, p.j))
+
     def _fire_first(self, force_tol, time_max):
-        """FIRE at once on a rigid packing; None (state restored exactly) unless it ends
-        converged and rigid (``relax``)."""
+        """FIRE at once after a small step from a minimum; None (state restored exactly) unless
+        the result may stand for the damped dynamics' (``relax``):
+
+        - a rigid packing must end converged and still rigid;
+        - a packing without a rigid network (clusters of a cohesive gas) must end converged with
+          exactly the interacting pairs it had at rest before the step, which are also those
+          after the step: no bond broke and none formed, so there was no collision or
+          break-up whose outcome the dynamics would decide; a step that leaves no pair
+          interacting needs no FIRE (the damped path advances it exactly).
+
+        FIRE starts from a predictor: the previous FIRE-first step's non-affine displacement u,
+        scaled by the ratio of the two steps' d ln L. To first order u = H^-1 Xi d ln L (the
+        linear response of the minimum to the affine strain, Hessian H, affine forces Xi), so
+        on a branch of equal steps the predicted start is close to the new minimum. It is kept
+        only if it lowers max |F_i| below the affine start's (where the contact network changed
+        it does not); FIRE corrects what the predictor got wrong.
+        """
+        start = self.contacts()
+        if start.n_interacting == 0 or (start.rigid
+                                        and self.strain_since_rest > FIRE_FIRST_MAX_STRAIN):
+            return None
+        keys = None if start.rigid else self._pair_keys()
+        if keys is not None and not (self._rest_pairs is not None
+                                     and np.array_equal(keys, self._rest_pairs)):
+            return None
         saved = (self.x.copy(), self.v.copy(), self.disp.copy(), self.box.copy())
+        if self._response is not None:
+            u, dlnl = self._response
+            ratio = self.dlnL_since_rest / dlnl
+            if abs(ratio) <= PREDICT_MAX_RATIO:
+                f_affine = self._elastic_max_force()
+                self.x += ratio * u
+                if self._elastic_max_force() < f_affine:
+                    self.disp += ratio * u
+                else:  # the contact network changed: the affine start is the better one
+                    self.x[:] = saved[0]
+        self._response = None
         steps, conv, t_fire = self.minimize(force_tol, time_max)
-        if conv and self.rigid():
+        if conv:
+            ok = self.rigid() if keys is None else np.array_equal(self._pair_keys(), keys)
+        if conv and ok:
             self._forces_now()
+            d = min_image_array(self.x - saved[0], self.L, self.gamma)
+            self._response = (d, self.dlnL_since_rest)
             return Relaxation(t_fire, steps, 0, True, float(np.sqrt(self.out[ig.O_MAXF2])), 0.0)
         self.x[:], self.v[:], self.disp[:], self.box[:] = saved
         self.rebuild()
@@ -359,7 +418,8 @@ class Simulation:
         Returns (FIRE steps, converged, FIRE time).
         """
         from .minimize import FIRE_CONVERGED, FIRE_NONFINITE, FIRE_REBUILD, fire_steps
-        self.rebuild()
+        if self.L != self.box[ig.B_L0] or self.gamma != self.box[ig.B_GAMMA0]:
+            self.rebuild()  # FIRE's drift check counts moves only, at the box of the last build
         dt_max = min(FIRE_DT_MAX_STEPS * self.dt, FIRE_DT_MAX)
         state = np.array([min(self.dt, dt_max), dt_max, 0.1, 0.0, 0.0])
         self.v[:] = 0.0
@@ -381,18 +441,30 @@ class Simulation:
         self.v[:] = 0.0
         return steps, False, float(state[4])
 
+    def pairs(self):
+        """Every pair closer than ell_c (``observables.Pairs``), from the Verlet list (valid
+        between rebuilds: it holds every pair within r_list) instead of a new cell search."""
+        from .observables import Pairs, _pair_geometry
+        i, sep = _pair_geometry(self.x, self.start, self.nbr, self.L, self.gamma)
+        r = np.sqrt(np.einsum("ij,ij->i", sep, sep))
+        m = r < 1.0
+        return Pairs(i[m], self.nbr[m], sep[m], r[m])
+
+    def contacts(self):
+        """``observables.contacts`` of the current state."""
+        from .observables import contacts
+        return contacts(self.packing(), self.pairs())
+
     def update_kemask(self):
         """Exclude the rattlers of a rigid packing from the at-rest kinetic-energy criterion."""
-        from .observables import contacts
-        c = contacts(self.packing())
+        c = self.contacts()
         self.kemask[:] = 1.0
         if c.rigid:
             self.kemask[c.rattler] = 0.0
 
     def rigid(self):
         """Does a non-rattler contact network exist?"""
-        from .observables import contacts
-        return contacts(self.packing()).rigid
+        return self.contacts().rigid
 
     def _forces_now(self):
         """Refresh F and out[] at the current state without moving (a zero-step kernel call)."""

@@ -89,3 +89,24 @@ def test_fire_first_only_from_a_minimum_and_for_small_steps(jammed):
             runs.append((r, sim.x.copy()))
         assert runs[0][0] == runs[1][0], name
         assert np.array_equal(runs[0][1], runs[1][1]), name
+
+
+def test_fire_first_relaxes_a_bonded_cohesive_gas_like_the_dynamics():
+    """Clusters of a dilute cohesive gas at rest, expanded by a small step: FIRE at once (its
+    bonds unchanged) and the damped dynamics end in the same state."""
+    sim0 = Simulation(engine.random_packing(300, 0.1, 3, 0.01))
+    sim0.relax(100.0, mode="converged", force_tol=1e-12)
+    assert sim0.at_rest and not sim0.rigid() and sim0.contacts().n_interacting > 0
+    rest = sim0.packing()
+    out = {}
+    for fire_first in (True, False):
+        sim = Simulation(rest)
+        sim.rescale(0.0999)  # expanding: no pair can form, and the bonds hold
+        r = sim.relax(100.0, mode="converged", force_tol=1e-12, fire_first=fire_first)
+        assert r.converged
+        out[fire_first] = (r, sim.packing(), sim.fire_first_restored)
+    (ra, a, na), (rb, b, _) = out[True], out[False]
+    assert na == 0 and ra.steps < rb.steps  # FIRE-first was used, and was cheaper
+    d = engine.box.min_image_array(a.positions - b.positions, a.L, 0.0)
+    assert np.abs(d).max() < 1e-5
+    assert engine.potential_energy(a) == pytest.approx(engine.potential_energy(b), rel=1e-6)
