@@ -28,6 +28,26 @@ def min_image(dx, dy, dz, L, offset):
     return dx, dy, dz
 
 
+@njit(cache=True, inline="always")
+def min_image_wrapped(dx, dy, dz, L):
+    """Minimum image without shear, for positions wrapped into [0, L) (plus drift well below
+    L / 2 since the wrap): one conditional shift per axis, cheaper than ``min_image``'s floors."""
+    h = 0.5 * L
+    if dx > h:
+        dx -= L
+    elif dx < -h:
+        dx += L
+    if dy > h:
+        dy -= L
+    elif dy < -h:
+        dy += L
+    if dz > h:
+        dz -= L
+    elif dz < -h:
+        dz += L
+    return dx, dy, dz
+
+
 @njit(cache=True)
 def wrap(x, L, offset):
     """Put every particle back into [0, L)^3, shifting x across the sheared y faces."""

@@ -25,7 +25,7 @@ which fly freely inside their cages and carry no force (see ``Simulation.relax``
 import numpy as np
 from numba import njit
 
-from .box import le_offset, min_image, wrap
+from .box import le_offset, min_image, min_image_wrapped, wrap
 
 # status codes returned by a kernel call (FREE: no pair interacts; never with check_every < 0;
 # UNSTABLE: a particle moved more than half the skin in one step — the list could miss a
@@ -72,7 +72,6 @@ def _make(cohesive, damped, sheared, rated):
                 maxd2 = u2
         for n in range(nsteps):
             L = box[B_L]
-            halfL = 0.5 * L
             off = le_offset(L, box[B_GAMMA]) if sheared else 0.0
             gdot = 0.0
             if sheared:
@@ -95,23 +94,9 @@ def _make(cohesive, damped, sheared, rated):
                     j = nbr[k]
                     if sheared:
                         dx, dy, dz = min_image(xi0 - x[j, 0], xi1 - x[j, 1], xi2 - x[j, 2], L, off)
-                    else:
-                        # positions are wrapped into [0, L): one conditional shift suffices
-                        dx = xi0 - x[j, 0]
-                        dy = xi1 - x[j, 1]
-                        dz = xi2 - x[j, 2]
-                        if dx > halfL:
-                            dx -= L
-                        elif dx < -halfL:
-                            dx += L
-                        if dy > halfL:
-                            dy -= L
-                        elif dy < -halfL:
-                            dy += L
-                        if dz > halfL:
-                            dz -= L
-                        elif dz < -halfL:
-                            dz += L
+                    else:  # positions are wrapped into [0, L): one conditional shift
+                        dx, dy, dz = min_image_wrapped(xi0 - x[j, 0], xi1 - x[j, 1],
+                                                       xi2 - x[j, 2], L)
                     r2 = dx * dx + dy * dy + dz * dz
                     if cohesive:
                         if r2 >= 1.0:

@@ -12,33 +12,48 @@ minimum reached is the one the trajectory was descending into, to within the for
 import numpy as np
 from numba import njit
 
-from .box import le_offset, min_image
+from .box import le_offset, min_image, min_image_wrapped
 
 FIRE_DONE, FIRE_CONVERGED, FIRE_REBUILD, FIRE_NONFINITE = 0, 1, 2, 3
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
 def elastic_forces(x, start, nbr, L, gamma, alpha, F):
-    """Net elastic forces (seed Eq. 1, no damping) from a half Verlet list; returns max |F_i|^2."""
+    """Net elastic forces (seed Eq. 1, no damping) from a half Verlet list; returns max |F_i|^2.
+
+    Positions must be wrapped into the box as the MD kernels keep them (plus drift below the
+    skin): without shear, the minimum image is one conditional shift per axis.
+    """
     off = le_offset(L, gamma)
+    sheared = off != 0.0
     d = 1.0 - alpha
     sig = 1.0 - 2.0 * alpha
     F[:, :] = 0.0
     for i in range(x.shape[0]):
+        xi0, xi1, xi2 = x[i, 0], x[i, 1], x[i, 2]
+        fx = 0.0
+        fy = 0.0
+        fz = 0.0
         for k in range(start[i], start[i + 1]):
             j = nbr[k]
-            dx, dy, dz = min_image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2], L, off)
+            if sheared:
+                dx, dy, dz = min_image(xi0 - x[j, 0], xi1 - x[j, 1], xi2 - x[j, 2], L, off)
+            else:
+                dx, dy, dz = min_image_wrapped(xi0 - x[j, 0], xi1 - x[j, 1], xi2 - x[j, 2], L)
             r2 = dx * dx + dy * dy + dz * dz
             if r2 >= 1.0:
                 continue
             r = np.sqrt(r2)
             f = (sig - r if r < d else r - 1.0) / r
-            F[i, 0] += f * dx
-            F[i, 1] += f * dy
-            F[i, 2] += f * dz
+            fx += f * dx
+            fy += f * dy
+            fz += f * dz
             F[j, 0] -= f * dx
             F[j, 1] -= f * dy
             F[j, 2] -= f * dz
+        F[i, 0] += fx
+        F[i, 1] += fy
+        F[i, 2] += fz
     m = 0.0
     for i in range(x.shape[0]):
         f2 = F[i, 0] ** 2 + F[i, 1] ** 2 + F[i, 2] ** 2
@@ -95,11 +110,9 @@ def fire_steps(x, v, F, disp, start, nbr, L, gamma, alpha, state, ftol, skin, ns
                 vv += v[i, c] * v[i, c]
                 ff += F[i, c] * F[i, c]
         mix = a * np.sqrt(vv / ff) if ff > 0 else 0.0
-        for i in range(N):
+        for i in range(N):  # the mixing and the position update in one pass
             for c in range(3):
                 v[i, c] = (1.0 - a) * v[i, c] + mix * F[i, c]
-        for i in range(N):
-            for c in range(3):
                 u = dt * v[i, c]
                 x[i, c] += u
                 disp[i, c] += u
