@@ -275,9 +275,10 @@ def task_relax(ps, cache, mode, dphi, eta, dt, time=None, force_tol=None, time_m
         sim.rebuild()
         if mode == "fixed":
             r = sim.relax(time, mode="fixed")
-        else:
+        else:  # the reference is the seed's damped dynamics alone; "converged_damped" the
+            # converged mode without FIRE-first (damped dynamics for relax.time, then FIRE)
             r = sim.relax(time, mode="converged", force_tol=force_tol, ke_tol=ke_tol,
-                          time_max=time_max)
+                          time_max=time_max, fire_first=mode == "converged")
         m = _measure(sim)
     if mode == "reference" and not r.converged:
         raise EngineError(f"cost study: relaxation reference not converged after {time_max} tau "
@@ -455,11 +456,13 @@ def plan_tasks(cfg):
         for T in k["fixed_times"]:
             add("relax", "relax", dict(base, mode="fixed", time=T), f"T_R={T:g} {label}",
                 k["N"] * T / k["dt"], ps)
-        for tol in k["force_tols"]:
-            add("relax", "relax", dict(base, mode="converged", time=k["converged_time"],
-                                       force_tol=tol, time_max=k["converged_time_max"],
-                                       ke_tol=tol**2),
-                f"force_tol={tol:g} {label}", k["N"] * k["converged_time_max"] / k["dt"], ps)
+        for mode in ("converged", "converged_damped"):
+            for tol in k["force_tols"]:
+                add("relax", "relax", dict(base, mode=mode, time=k["converged_time"],
+                                           force_tol=tol, time_max=k["converged_time_max"],
+                                           ke_tol=tol**2),
+                    f"{mode} force_tol={tol:g} {label}",
+                    k["N"] * k["converged_time_max"] / k["dt"], ps)
         add("relax", "relax", dict(base, mode="reference", time=k["reference_time_max"],
                                    force_tol=k["reference"], ke_tol=KE_NONE,
                                    time_max=k["reference_time_max"]),
@@ -708,25 +711,28 @@ def rows_relax(cfg, tasks, rec, shipped):
                          wall_s=ref["wall"], steps=ref["steps"], converged=1.0,
                          note=f"relaxed in {ref['relax_time']:.4g} tau; p = {ref['p']:.3g}"))
         for mode, values, fmt in (("fixed", k["fixed_times"], "fixed T_R = {:g}"),
-                                  ("converged", k["force_tols"], "converged force_tol = {:g}")):
+                                  ("converged", k["force_tols"], "converged force_tol = {:g}"),
+                                  ("converged_damped", k["force_tols"],
+                                   "converged, damped first, force_tol = {:g}")):
             for rank, v in enumerate(values):
                 r = by[(a, s, mode, v)]
                 e = {q: _rel([r[q]], [ref[q]]) for q in ("p", "G", "Z")}
-                key = "relax_fixed" if mode == "fixed" else "relax_converged"
+                key = {"fixed": "relax_fixed", "converged": "relax_converged"}.get(mode, "")
                 note = f"max|F| {r['max_force']:.2g}, {r['relax_time']:.4g} tau"
-                if mode == "converged" and not r["converged"]:
+                if mode != "fixed" and not r["converged"]:
                     note += " (criterion not met: stopped at time_max)"
                     if np.isfinite(r["ke_drift"]) and r["ke_nonrattler"] > 0:
                         note += (f"; {100 * r['ke_drift'] / r['ke_nonrattler']:.0f}% of the "
                                  "network's kinetic energy is uniform drift")
-                rows.append(_row(knob="relax", variant=f"{mode} ({s})", case=_case_label(case),
+                variant = {"converged_damped": "converged, damped first"}.get(mode, mode)
+                rows.append(_row(knob="relax", variant=f"{variant} ({s})", case=_case_label(case),
                                  setting=fmt.format(v), value=v, rank=rank,
                                  error=_max3(*e.values()),
                                  error_metric="max relative error of p, G, Z at the state",
                                  err_p=e["p"], err_G=e["G"], err_Z=e["Z"], cpu_s=r["cpu"],
                                  wall_s=r["wall"], steps=r["steps"],
                                  converged=float(r["converged"]),
-                                 shipped=", ".join(shipped[key].get(v, [])), note=note))
+                                 shipped=", ".join(shipped.get(key, {}).get(v, [])), note=note))
     return rows
 
 
@@ -1247,13 +1253,16 @@ def findings(df):
                       "that is a uniform drift of the contact network." if n_no else "."))
     ref = df[(df.knob == "relax") & df.reference]
     for _, rr in ref.iterrows():
-        tight = conv[(conv.case == rr.case)]
-        if len(tight):
-            t = tight.loc[tight.value.astype(float).idxmin()]
-            out.append(f"**relax / {rr.case}**: the converged mode ({t.setting}: damped dynamics "
-                       f"for relax.time, then FIRE) reaches the reference's state to {_e(t.error)} "
-                       f"in {_t(t.cpu_s)} s; damped dynamics alone needs {_t(rr.cpu_s)} s "
-                       f"({rr.note.split(';')[0].replace('relaxed in ', '')}) for 1e-13.")
+        for how, prefix in (("FIRE at once after the step", "converged ("),
+                            ("damped dynamics for relax.time, then FIRE", "converged, damped")):
+            tight = conv[(conv.case == rr.case) & conv.variant.str.startswith(prefix)]
+            if len(tight):
+                t = tight.loc[tight.value.astype(float).idxmin()]
+                out.append(f"**relax / {rr.case}**: the converged mode ({t.setting}: {how}) "
+                           f"reaches the reference's state to {_e(t.error)} in {_t(t.cpu_s)} s; "
+                           f"damped dynamics alone needs {_t(rr.cpu_s)} s "
+                           f"({rr.note.split(';')[0].replace('relaxed in ', '')}) for 1e-13.")
+    out += _equivalent_fixed(df)
     if len(ref):
         out.append("**relax / reference**: relaxation to the reference took "
                    + ", ".join(f"{c}: {n}" for c, n in zip(ref.case, ref.note.str.split(";").str[0]
@@ -1264,6 +1273,33 @@ def findings(df):
         out.append(f"**G_method**: the closest oscillatory value to linear response: {best.setting} "
                    f"({best.case}), relative difference {_e(best.error)} for {_t(best.cpu_s)} s "
                    "per state.")
+    return out
+
+
+def _equivalent_fixed(df):
+    """Per case: what a fixed T_R costs to be as accurate as the converged mode (FIRE-first)."""
+    out = []
+    r = df[(df.knob == "relax") & ~df.reference]
+    for case in dict.fromkeys(r.case):
+        c = r[r.case == case]
+        fixed = c[c.variant.str.startswith("fixed")].sort_values("cpu_s")
+        conv = c[c.variant.str.startswith("converged (")].sort_values("value", ascending=False)
+        if not len(fixed) or not len(conv):
+            continue
+        parts = []
+        for _, q in conv.iterrows():
+            ok = fixed[fixed.error.astype(float) <= float(q.error)]
+            if len(ok):
+                f = ok.iloc[0]
+                parts.append(f"{q.setting} (error {_e(q.error)}, {_t(q.cpu_s)} s): {f.setting} "
+                             f"({_e(f.error)}, {_t(f.cpu_s)} s, {f.cpu_s / q.cpu_s:.1f}× the CPU)")
+            else:
+                f = fixed.iloc[-1]
+                parts.append(f"{q.setting} (error {_e(q.error)}, {_t(q.cpu_s)} s): no fixed T_R "
+                             f"measured; the longest, {f.setting}, is still off by {_e(f.error)} "
+                             f"at {f.cpu_s / q.cpu_s:.1f}× the CPU")
+        out.append(f"**relax / equivalent fixed T_R, {case}**: the cheapest fixed T_R at least as "
+                   "accurate as " + "; ".join(parts) + ".")
     return out
 
 
