@@ -11,8 +11,9 @@ state. ``fixed``: every state runs T_R (the seed; the engine's exact free-flight
 skip whole steps where no pair interacts). ``converged``: the same damped dynamics, stopped as
 soon as the packing is at rest (max |F_i| < force_tol = 1e-10, kinetic energy per non-rattler
 < force_tol^2), a moving gas runs T_R like the fixed mode, a rigid packing not at rest after T_R
-is finished by FIRE (``Simulation.relax``). A fixed-mode run is hours of compute, so the script
-measures windows and extrapolates:
+is finished by FIRE (``Simulation.relax``). ``converged:fire`` (``relax.fire_first``): FIRE at
+once after each small step from a minimum, a different protocol (other minima; docs/accuracy.md).
+A fixed-mode run is hours of compute, so the script measures windows and extrapolates:
 
 1. **Ladder** (not timed): from ``random_packing(N, 0.01)`` the same protocol with a coarse step
    ``--ladder-dphi`` (2e-3) in converged mode up to 0.68 and down to 0.50, keeping the state
@@ -66,15 +67,18 @@ QUICK_DECOMP = (0.678, 0.60)
 
 
 def make_spec(N, alpha, mode, dphi=1e-4, G="none", seed=1, force_tol=1e-10, G_every=1):
-    """The protocol's RunSpec; ``mode`` "fixed", "converged" or "converged:<force_tol>"."""
+    """The protocol's RunSpec; ``mode`` "fixed" or "converged[:<force_tol>][:fire]" (``fire``:
+    relax.fire_first, FIRE at once after each step)."""
     from engine.spec import RunSpec
-    if ":" in mode:
-        mode, tol = mode.split(":")
-        force_tol = float(tol)
+    mode, *opts = mode.split(":")
+    fire = "fire" in opts
+    tols = [o for o in opts if o != "fire"]
+    if tols:
+        force_tol = float(tols[0])
     return RunSpec.model_validate({
         "N": N, "alpha": alpha, "seed": seed,
         "phi": {"phi_initial": 0.01, "phi_max": 0.68, "phi_min": 0.50, "dphi": dphi},
-        "relax": {"mode": mode, "time": 100.0, "force_tol": force_tol},
+        "relax": {"mode": mode, "time": 100.0, "force_tol": force_tol, "fire_first": fire},
         "measure": {"G": {"method": G, "every": G_every}},
         "engine": {"dt": 0.05, "eta": 1.0}})
 
@@ -385,8 +389,9 @@ def main(argv=None):
     ap.add_argument("--burn", type=int, default=3, help="untimed states per window")
     ap.add_argument("--ladder-dphi", type=float, default=2e-3)
     ap.add_argument("--G", type=int, default=0, help="estimate linear-response G every G states")
-    ap.add_argument("--modes", default="fixed,converged,converged:1e-6",
-                    help="comma-separated: fixed, converged, converged:<force_tol>")
+    ap.add_argument("--modes", default="fixed,converged,converged:1e-6,converged:fire,"
+                                       "converged:1e-6:fire",
+                    help="comma-separated: fixed, converged[:<force_tol>][:fire]")
     ap.add_argument("--full", action="store_true", help="run the whole protocol for real")
     ap.add_argument("--dphi", type=float, default=1e-4, help="dphi of --full runs")
     ap.add_argument("--kernel-rate", type=float, default=None,

@@ -294,7 +294,7 @@ class Simulation:
         return k
 
     def relax(self, time, *, mode="fixed", force_tol=1e-10, ke_tol=None, time_max=None,
-              check_every=10, fire_first=True):
+              check_every=10, fire_first=False):
         """Damped relaxation at fixed box (seed: run T_R = ``time``).
 
         ``fixed``: integrate exactly ``time`` (with exact shortcuts where nothing interacts).
@@ -302,21 +302,25 @@ class Simulation:
         energy per particle (rattlers of a rigid packing excluded) < ke_tol (default
         force_tol^2).
 
-        - A small protocol step of a packing at a minimum is a small perturbation of that
-          minimum, which FIRE relaxes in far fewer steps than damped dynamics. So with
-          ``fire_first`` (the default) a packing goes to mechanical equilibrium by FIRE at once
-          when it is rigid (has a non-rattler contact network), was at rest before the step
-          (``at_rest``: the last relaxation converged, or the packing was handed over with
-          max |F_i| < AT_REST_FORCE and kinetic energy per particle < AT_REST_FORCE^2) and the rescales since then sum to
-          |d ln L| <= FIRE_FIRST_MAX_STRAIN; the same for a packing without a rigid network
-          whose interacting pairs (bonded clusters of a cohesive gas) neither break nor form
-          (``_fire_first``), up to |d ln L| <= FIRE_FIRST_MAX_STRAIN_GAS. The result is kept only if it is converged and still rigid (or
-          has the same pairs); otherwise (the step unjammed the packing, or FIRE ran out of time) the
-          state is restored exactly and relaxed as below, so that a packing that unjams becomes
-          a moving gas as in the seed's dynamics, never a frozen one. Far from a minimum (a
-          random placement, a large step) the damped dynamics decide where the packing goes:
-          a quench by FIRE would stop in the nearest local minimum (for strong cohesion a loose
-          network instead of the collapsed cluster the dynamics reach).
+        - ``fire_first`` (off by default; ``relax.fire_first``): a small protocol step of a
+          packing at a minimum is a small perturbation of that minimum, which FIRE relaxes in
+          far fewer steps than damped dynamics. FIRE then runs at once when the packing was at
+          rest before the step (``at_rest``: the last relaxation converged, or it was handed
+          over with max |F_i| < AT_REST_FORCE and kinetic energy per particle <
+          AT_REST_FORCE^2) and either is rigid (has a non-rattler contact network) and the
+          rescales since then sum to |d ln L| <= FIRE_FIRST_MAX_STRAIN, or is not rigid but
+          has bonded clusters (a cohesive gas) and |d ln L| <= FIRE_FIRST_MAX_STRAIN_GAS
+          (``_fire_first``). The result is kept, converged or out of FIRE time, only if the
+          packing is still rigid (for clusters: has exactly the bonds it had at rest).
+          Otherwise (the step unjammed it, a bond broke or formed) the state is restored
+          exactly and relaxed as below, so that a packing that unjams becomes a moving gas as
+          in the seed's dynamics, never a frozen one. Far from a minimum (a random placement,
+          a large step) it is never used: a quench by FIRE stops in the nearest local minimum
+          (for strong cohesion a loose network instead of the collapsed cluster the dynamics
+          reach). It is a different protocol, not a faster route to the same states: FIRE and
+          the damped dynamics descend into different minima after some steps (measured in
+          docs/accuracy.md: G differs by 3 % near jamming at alpha = 1e-3, and a cohesive
+          gel's compression reaches p > 0 at a lower phi).
         - Otherwise the seed's damped dynamics run for at most ``time``, checked every
           ``check_every`` steps. A granular gas that still moves at ``time`` is not cut short
           and not prolonged: it stops at ``time`` like the fixed mode (unconverged). A packing
@@ -365,12 +369,15 @@ class Simulation:
         """FIRE at once after a small step from a minimum; None (state restored exactly) unless
         the result may stand for the damped dynamics' (``relax``):
 
-        - a rigid packing must end converged and still rigid;
-        - a packing without a rigid network (clusters of a cohesive gas) must end converged with
-          exactly the interacting pairs it had at rest before the step, which are also those
-          after the step: no bond broke and none formed, so there was no collision or
-          break-up whose outcome the dynamics would decide; a step that leaves no pair
-          interacting needs no FIRE (the damped path advances it exactly).
+        - a rigid packing must end still rigid;
+        - a packing without a rigid network (clusters of a cohesive gas) must end with exactly
+          the interacting pairs it had at rest before the step, which are also those after the
+          step: no bond broke and none formed, so there was no collision or break-up whose
+          outcome the dynamics would decide; a step that leaves no pair interacting needs no
+          FIRE (the damped path advances it exactly).
+
+        A FIRE that runs out of ``time_max`` and passes these checks ends the relaxation
+        unconverged, as the damped path would after the same time, only further along.
 
         FIRE starts from a predictor: the previous FIRE-first step's non-affine displacement u,
         scaled by the ratio of the two steps' d ln L. To first order u = H^-1 Xi d ln L (the
@@ -400,13 +407,12 @@ class Simulation:
                     self.x[:] = saved[0]
         self._response = None
         steps, conv, t_fire = self.minimize(force_tol, time_max)
-        if conv:
-            ok = self.rigid() if keys is None else np.array_equal(self._pair_keys(), keys)
-        if conv and ok:
+        if self.rigid() if keys is None else np.array_equal(self._pair_keys(), keys):
             self._forces_now()
-            d = min_image_array(self.x - saved[0], self.L, self.gamma)
-            self._response = (d, self.dlnL_since_rest)
-            return Relaxation(t_fire, steps, 0, True, float(np.sqrt(self.out[ig.O_MAXF2])), 0.0)
+            if conv:
+                d = min_image_array(self.x - saved[0], self.L, self.gamma)
+                self._response = (d, self.dlnL_since_rest)
+            return Relaxation(t_fire, steps, 0, conv, float(np.sqrt(self.out[ig.O_MAXF2])), 0.0)
         self.x[:], self.v[:], self.disp[:], self.box[:] = saved
         self.rebuild()
         self.fire_first_restored += 1

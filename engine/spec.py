@@ -12,10 +12,11 @@ Decisions where the seed is silent (see DESIGN.md):
   network for ``stop_after_unjammed`` consecutive states (``None``: never stop early);
 - ``relax.mode = "converged"`` stops a relaxation early only when max |F_i| < force_tol *and*
   the kinetic energy per particle < ke_tol (default force_tol^2); a moving gas runs the full
-  relax.time as in the fixed mode; a packing that is rigid when the step starts is brought to
-  rest by FIRE at once (``relax.fire_first``; undone exactly if the step unjams it), otherwise
-  a rigid packing not yet at rest after relax.time is finished by FIRE, up to
-  ``relax.time_max`` (default 10 relax.time) — see ``Simulation.relax``;
+  relax.time as in the fixed mode; a rigid packing not yet at rest is finished by FIRE, up to
+  ``relax.time_max`` (default 10 relax.time) — see ``Simulation.relax``. ``relax.fire_first``
+  (off by default) is a different protocol: FIRE at once after each small step from a minimum,
+  much cheaper, but it lands in other minima than the seed's damped dynamics (docs/accuracy.md
+  "FIRE at once");
 - the pressure protocol steps p_target from dp up to p_max and back down to p_min (default dp).
 """
 
@@ -63,7 +64,7 @@ class Relax(BaseModel):
     time_max: Optional[float] = Field(None, gt=0.0, le=1e8)
     force_tol: float = Field(1e-10, gt=0.0, lt=1.0)
     ke_tol: Optional[float] = Field(None, gt=0.0, lt=1.0)  # None: force_tol**2
-    fire_first: bool = True  # converged mode: FIRE at once on a rigid packing (Simulation.relax)
+    fire_first: bool = False  # converged mode: FIRE at once after a small step (Simulation.relax)
 
 
 class GMeasure(BaseModel):

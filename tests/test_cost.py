@@ -65,7 +65,7 @@ def test_errors_shrink_toward_the_reference(study):
         assert np.all(np.isfinite(e)) and e[0] > e[1] > 0, (case, e)
         state = case.split(", ")[1]
         for variant in (f"fixed ({state})", f"converged ({state})",
-                        f"converged, damped first ({state})"):
+                        f"converged, FIRE at once ({state})"):
             e = _curve(df, "relax", variant, case).error.to_numpy(float)
             assert e[0] > e[-1], (variant, e)
         tight = _curve(df, "relax", f"converged ({state})", case).iloc[-1]

@@ -57,20 +57,39 @@ def test_fire_first_reaches_the_damped_first_state_in_fewer_steps(jammed, alpha)
     assert ra.steps < rb.steps
 
 
-def test_fire_first_is_undone_exactly_when_it_does_not_converge(jammed):
-    """FIRE-first that runs out of time restores the state bit for bit and relaxes as without
-    it (fire_first=False), so the shortcut never changes what an unconverged step does."""
+class _SeenUnjammed(Simulation):
+    """Reports every packing as unjammed after FIRE: forces the restore of FIRE-first."""
+
+    def rigid(self):
+        return False
+
+
+def test_fire_first_is_undone_exactly_when_the_packing_unjams(jammed):
+    """FIRE-first whose result is not rigid (the step unjammed the packing) restores the state
+    bit for bit and relaxes as without it (fire_first=False): a packing that unjams becomes
+    whatever the damped dynamics make of it, never a state frozen by FIRE."""
     res = {}
     for fire_first in (True, False):
-        sim = Simulation(jammed(alpha=0.001), eta=1.0, dt=0.05)
+        sim = _SeenUnjammed(jammed(alpha=0.001), eta=1.0, dt=0.05)
         sim.rescale(0.70 + 1e-3)
-        r = sim.relax(1.0, mode="converged", force_tol=1e-11, time_max=1.0,
-                      fire_first=fire_first)
+        r = sim.relax(20.0, mode="converged", force_tol=1e-11, fire_first=fire_first)
         res[fire_first] = (r, sim.x.copy(), sim.v.copy(), sim.fire_first_restored)
     (ra, xa, va, na), (rb, xb, vb, nb) = res[True], res[False]
-    assert not ra.converged and (na, nb) == (1, 0)
+    assert (na, nb) == (1, 0) and ra.steps == 400  # restored, then 20 tau of damped dynamics
     assert ra == rb
     assert np.array_equal(xa, xb) and np.array_equal(va, vb)
+
+
+def test_fire_first_out_of_time_ends_unconverged_where_fire_stopped(jammed):
+    """A rigid packing whose FIRE-first runs out of time_max keeps FIRE's state, unconverged
+    (not restored and relaxed a second time), after about time_max of FIRE time."""
+    sim = Simulation(jammed(alpha=0.001), eta=1.0, dt=0.05)
+    sim.rescale(0.70 + 1e-3)
+    u0 = engine.potential_energy(sim.packing())
+    r = sim.relax(2.0, mode="converged", force_tol=1e-12, time_max=2.0, fire_first=True)
+    assert sim.fire_first_restored == 0 and not r.converged
+    assert 2.0 <= r.time < 2.5 and r.skipped == 0
+    assert engine.potential_energy(sim.packing()) < u0 and np.all(sim.v == 0)
 
 
 def test_fire_first_only_from_a_minimum_and_for_small_steps(jammed):

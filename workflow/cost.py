@@ -275,10 +275,10 @@ def task_relax(ps, cache, mode, dphi, eta, dt, time=None, force_tol=None, time_m
         sim.rebuild()
         if mode == "fixed":
             r = sim.relax(time, mode="fixed")
-        else:  # the reference is the seed's damped dynamics alone; "converged_damped" the
-            # converged mode without FIRE-first (damped dynamics for relax.time, then FIRE)
+        else:  # the reference is the seed's damped dynamics alone (damped for its whole
+            # time); "converged_fire" the converged mode with FIRE at once (relax.fire_first)
             r = sim.relax(time, mode="converged", force_tol=force_tol, ke_tol=ke_tol,
-                          time_max=time_max, fire_first=mode == "converged")
+                          time_max=time_max, fire_first=mode == "converged_fire")
         m = _measure(sim)
     if mode == "reference" and not r.converged:
         raise EngineError(f"cost study: relaxation reference not converged after {time_max} tau "
@@ -456,7 +456,7 @@ def plan_tasks(cfg):
         for T in k["fixed_times"]:
             add("relax", "relax", dict(base, mode="fixed", time=T), f"T_R={T:g} {label}",
                 k["N"] * T / k["dt"], ps)
-        for mode in ("converged", "converged_damped"):
+        for mode in ("converged", "converged_fire"):
             for tol in k["force_tols"]:
                 add("relax", "relax", dict(base, mode=mode, time=k["converged_time"],
                                            force_tol=tol, time_max=k["converged_time_max"],
@@ -712,8 +712,8 @@ def rows_relax(cfg, tasks, rec, shipped):
                          note=f"relaxed in {ref['relax_time']:.4g} tau; p = {ref['p']:.3g}"))
         for mode, values, fmt in (("fixed", k["fixed_times"], "fixed T_R = {:g}"),
                                   ("converged", k["force_tols"], "converged force_tol = {:g}"),
-                                  ("converged_damped", k["force_tols"],
-                                   "converged, damped first, force_tol = {:g}")):
+                                  ("converged_fire", k["force_tols"],
+                                   "converged, FIRE at once, force_tol = {:g}")):
             for rank, v in enumerate(values):
                 r = by[(a, s, mode, v)]
                 e = {q: _rel([r[q]], [ref[q]]) for q in ("p", "G", "Z")}
@@ -724,7 +724,7 @@ def rows_relax(cfg, tasks, rec, shipped):
                     if np.isfinite(r["ke_drift"]) and r["ke_nonrattler"] > 0:
                         note += (f"; {100 * r['ke_drift'] / r['ke_nonrattler']:.0f}% of the "
                                  "network's kinetic energy is uniform drift")
-                variant = {"converged_damped": "converged, damped first"}.get(mode, mode)
+                variant = {"converged_fire": "converged, FIRE at once"}.get(mode, mode)
                 rows.append(_row(knob="relax", variant=f"{variant} ({s})", case=_case_label(case),
                                  setting=fmt.format(v), value=v, rank=rank,
                                  error=_max3(*e.values()),
@@ -1253,8 +1253,8 @@ def findings(df):
                       "that is a uniform drift of the contact network." if n_no else "."))
     ref = df[(df.knob == "relax") & df.reference]
     for _, rr in ref.iterrows():
-        for how, prefix in (("FIRE at once after the step", "converged ("),
-                            ("damped dynamics for relax.time, then FIRE", "converged, damped")):
+        for how, prefix in (("damped dynamics for relax.time, then FIRE", "converged ("),
+                            ("FIRE at once after the step", "converged, FIRE")):
             tight = conv[(conv.case == rr.case) & conv.variant.str.startswith(prefix)]
             if len(tight):
                 t = tight.loc[tight.value.astype(float).idxmin()]
@@ -1277,13 +1277,13 @@ def findings(df):
 
 
 def _equivalent_fixed(df):
-    """Per case: what a fixed T_R costs to be as accurate as the converged mode (FIRE-first)."""
+    """Per case: what a fixed T_R costs to be as accurate as each converged setting."""
     out = []
     r = df[(df.knob == "relax") & ~df.reference]
     for case in dict.fromkeys(r.case):
         c = r[r.case == case]
         fixed = c[c.variant.str.startswith("fixed")].sort_values("cpu_s")
-        conv = c[c.variant.str.startswith("converged (")].sort_values("value", ascending=False)
+        conv = c[c.variant.str.startswith("converged")].sort_values("value", ascending=False)
         if not len(fixed) or not len(conv):
             continue
         parts = []
