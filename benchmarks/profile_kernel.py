@@ -434,6 +434,26 @@ def rebuild_cost(pk, repeats):
     return {"rebuild_ms_cpu": 1e3 * c, "rebuild_ms_wall": 1e3 * w}
 
 
+def fire_cost(pk, steps, repeats):
+    """FIRE steps (``minimize.fire_steps``: elastic forces and the FIRE update) on the same
+    configuration from rest, force_tol 0 so that none stops early: µs per step, best CPU."""
+    from engine.minimize import fire_steps
+    from engine.simulation import FIRE_DT_MAX, Simulation
+
+    def go():
+        sim = Simulation(pk.with_(velocities=None))
+        state = np.array([sim.dt, FIRE_DT_MAX, 0.1, 0.0, 0.0])
+        fire_steps(sim.x, sim.v, sim.F, sim.disp, sim.start, sim.nbr, sim.L, sim.gamma,
+                   sim.alpha, state, 0.0, sim.skin, 5, 1e30)  # compiled, warmed
+        t0 = time.thread_time()
+        n, _ = fire_steps(sim.x, sim.v, sim.F, sim.disp, sim.start, sim.nbr, sim.L, sim.gamma,
+                          sim.alpha, state, 0.0, sim.skin, steps, 1e30)
+        return (time.thread_time() - t0) / n
+
+    best = min(go() for _ in range(repeats))
+    return {"us_per_step": 1e6 * best, "ns_per_atom_step": 1e9 * best / pk.N}
+
+
 def measurement_costs(pk, repeats):
     """Per-state measurement costs on a relaxed configuration (ms, best CPU)."""
     from engine import protocols
@@ -445,6 +465,7 @@ def measurement_costs(pk, repeats):
     out["measure_state"] = timed(lambda: protocols.measure_state(sim, 1.0), repeats)
     out["pairs_within_cutoff"] = timed(lambda: pairs_within_cutoff(sim.packing()), repeats)
     out["contacts"] = timed(lambda: contacts(sim.packing()), repeats)
+    out["Simulation.contacts (from the Verlet list)"] = timed(sim.contacts, repeats)
     out["update_kemask"] = timed(sim.update_kemask, repeats)
     out["Simulation.energy (drift monitor)"] = timed(sim.energy, repeats)
     out["rebuild+forces_now"] = timed(lambda: (sim.rebuild(), sim._forces_now()), repeats)
@@ -623,6 +644,7 @@ def main(argv=None):
             out[f"alpha={a}"] = {
                 "phases": kernel_phases(pk, ns.steps, ns.repeats),
                 "rebuild": rebuild_cost(pk, ns.repeats),
+                "fire": fire_cost(pk, ns.steps, ns.repeats),
                 "measurements": measurement_costs(pk, ns.repeats),
                 "ordering": ordering_experiment(pk, ns.steps, max(3, ns.repeats // 2)),
                 "skin": skin_experiment(pk, 2 * ns.steps, max(3, ns.repeats // 2)),

@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 from workflow.analysis.hysteresis import (
     branch_view,
     loop_area,
+    loop_summary,
     phi_p0,
     seed_average,
     zero_pressure_mask,
@@ -209,3 +210,19 @@ def test_phi_p0_ignores_kinetic_pressure_of_gas_states():
     assert phi_p0(ds, "compression") == pytest.approx(expected)
     # without the contact count every state has p >= p_tol: no crossing is found at all
     assert np.isnan(phi_p0(ds.drop_vars("n_contacts"), "compression"))
+
+
+def test_loop_summary_of_an_analytic_loop_and_nan_where_undefined():
+    """Jamming at 0.55 on both branches, a sin bump of the compression pressure above it: the
+    summary holds the crossings and the analytic area; G never measured gives a NaN G area."""
+    h, w = 0.02, 0.15
+    phi = np.linspace(0.5, 0.7, 2001)
+    p_c = np.clip(phi - 0.55, 0, None) + h * np.sin(np.pi * (phi - 0.55) / w) * (phi > 0.55)
+    run = make_run(phi, p_c, phi[::-1], np.clip(phi - 0.55, 0, None)[::-1])
+    s = loop_summary(run, P_TOL)
+    assert set(s) == {"phi_p0_compression", "phi_p0_decompression", "loop_p", "loop_G"}
+    assert s["phi_p0_compression"] == pytest.approx(0.55, abs=2e-4)
+    assert s["phi_p0_decompression"] == pytest.approx(0.55, abs=2e-4)
+    area = 2 * h * w / np.pi  # the integral of the sin bump over [0.55, 0.7]
+    assert s["loop_p"] == pytest.approx(area, rel=1e-4)
+    assert np.isnan(s["loop_G"])

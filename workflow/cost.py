@@ -291,7 +291,7 @@ def task_relax(ps, cache, mode, dphi, eta, dt, time=None, force_tol=None, time_m
 def task_run(spec_flat, results):
     """One engine.run (dphi and N knobs): phi_{p=0} per branch, loop areas, G at fixed p."""
     import engine
-    from workflow.analysis.hysteresis import loop_area, phi_p0
+    from workflow.analysis.hysteresis import loop_summary
     spec = engine.RunSpec.from_flat(spec_flat)
     with Timer() as t:
         ds = engine.run(spec)
@@ -303,13 +303,7 @@ def task_run(spec_flat, results):
         os.replace(tmp, path)
     out = {"run_id": spec.run_id, "wall": t.wall, "cpu": t.cpu, "states": int(ds.sizes["state"]),
            "steps": int(ds["relax_steps"].sum()), "N": spec.N}
-    for b in ("compression", "decompression"):
-        out[f"phi_p0_{b}"] = phi_p0(ds, b, spec.p_tol)
-    for v in ("p", "G"):
-        try:
-            out[f"loop_{v}"] = loop_area(ds, v)
-        except ValueError:
-            out[f"loop_{v}"] = float("nan")
+    out.update(loop_summary(ds, spec.p_tol))
     comp = ds.isel(state=np.flatnonzero(ds["branch"].values == "compression"))
     out["comp_phi"] = comp["phi"].values.tolist()
     out["comp_p"] = comp["p"].values.tolist()
@@ -1262,6 +1256,7 @@ def findings(df):
                            f"reaches the reference's state to {_e(t.error)} in {_t(t.cpu_s)} s; "
                            f"damped dynamics alone needs {_t(rr.cpu_s)} s "
                            f"({rr.note.split(';')[0].replace('relaxed in ', '')}) for 1e-13.")
+    out += _fire_first_minima(conv)
     out += _equivalent_fixed(df)
     if len(ref):
         out.append("**relax / reference**: relaxation to the reference took "
@@ -1273,6 +1268,26 @@ def findings(df):
         out.append(f"**G_method**: the closest oscillatory value to linear response: {best.setting} "
                    f"({best.case}), relative difference {_e(best.error)} for {_t(best.cpu_s)} s "
                    "per state.")
+    return out
+
+
+def _fire_first_minima(conv):
+    """Does FIRE at once land in the damped dynamics' minimum? (its error stops shrinking)"""
+    out = []
+    for case in dict.fromkeys(conv.case):
+        c = conv[conv.case == case]
+        fire = c[c.variant.str.startswith("converged, FIRE")]
+        damped = c[~c.variant.str.startswith("converged, FIRE")]
+        if not len(fire) or not len(damped):
+            continue
+        f = fire.loc[fire.value.astype(float).idxmin()]
+        d = damped.loc[damped.value.astype(float).idxmin()]
+        if f.error > max(100 * d.error, 1e-8):
+            out.append(f"**relax / FIRE at once, {case}**: at {f.setting.split(', ')[-1]} it "
+                       f"stays {_e(f.error)} from the reference (p {_e(f.err_p)}, G {_e(f.err_G)}, "
+                       f"Z {_e(f.err_Z)}) where the damped-first mode reaches {_e(d.error)}: "
+                       "FIRE descended into another minimum than the seed's damped dynamics, so "
+                       "its error is a different state, not a convergence error.")
     return out
 
 

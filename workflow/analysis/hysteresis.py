@@ -132,6 +132,18 @@ def loop_area(ds: xr.Dataset, var: str = "p") -> float:
     return float(np.trapezoid(diff, grid))
 
 
+def loop_summary(ds: xr.Dataset, p_tol=P_TOL) -> dict:
+    """phi_p0 on each branch and the p and G loop areas of one run (NaN where undefined):
+    keys ``phi_p0_compression``, ``phi_p0_decompression``, ``loop_p``, ``loop_G``."""
+    out = {f"phi_p0_{b}": phi_p0(ds, b, p_tol) for b in BRANCHES}
+    for v in ("p", "G"):
+        try:
+            out[f"loop_{v}"] = loop_area(ds, v)
+        except ValueError:
+            out[f"loop_{v}"] = float("nan")
+    return out
+
+
 def seed_average(datasets: Sequence[xr.Dataset], var: str, branch: str, phi_grid=None) -> xr.Dataset:
     """Mean and standard error of var over runs (seeds) on a common phi grid.
 
