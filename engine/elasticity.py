@@ -56,6 +56,10 @@ def _strain_derivative(sep, kind, plane):
 #: fill of the sparse LU grows fast in 3D. N = 4000 at p = 1.8e-4, one thread: CG 1.1-1.5 s
 #: (2142 iterations), symmetric-mode LU 2.5 s, COLAMD LU with partial pivoting 13 s.
 DIRECT_MAX_DOF = 6000
+# Measured at N = 4000, alpha = 1e-3 (benchmarks/protocol_end_to_end.py windows): CG converges in
+# 325 iterations at phi = 0.66 and 563 in the gel at 0.60; in the gel at 0.50 it had not after
+# 60000 (31 s) where the direct solve takes 0.9 s. So CG gives up after 2000.
+CG_MAX_ITER = 2000
 #: A solution is accepted when ||M u - Xi|| / max(||Xi||, scale) is below this.
 RESIDUAL_TOL = 1e-8
 
@@ -86,11 +90,12 @@ def _solve_cg(M, Xi):
 
     Xi is orthogonal to the translations, so CG stays in the range of M; the translation part
     of u is irrelevant (Xi^T u and M u do not see it). The error of Xi^T u is ||u - u*||_M^2,
-    quadratic in the CG error.
+    quadratic in the CG error. At most CG_MAX_ITER iterations: past that the system is too
+    ill-conditioned for CG to beat the direct solve that ``_solve`` falls back to.
     """
     b = Xi.reshape(-1, 3)
     b = (b - b.mean(axis=0)).ravel()
-    kw = dict(atol=0.0, M=_block_jacobi(M), maxiter=max(1000, 5 * M.shape[0]))
+    kw = dict(atol=0.0, M=_block_jacobi(M), maxiter=CG_MAX_ITER)
     try:
         u, info = spla.cg(M, b, rtol=1e-11, **kw)
     except TypeError:  # scipy < 1.12
