@@ -612,7 +612,9 @@ def pyspy_profiles(N, alpha, states=6):
         lad = C.OUT / "protocol" / f"ladder_N{N}_a{alpha}_s1_d0.002"
         for branch, phi0, mode in (("compression", 0.30, "fixed"), ("compression", 0.64, "fixed"),
                                    ("compression", 0.64, "converged"),
-                                   ("compression", 0.55, "converged")):
+                                   ("compression", 0.64, "converged:fire"),
+                                   ("compression", 0.55, "converged"),
+                                   ("compression", 0.55, "converged:fire")):
             path = lad / f"{branch}_{phi0:.4f}.npz"
             if not path.exists():
                 out[f"window {branch} {phi0} {mode}"] = {"error": f"{path} missing: run "

@@ -67,18 +67,20 @@ QUICK_DECOMP = (0.678, 0.60)
 
 
 def make_spec(N, alpha, mode, dphi=1e-4, G="none", seed=1, force_tol=1e-10, G_every=1):
-    """The protocol's RunSpec; ``mode`` "fixed" or "converged[:<force_tol>][:fire]" (``fire``:
-    relax.fire_first, FIRE at once after each step)."""
+    """The protocol's RunSpec; ``mode`` "fixed[:<T_R>]" (default T_R = 100 tau, the seed's) or
+    "converged[:<force_tol>][:fire]" (``fire``: relax.fire_first, FIRE at once after each
+    step)."""
     from engine.spec import RunSpec
     mode, *opts = mode.split(":")
     fire = "fire" in opts
-    tols = [o for o in opts if o != "fire"]
-    if tols:
-        force_tol = float(tols[0])
+    nums = [float(o) for o in opts if o != "fire"]
+    time = nums[0] if nums and mode == "fixed" else 100.0
+    if nums and mode == "converged":
+        force_tol = nums[0]
     return RunSpec.model_validate({
         "N": N, "alpha": alpha, "seed": seed,
         "phi": {"phi_initial": 0.01, "phi_max": 0.68, "phi_min": 0.50, "dphi": dphi},
-        "relax": {"mode": mode, "time": 100.0, "force_tol": force_tol, "fire_first": fire},
+        "relax": {"mode": mode, "time": time, "force_tol": force_tol, "fire_first": fire},
         "measure": {"G": {"method": G, "every": G_every}},
         "engine": {"dt": 0.05, "eta": 1.0}})
 
@@ -471,7 +473,7 @@ def main(argv=None):
                 est[mode]["with_G_wall_s"] = est[mode]["wall_s"] + est[mode]["G_wall_s"]
                 del g_all_cpu, g_all_wall
         for mode in modes:
-            if mode != "fixed" and "fixed" in est:
+            if mode != "fixed" and "fixed" in est:  # against the seed's T_R = 100
                 est[mode]["speedup_over_fixed_wall"] = est["fixed"]["wall_s"] / est[mode]["wall_s"]
                 est[mode]["speedup_over_fixed_cpu"] = est["fixed"]["cpu_s"] / est[mode]["cpu_s"]
         rate = ns.kernel_rate

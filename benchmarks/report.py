@@ -141,12 +141,12 @@ def scaling(name="scaling.json"):
     return "\n".join(out)
 
 
-def windows(alpha):
-    d = _load(f"protocol_N4000_a{alpha}.json")
+def windows(name):
+    d = _load(name)
     if d is None:
         return ""
     modes = list(d["windows"])
-    out = [f"From `protocol_N4000_a{alpha}.json` ({_prov(d)}). CPU s per state (mean of "
+    out = [f"From `{name}` ({_prov(d)}). CPU s per state (mean of "
            f"{d['method']['states']} timed states after {d['method']['burn']} untimed), MD+FIRE "
            "steps per state, and for the converged modes the fraction of states at rest.", "",
            "| branch | φ window | " + " | ".join(f"{m}: CPU s, steps" for m in modes)
@@ -170,21 +170,25 @@ def windows(alpha):
     return "\n".join(out)
 
 
-def protocol_estimates(alpha):
-    d = _load(f"protocol_N4000_a{alpha}.json")
+def protocol_estimates(name):
+    d = _load(name)
     if d is None:
         return ""
     e = d["estimate"]
-    out = ["| mode | CPU (h) | wall (h, as loaded) | MD+FIRE steps | skipped exactly |",
-           "|---|---|---|---|---|"]
+    out = [f"From `{name}` ({_prov(d)}).", "",
+           "| mode | CPU (h) | fixed T_R = 100 / mode (CPU) | wall (h, as loaded) | "
+           "MD+FIRE steps | skipped exactly |", "|---|---|---|---|---|---|"]
+    fixed = e.get("fixed", {}).get("cpu_s")
     for m, r in e.items():
         if not isinstance(r, dict) or "cpu_s" not in r:
             continue
-        out.append(f"| {m} | {r['cpu_s'] / 3600:.2f} | {r['wall_s'] / 3600:.2f} | "
+        ratio = f"{fixed / r['cpu_s']:.2f}" if fixed else ""
+        out.append(f"| {m} | {r['cpu_s'] / 3600:.3f} | {ratio} | {r['wall_s'] / 3600:.3f} | "
                    f"{r['md_steps']:.3g} | {r['skipped_steps']:.3g} |")
         if "with_G_cpu_s" in r:
             out.append(f"| {m} + linear-response G every {r['G_every']} states | "
-                       f"{r['with_G_cpu_s'] / 3600:.2f} | {r['with_G_wall_s'] / 3600:.2f} | | |")
+                       f"{r['with_G_cpu_s'] / 3600:.3f} ({r['with_G_cpu_s'] / 60:.1f} min) | | "
+                       f"{r['with_G_wall_s'] / 3600:.3f} | | |")
     ps = d.get("per_step")
     if ps:
         out.append(f"| every step of T_R integrated, engine kernel (no shortcuts, no "
@@ -361,10 +365,32 @@ def pyspy(alpha):
     return "\n".join(out)
 
 
+def fire_first(name="fire_first.json"):
+    d = _load(name)
+    if d is None:
+        return ""
+    out = [f"From `{name}` ({_prov(d)}), N = {d['N']}, {len(next(iter(d['alpha'].values()))['runs'])}"
+           " seeds: mean (seed-to-seed sd) of each variant and the mean paired shift "
+           "(FIRE at once minus damped first, sd over seeds).", "",
+           "| α | quantity | damped first | FIRE at once | shift |", "|---|---|---|---|---|"]
+    for a, r in d["alpha"].items():
+        for q, v in r["summary"].items():
+            out.append(f"| {a} | {q} | {v['damped_first_mean']:.4g} ({v['damped_first_sd']:.2g}) | "
+                       f"{v['fire_first_mean']:.4g} ({v['fire_first_sd']:.2g}) | "
+                       f"{v['shift_mean']:+.3g} ({v['shift_sd']:.2g}) |")
+    return "\n".join(out)
+
+
 SECTIONS = {"kernel": kernel, "checks": checks, "two_cores": two_cores, "scaling": scaling,
-            "windows0": lambda: windows(0.0), "windows1": lambda: windows(0.001),
-            "estimates0": lambda: protocol_estimates(0.0),
-            "estimates1": lambda: protocol_estimates(0.001),
+            "windows0": lambda: windows("protocol_N4000_a0.0.json"),
+            "windows1": lambda: windows("protocol_N4000_a0.001.json"),
+            "estimates0": lambda: protocol_estimates("protocol_N4000_a0.0.json"),
+            "estimates1": lambda: protocol_estimates("protocol_N4000_a0.001.json"),
+            "estimates_quick0": lambda: protocol_estimates("protocol_N500_a0.0.json"),
+            "estimates_quick1": lambda: protocol_estimates("protocol_N500_a0.001.json"),
+            "equivalent_quick0": lambda: protocol_estimates("protocol_N500_a0.0_equiv.json"),
+            "equivalent_quick1": lambda: protocol_estimates("protocol_N500_a0.001_equiv.json"),
+            "fire_first": fire_first,
             "full": full_runs, "agreement": full_agreement,
             "equivalent0": lambda: equivalent(0.0), "equivalent1": lambda: equivalent(0.001),
             "throughput": throughput, "profile": profile,

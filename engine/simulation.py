@@ -259,9 +259,10 @@ class Simulation:
                                             self.alpha, F)))
 
     def energy(self):
-        """U + K (kinetic energy from the half-step velocities)."""
+        """U + K (kinetic energy from the half-step velocities); U from the Verlet list."""
         from .observables import potential_energy
-        return potential_energy(self.packing()) + 0.5 * float(np.sum(self.v * self.v))
+        return (potential_energy(self.packing(), self.pairs())
+                + 0.5 * float(np.sum(self.v * self.v)))
 
     def _check_drift(self, previous, step):
         """Energy-drift monitor: without driving, damped or not, U + K must not grow."""
