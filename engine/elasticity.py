@@ -56,9 +56,10 @@ def _strain_derivative(sep, kind, plane):
 #: fill of the sparse LU grows fast in 3D. N = 4000 at p = 1.8e-4, one thread: CG 1.1-1.5 s
 #: (2142 iterations), symmetric-mode LU 2.5 s, COLAMD LU with partial pivoting 13 s.
 DIRECT_MAX_DOF = 6000
-# Measured at N = 4000, alpha = 1e-3 (benchmarks/protocol_end_to_end.py windows): CG converges in
-# 325 iterations at phi = 0.66 and 563 in the gel at 0.60; in the gel at 0.50 it had not after
-# 60000 (31 s) where the direct solve takes 0.9 s. So CG gives up after 2000.
+# Where block-Jacobi CG converges on these Hessians it needs a few hundred iterations at
+# N = 4000; in the cohesive gel near phi = 0.5 it does not converge at all, and running it to
+# 5 x dof iterations cost tens of seconds before the direct solve (about a second) took over.
+# So CG gives up after 2000 (docs/benchmarks.md, "The seed's protocol end to end").
 CG_MAX_ITER = 2000
 #: A solution is accepted when ||M u - Xi|| / max(||Xi||, scale) is below this.
 RESIDUAL_TOL = 1e-8

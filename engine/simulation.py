@@ -39,9 +39,8 @@ def max_stable_dt(eta, m=1.0, k=1.0, lam_max=16.0):
 
 # FIRE's largest step: 8 MD steps (a smaller dt asks for a finer path, as for the violent
 # collapse of strong cohesion), at most 0.8 of the bound 2 / sqrt(lam_max) = max_stable_dt(0) of
-# FIRE's undamped semi-implicit Euler steps. Measured (N = 500, alpha = 1e-3, dt = 0.05, one
-# protocol step of 1e-4 from rigid states at phi = 0.3-0.678): 8 dt = 0.4 needs 1.2-2.9x fewer
-# FIRE steps than 4 dt (the earlier choice); 10 dt, at the bound itself, gains little more.
+# FIRE's undamped semi-implicit Euler steps. The earlier 4 dt needed more FIRE steps per
+# protocol state at dt = 0.05; 10 dt, at the bound itself, gained little more.
 FIRE_DT_MAX, FIRE_DT_MAX_STEPS = 0.8 * max_stable_dt(0.0), 8.0
 
 
