@@ -409,7 +409,7 @@ class Simulation:
         steps, conv, t_fire = self.minimize(force_tol, time_max)
         if self.rigid() if keys is None else np.array_equal(self._pair_keys(), keys):
             self._forces_now()
-            if conv:
+            if conv and self.dlnL_since_rest != 0.0:
                 d = min_image_array(self.x - saved[0], self.L, self.gamma)
                 self._response = (d, self.dlnL_since_rest)
             return Relaxation(t_fire, steps, 0, conv, float(np.sqrt(self.out[ig.O_MAXF2])), 0.0)

@@ -129,3 +129,18 @@ def test_fire_first_relaxes_a_bonded_cohesive_gas_like_the_dynamics():
     d = engine.box.min_image_array(a.positions - b.positions, a.L, 0.0)
     assert np.abs(d).max() < 1e-5
     assert engine.potential_energy(a) == pytest.approx(engine.potential_energy(b), rel=1e-6)
+
+
+def test_fire_first_steps_of_either_sign_and_none(jammed):
+    """Compression, a relaxation without a step, decompression (the predictor's ratio -1 and a
+    step of zero): every relaxation converges at rest with FIRE-first."""
+    sim = Simulation(jammed(alpha=0.001), eta=1.0, dt=0.05)
+    taken = []
+    fire_first = sim._fire_first
+    sim._fire_first = lambda *a: taken.append(fire_first(*a)) or taken[-1]
+    for phi in (0.7001, 0.7002, None, None, 0.7001, 0.7):
+        if phi is not None:
+            sim.rescale(phi)
+        r = sim.relax(100.0, mode="converged", force_tol=1e-10, fire_first=True)
+        assert r.converged and sim.at_rest
+    assert len(taken) == 6 and all(t is not None for t in taken)  # FIRE-first every time
