@@ -38,6 +38,8 @@ from numba import njit
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _common as C  # noqa: E402
 
+from engine.box import min_image_wrapped  # noqa: E402
+
 
 # --- phase copies of the unsheared, unrated kernel (engine/integrate.py) -------------------------
 
@@ -59,7 +61,6 @@ def _pairs_variant(x, v, F, start, nbr, L, alpha, eta, reps, min_image, virial_o
     N = x.shape[0]
     d = 1.0 - alpha
     sig = 1.0 - 2.0 * alpha
-    halfL = 0.5 * L
     virial = 0.0
     for _ in range(reps):
         for i in range(N):
@@ -75,18 +76,7 @@ def _pairs_variant(x, v, F, start, nbr, L, alpha, eta, reps, min_image, virial_o
                 dy = xi1 - x[j, 1]
                 dz = xi2 - x[j, 2]
                 if min_image:
-                    if dx > halfL:
-                        dx -= L
-                    elif dx < -halfL:
-                        dx += L
-                    if dy > halfL:
-                        dy -= L
-                    elif dy < -halfL:
-                        dy += L
-                    if dz > halfL:
-                        dz -= L
-                    elif dz < -halfL:
-                        dz += L
+                    dx, dy, dz = min_image_wrapped(dx, dy, dz, L)
                 r2 = dx * dx + dy * dy + dz * dz
                 if r2 >= 1.0:
                     continue
@@ -143,7 +133,6 @@ def _make_pairs(branch_free):
         N = x.shape[0]
         d = 1.0 - alpha
         sig = 1.0 - 2.0 * alpha
-        halfL = 0.5 * L
         invL = 1.0 / L
         cut2 = 1.0 if cohesive else d * d
         virial = 0.0
@@ -165,18 +154,7 @@ def _make_pairs(branch_free):
                         dy -= L * np.rint(dy * invL)
                         dz -= L * np.rint(dz * invL)
                     else:
-                        if dx > halfL:
-                            dx -= L
-                        elif dx < -halfL:
-                            dx += L
-                        if dy > halfL:
-                            dy -= L
-                        elif dy < -halfL:
-                            dy += L
-                        if dz > halfL:
-                            dz -= L
-                        elif dz < -halfL:
-                            dz += L
+                        dx, dy, dz = min_image_wrapped(dx, dy, dz, L)
                     r2 = dx * dx + dy * dy + dz * dz
                     inside = r2 < cut2
                     if not branch_free and not inside:
@@ -230,7 +208,6 @@ _pairs_branch_free = _make_pairs(True)
 def _pairs_geometry(x, start, nbr, L, reps):
     """Only the list traversal and the distances (no force, no scatter): the memory cost."""
     N = x.shape[0]
-    halfL = 0.5 * L
     n_in = 0
     for _ in range(reps):
         for i in range(N):
@@ -239,21 +216,7 @@ def _pairs_geometry(x, start, nbr, L, reps):
             xi2 = x[i, 2]
             for k in range(start[i], start[i + 1]):
                 j = nbr[k]
-                dx = xi0 - x[j, 0]
-                dy = xi1 - x[j, 1]
-                dz = xi2 - x[j, 2]
-                if dx > halfL:
-                    dx -= L
-                elif dx < -halfL:
-                    dx += L
-                if dy > halfL:
-                    dy -= L
-                elif dy < -halfL:
-                    dy += L
-                if dz > halfL:
-                    dz -= L
-                elif dz < -halfL:
-                    dz += L
+                dx, dy, dz = min_image_wrapped(xi0 - x[j, 0], xi1 - x[j, 1], xi2 - x[j, 2], L)
                 if dx * dx + dy * dy + dz * dz < 1.0:
                     n_in += 1
     return n_in

@@ -22,7 +22,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from . import integrate as ig
-from .observables import contacts, net_forces, pairs_within_cutoff, potential_energy, stress_tensor
+from .observables import contacts, net_forces, potential_energy, stress_tensor
 
 PHI_DECIMALS = 10  # phi grids are rounded so that runs with the same dphi share their values
 
