@@ -339,7 +339,7 @@ class Simulation:
             if fire_first and self.at_rest and self.strain_since_rest <= FIRE_FIRST_MAX_STRAIN_GAS:
                 r = self._fire_first(force_tol, 10 * time if time_max is None else time_max)
                 if r is not None:
-                    self._rested()
+                    self._rested(True, True)
                     return r
             done, skipped, conv = self.advance(nsteps, ftol=force_tol, ketol=ke_tol,
                                                check_every=check_every, kemask_rattlers=True)
@@ -347,19 +347,20 @@ class Simulation:
                 tmax = 10 * time if time_max is None else time_max
                 steps, conv, t_fire = self.minimize(force_tol, max(tmax - time, 0.0))
                 self._forces_now()
-                self._rested(conv)
+                self._rested(conv, fire_first)
                 return Relaxation((done + skipped) * self.dt + t_fire, done + steps, skipped,
                                   conv, float(np.sqrt(self.out[ig.O_MAXF2])), 0.0)
         self._forces_now()
-        self._rested(conv)
+        self._rested(conv, fire_first)
         return Relaxation((done + skipped) * self.dt, done, skipped, conv,
                           float(np.sqrt(self.out[ig.O_MAXF2])), float(self.out[ig.O_KE] / self.N))
 
-    def _rested(self, at_rest=True):
-        """Bookkeeping at the end of a relaxation: at a minimum or not; its interacting pairs."""
+    def _rested(self, at_rest, fire_first):
+        """Bookkeeping at the end of a relaxation: at a minimum or not, and (only for
+        FIRE-first, the one user) the interacting pairs at rest."""
         self.at_rest = bool(at_rest)
         self.strain_since_rest = self.dlnL_since_rest = 0.0
-        self._rest_pairs = self._pair_keys() if self.at_rest else None
+        self._rest_pairs = self._pair_keys() if self.at_rest and fire_first else None
 
     def _pair_keys(self, pairs=None):
         p = self.pairs() if pairs is None else pairs
