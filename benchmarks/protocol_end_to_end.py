@@ -39,6 +39,10 @@ A fixed-mode run is hours of compute, so the script measures windows and extrapo
 N = 1000 or with a coarser ``--dphi``) and compares with the windows' extrapolation at the same
 N, which validates the method.
 
+``--residual decompression:0.55,...`` (needs the ladder) relaxes a few states of each named window in
+the converged mode and reports where the residual force of the last sits: in the non-rattler
+network or on rattlers (``residual_forces``).
+
 Also printed: the cost of the protocol for a code without shortcuts that integrates every step
 of T_R at the measured kernel rate (``no_shortcut_estimate``), and the same at LAMMPS's measured
 rate if ``--lammps-rate`` is given (atom-steps/s), to show what users would otherwise pay.
@@ -382,6 +386,49 @@ def equivalent_fixed_time(N, alpha, windows, force_tol=1e-10, ladder_dphi=2e-3, 
     return out
 
 
+def residual_forces(N, alpha, windows, states=3, force_tol=1e-10, ladder_dphi=2e-3, dphi=1e-4,
+                    log=print):
+    """Where the residual force of the converged mode's unconverged states sits.
+
+    From the ladder state of each window in ``windows`` ((branch, phi0) pairs), ``states``
+    states of the seed's protocol in the default converged mode (``run_state``); at the last,
+    the net force |F_i| of every particle (``observables.net_forces``), split into rattlers and
+    the non-rattler network (``engine.contacts``): how many exceed force_tol and a few larger
+    thresholds, their median and maximum. It tells whether a state that reaches time_max
+    unconverged is held back by a few loosely attached particles or by the whole network.
+    """
+    import engine
+    from engine.observables import net_forces
+    from engine.simulation import Simulation
+    cache = C.OUT / "protocol" / f"ladder_N{N}_a{alpha}_s1_d{ladder_dphi}"
+    spec = make_spec(N, alpha, "converged", dphi=dphi, force_tol=force_tol)
+    out = []
+    for branch, phi0 in windows:
+        sim = Simulation(C.load_packing(cache / f"{branch}_{phi0:.4f}.npz"), eta=1.0, dt=0.05)
+        sgn = 1.0 if branch == "compression" else -1.0
+        rows = [run_state(sim, spec, round(phi0 + sgn * dphi * (k + 1), 10), branch)
+                for k in range(states)]
+        pk = sim.packing()
+        f = np.sqrt((net_forces(pk) ** 2).sum(axis=1))
+        c = engine.contacts(pk)
+        rec = {"branch": branch, "phi0": phi0, "phi": rows[-1]["phi"], "Z": c.Z,
+               "n_rattlers": int(c.n_rattlers), "steps": [r["steps"] for r in rows],
+               "converged": [r["converged"] for r in rows], "time": rows[-1]["time"]}
+        for part, mask in (("network", ~c.rattler), ("rattlers", c.rattler)):
+            fp = f[mask]
+            rec[part] = {"n": int(mask.sum()),
+                         "max": float(fp.max()) if fp.size else 0.0,
+                         "median": float(np.median(fp)) if fp.size else 0.0,
+                         "above": {f"{t:g}": int((fp > t).sum())
+                                   for t in (force_tol, 1e-9, 1e-8, 1e-7)}}
+        out.append(rec)
+        log(f"  residual {branch} {rec['phi']}: Z {c.Z:.3f}, converged {rec['converged']}; "
+            f"network max {rec['network']['max']:.2g} median {rec['network']['median']:.2g} "
+            f"({rec['network']['above'][f'{force_tol:g}']}/{rec['network']['n']} above "
+            f"{force_tol:g}); rattlers max {rec['rattlers']['max']:.2g}")
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--N", type=int, default=4000)
@@ -406,6 +453,10 @@ def main(argv=None):
     ap.add_argument("--equivalent", action="store_true",
                     help="only: damped-dynamics time a fixed-mode step needs to reach the "
                          "converged mode's force_tol, at the rigid windows (added to the JSON)")
+    ap.add_argument("--residual", metavar="BRANCH:PHI,...",
+                    help="only: where the residual force of the converged mode's states sits "
+                         "(network or rattlers) at these windows (needs the ladder), added to "
+                         "the JSON; e.g. decompression:0.55,compression:0.55")
     ap.add_argument("--json", help="write the result here (default results/bench/...)")
     ns = ap.parse_args(argv)
     modes = ns.modes.split(",")
@@ -425,6 +476,18 @@ def main(argv=None):
         with C.Load() as ld:
             eq = equivalent_fixed_time(N, ns.alpha, wins, log=log)
         data["equivalent_fixed"] = {"force_tol": 1e-10, "states": eq, **ld.record}
+        C.dump(data, path)
+        log(f"written {path}")
+        return 0
+    if ns.residual:
+        import json
+        path = Path(ns.json or C.OUT / f"protocol_N{N}_a{ns.alpha}.json")
+        data = json.loads(path.read_text())
+        wins = [(b, float(p)) for b, p in (w.split(":") for w in ns.residual.split(","))]
+        with C.Load() as ld:
+            states = residual_forces(N, ns.alpha, wins, log=log)
+        data["residual"] = {"states": states, **ld.record, "machine": C.machine(),
+                            "provenance": C.provenance()}
         C.dump(data, path)
         log(f"written {path}")
         return 0

@@ -277,6 +277,25 @@ def equivalent(alpha):
     return "\n".join(out)
 
 
+def residual(alpha=0.001):
+    """Where the converged mode's residual force sits (protocol_end_to_end.py --residual)."""
+    d = _load(f"protocol_N4000_a{alpha}.json")
+    if d is None or "residual" not in d:
+        return ""
+    r = d["residual"]
+    out = [f"From `protocol_N4000_a{alpha}.json` ({_prov(r)}).", "",
+           "| branch | φ | Z | converged (3 states) | network: max \\|F_i\\| / median | network "
+           "above 1e-10 / 1e-8 | rattlers: n / max \\|F_i\\| |",
+           "|---|---|---|---|---|---|---|"]
+    for s in r["states"]:
+        nw, ra = s["network"], s["rattlers"]
+        conv = "".join("y" if c else "n" for c in s["converged"])
+        out.append(f"| {s['branch']} | {s['phi']} | {s['Z']:.3f} | {conv} | {nw['max']:.1e} / "
+                   f"{nw['median']:.1e} | {nw['above']['1e-10']} / {nw['above']['1e-08']} of "
+                   f"{nw['n']} | {ra['n']} / {ra['max']:.1e} |")
+    return "\n".join(out)
+
+
 def throughput(name="sweep_throughput.json"):
     d = _load(name)
     if d is None:
@@ -393,6 +412,7 @@ SECTIONS = {"kernel": kernel, "checks": checks, "two_cores": two_cores, "scaling
             "fire_first": fire_first,
             "full": full_runs, "agreement": full_agreement,
             "equivalent0": lambda: equivalent(0.0), "equivalent1": lambda: equivalent(0.001),
+            "residual1": residual,
             "throughput": throughput, "profile": profile,
             "pyspy0": lambda: pyspy(0.0), "pyspy1": lambda: pyspy(0.001)}
 
