@@ -4,6 +4,7 @@ N = 64-128 and two or three settings per knob: the machinery, not the numbers of
 docs/accuracy.md (those come from `jamsweep cost --quick`).
 """
 
+import json
 import math
 
 import numpy as np
@@ -102,6 +103,29 @@ def test_a_rerun_reuses_the_task_cache(study):
     again = cost.accuracy_table(True, overrides=TINY, results=results, workers=1)
     assert again.attrs["tasks_computed"] == 0 and again.attrs["tasks_reused"] > 0
     assert np.array_equal(again.error.to_numpy(float), df.error.to_numpy(float), equal_nan=True)
+
+
+def test_full_estimate_counts_full_tasks_found_in_the_cache(study):
+    df, results = study
+    cfg = df.attrs["config"]
+    tasks, _ = cost.plan_tasks(cfg)
+    cache = results / cfg["name"]
+    rec = {t.key: json.loads((cache / "tasks" / f"{t.key}.json").read_text())["record"]
+           for ts in tasks.values() for t in ts}
+    total, measured = cost.estimate_full(cfg, tasks, rec, TINY, cache)
+    full, _ = cost.plan_tasks(cost.load_config(None, False, TINY))
+    new = [t for ts in full.values() for t in ts if t.key not in rec]
+    assert new and 0 < measured < total       # shared tasks measured, full-only ones estimated
+    path = cache / "tasks" / f"{new[0].key}.json"
+    path.write_text(json.dumps({"record": {"cpu": 1e6}}))
+    try:
+        total2, measured2 = cost.estimate_full(cfg, tasks, rec, TINY, cache)
+    finally:
+        path.unlink()
+    assert measured2 == pytest.approx(measured + 1e6)
+    assert total2 - measured2 < total - measured   # that task is no longer estimated
+    assert "of which" in cost._full_estimate_text(total, measured)
+    assert "measured (every task" in cost._full_estimate_text(total2, total2)
 
 
 def test_shipped_configuration_is_ordered_loosest_first():

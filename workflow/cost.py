@@ -972,7 +972,7 @@ def accuracy_table(quick=True, config=None, *, results=None, workers=1, fresh=Fa
         shipped={k: {_fmt(v): n for v, n in d.items()} for k, d in shipped.items()},
         wall_s=wall, cpu_s=float(sum(task_cpu(r) for r in rec.values())
                                  + sum(task_cpu(r) for r in rec_p.values())),
-        full_estimate_s=estimate_full(cfg, tasks, rec, overrides) if quick else None,
+        full_estimate_s=estimate_full(cfg, tasks, rec, overrides, cache) if quick else None,
         tasks_computed=n1 + n2, tasks_reused=r1 + r2, workers=workers, quick=bool(quick),
         loadavg_start=load0, loadavg_end=_loadavg(),
         prepared={f"N={ps['N']} alpha={ps['alpha']:g} seed={ps['seed']} {ps['state']}":
@@ -985,24 +985,50 @@ def task_cpu(r):
     return float(r.get("cpu_total", r.get("measured_cpu", r.get("cpu", 0.0))))
 
 
-def estimate_full(cfg, tasks, rec, overrides=None):
-    """Rough CPU seconds of the full study: the quick run's CPU per planned atom-step, per
-    knob, applied to the full plan (the eigensolves scaled as N^3, as their cost estimate is)."""
+def estimate_full(cfg, tasks, rec, overrides=None, cache=None):
+    """CPU seconds of the full study, as (total, measured part).
+
+    A full-study task already in the task ``cache`` (an earlier ``jamsweep cost`` run, or one
+    shared with the quick plan) counts with the CPU it took. Every other task is estimated
+    from the quick run: its CPU per planned atom-step, per knob, applied to the task's planned
+    atom-steps (the eigensolves scaled as N^3, as their cost estimate is). That estimate is a
+    lower bound: relaxation near jamming and the linear-response solves of runs slow down with
+    N (in the full study of 2026-12-15 the N = 4000 runs took 2-3x the quick runs' CPU per atom-step).
+    """
     full = load_config(cfg["source"] if cfg["source"] != "<dict>" else None, False, overrides)
     full_tasks, full_packs = plan_tasks(full)
-    total = 0.0
+    tdir = None if cache is None else Path(cache) / "tasks"
+
+    def cached(key):
+        path = None if tdir is None else tdir / f"{key}.json"
+        if key in rec:
+            return task_cpu(rec[key])
+        if path is not None and path.exists():
+            try:
+                return task_cpu(json.loads(path.read_text())["record"])
+            except (ValueError, KeyError):
+                return None
+        return None
+
+    total = measured = 0.0
     for knob, ts in full_tasks.items():
         quick = {t.key: t for t in tasks.get(knob, [])}
         cost_q = sum(t.cost for t in quick.values())
         cpu_q = sum(task_cpu(rec[k]) for k in quick if k in rec)
         rate = cpu_q / cost_q if cost_q else 0.0
-        total += rate * sum(t.cost for t in {t.key: t for t in ts}.values())
+        for t in {t.key: t for t in ts}.values():
+            cpu = cached(t.key)
+            if cpu is None:
+                total += rate * t.cost
+            else:
+                total += cpu
+                measured += cpu
     # preparations: the quick ones, plus near packings at large N (~50 far preparations each)
     far = [ps for ps in full_packs if ps["state"] == "far"]
     near = [ps for ps in full_packs if ps["state"] == "near"]
     r_far = 24.0 / 4000   # CPU s per particle for a far preparation (N = 4000 measured ~24 s)
     total += sum(ps["N"] * r_far for ps in far) + sum(ps["N"] * r_far * 10 for ps in near)
-    return total
+    return total, measured
 
 
 def _loadavg():
@@ -1394,6 +1420,19 @@ def _dirty():
     return " (with uncommitted changes in engine/)" if out else ""
 
 
+def _full_estimate_text(est, done):
+    if not est:
+        return "."
+    if done >= 0.999 * est:
+        return (f": {est / 3600:.1f} CPU-hours, measured (every task of the full study is in "
+                "the task cache), about half that in wall time on two idle cores.")
+    return (f"; ≈ {est / 3600:.1f} CPU-hours, of which {done / 3600:.1f} measured (full-study "
+            "tasks already in the task cache) and the rest estimated from this run's CPU per "
+            "planned atom-step, per knob: a rough figure and a lower bound, since relaxation "
+            "near jamming and the runs' linear-response solves slow down with N. About half "
+            "that in wall time on two idle cores.")
+
+
 def write_report(df, out, command, elapsed=None):
     """Write accuracy.md, accuracy.csv and the Pareto plot to ``out``."""
     from .bench import machine
@@ -1422,15 +1461,11 @@ def write_report(df, out, command, elapsed=None):
              "for a core, so CPU times are the cost figures below).")
     L.append(f"- Git commit {git_commit()[:12]}{_dirty()}; {time.strftime('%Y-%m-%d %H:%M %Z')}.")
     if a["quick"]:
-        est = a.get("full_estimate_s")
+        est, done = a.get("full_estimate_s") or (None, 0.0)
         L.append("- The full study (`jamsweep cost`, no `--quick`) adds dphi down to the seed's 1e-4 "
                  "(two seeds, alpha = 0 and 1e-3), Omega down to the seed's 1e-4, N = 4000 with four "
                  "seeds, every case of the G methods, linear response near jamming up to N = 4000 "
-                 "and the vDOS up to N = 4000"
-                 + (f"; estimated at ≈ {est / 3600:.1f} CPU-hours (this run's CPU per planned "
-                    "atom-step, per knob, applied to the full plan: a rough figure and a lower "
-                    "bound, since relaxation near jamming slows with N and the quick runs are "
-                    "small), about half that in wall time on two idle cores." if est else "."))
+                 "and the vDOS up to N = 4000" + _full_estimate_text(est, done))
     L.append("")
     L.append("How to read it: every knob is measured against the reference named in the table, on "
              "the states named in the detailed tables. *error* is the knob's primary error "
