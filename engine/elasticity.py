@@ -61,6 +61,14 @@ DIRECT_MAX_DOF = 6000
 # 5 x dof iterations cost tens of seconds before the direct solve (about a second) took over.
 # So CG gives up after 2000 (docs/benchmarks.md, "The seed's protocol end to end").
 CG_MAX_ITER = 2000
+# ... and earlier when it is not on course to: every CG_CHECK_EVERY iterations the true residual
+# is measured; if its mean geometric decay since the start would not reach CG_RTOL within
+# CG_MAX_ITER iterations, CG stops and the direct solve takes over. On N = 4000
+# packings relaxed by the seed's protocol, converging solves have a relative residual of
+# 1e-4-1e-3 after 100 iterations and fall by 1e2-1e3 per 100; in the gel at phi = 0.55 it sits
+# near 1e-3 from iteration 100 to 2000 (so CG stops at 500 instead of 2000).
+CG_CHECK_EVERY = 100
+CG_RTOL = 1e-11
 #: A solution is accepted when ||M u - Xi|| / max(||Xi||, scale) is below this.
 RESIDUAL_TOL = 1e-8
 
@@ -86,21 +94,50 @@ def _block_jacobi(M):
         return spla.LinearOperator(M.shape, dtype=float, matvec=lambda x: dinv * x)
 
 
-def _solve_cg(M, Xi):
+class _OffCourse(Exception):
+    """Raised from the CG callback when CG will not converge within CG_MAX_ITER."""
+
+
+def _solve_cg(M, Xi, stats=None):
     """Block-Jacobi preconditioned CG on the full (singular, consistent) M u = Xi.
 
     Xi is orthogonal to the translations, so CG stays in the range of M; the translation part
     of u is irrelevant (Xi^T u and M u do not see it). The error of Xi^T u is ||u - u*||_M^2,
-    quadratic in the CG error. At most CG_MAX_ITER iterations: past that the system is too
-    ill-conditioned for CG to beat the direct solve that ``_solve`` falls back to.
+    quadratic in the CG error. CG gives up (returns None) after CG_MAX_ITER iterations, or as
+    soon as its residual's decay shows it will not get there (CG_CHECK_EVERY): past that the
+    system is too ill-conditioned for CG to beat the direct solve that ``_solve`` falls back to.
+    ``stats`` (a dict, optional) receives ``iterations`` and ``stopped`` ("converged",
+    "off course" or "max_iter").
     """
     b = Xi.reshape(-1, 3)
     b = (b - b.mean(axis=0)).ravel()
-    kw = dict(atol=0.0, M=_block_jacobi(M), maxiter=CG_MAX_ITER)
+    nb = float(np.linalg.norm(b))
+    stats = {} if stats is None else stats
+    stats.update(iterations=0, stopped="converged")
+    if nb == 0.0:
+        return np.zeros_like(b)
+
+    def watch(xk):
+        stats["iterations"] += 1
+        k = stats["iterations"]
+        if k % CG_CHECK_EVERY:
+            return
+        r = float(np.linalg.norm(M @ xk - b)) / nb     # from 1 at the start (x0 = 0)
+        # iterations to CG_RTOL at the mean decay rate so far (robust to a slow interval)
+        if r > CG_RTOL and not (r < 1.0 and k * np.log(CG_RTOL) / np.log(r) <= CG_MAX_ITER):
+            raise _OffCourse
+
+    kw = dict(atol=0.0, M=_block_jacobi(M), maxiter=CG_MAX_ITER, callback=watch)
     try:
-        u, info = spla.cg(M, b, rtol=1e-11, **kw)
-    except TypeError:  # scipy < 1.12
-        u, info = spla.cg(M, b, tol=1e-11, **kw)
+        try:
+            u, info = spla.cg(M, b, rtol=CG_RTOL, **kw)
+        except TypeError:  # scipy < 1.12
+            u, info = spla.cg(M, b, tol=CG_RTOL, **kw)
+    except _OffCourse:
+        stats["stopped"] = "off course"
+        return None
+    if info != 0:
+        stats["stopped"] = "max_iter"
     return u if info == 0 and np.all(np.isfinite(u)) else None
 
 

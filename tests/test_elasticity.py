@@ -186,3 +186,48 @@ def test_cg_and_direct_solves_agree(jammed, alpha):
     assert engine.bulk_modulus(pk, solver="cg") == pytest.approx(engine.bulk_modulus(pk), rel=1e-9)
     with pytest.raises(ValueError, match="solver"):
         shear_modulus_details(pk, solver="magic")
+
+
+def _shear_system(pk):
+    """The stressed Hessian M and the affine force field Xi of simple xy shear (as elasticity)."""
+    from engine.elasticity import _strain_derivative
+    from engine.hessian import hessian_parts
+    M, pairs, B, keep, (i, j) = hessian_parts(pk, stressed=True, remove_rattlers=True)
+    Bd = np.einsum("kab,kb->ka", B, _strain_derivative(pairs.sep, "shear", "xy"))
+    Xi = np.zeros((keep.size, 3))
+    np.add.at(Xi, i, Bd)
+    np.add.at(Xi, j, -Bd)
+    return M, Xi.ravel()
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.001])
+def test_cg_converges_on_a_jammed_packing(jammed, alpha):
+    from engine import elasticity as el
+    M, Xi = _shear_system(jammed(alpha=alpha))
+    stats = {}
+    u = el._solve_cg(M, Xi, stats)
+    assert stats["stopped"] == "converged" and stats["iterations"] < el.CG_MAX_ITER
+    assert el._residual(M, u, Xi, np.linalg.norm(Xi)) < 1e-9
+
+
+def test_cg_gives_up_early_when_off_course_and_the_direct_solve_takes_over():
+    """A ring of 3000 unequal springs (per axis): CG needs ~ dof iterations, far past
+    CG_MAX_ITER; it must stop at a residual check, well before, and ``_solve`` still succeeds."""
+    import scipy.sparse as sp
+    from engine import elasticity as el
+    n = 3000
+    rng = np.random.default_rng(1)
+    k = rng.uniform(0.5, 1.5, n)                       # spring between i and i + 1 (mod n)
+    i, j = np.arange(n), (np.arange(n) + 1) % n
+    L1 = sp.coo_matrix((np.concatenate([k, k, -k, -k]),
+                        (np.concatenate([i, j, i, j]), np.concatenate([i, j, j, i]))),
+                       shape=(n, n)).tocsr()
+    M = sp.kron(L1, sp.identity(3), format="csr")
+    Xi = rng.normal(size=3 * n)
+    Xi = (Xi.reshape(-1, 3) - Xi.reshape(-1, 3).mean(axis=0)).ravel()
+    stats = {}
+    assert el._solve_cg(M, Xi, stats) is None
+    assert stats["stopped"] == "off course"
+    assert stats["iterations"] <= el.CG_MAX_ITER // 2
+    u, res = el._solve(M, Xi, solver="cg")
+    assert res < 1e-10
