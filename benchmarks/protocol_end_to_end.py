@@ -396,8 +396,11 @@ def residual_forces(N, alpha, windows, states=3, force_tol=1e-10, ladder_dphi=2e
     the non-rattler network (``engine.contacts``): how many exceed force_tol and a few larger
     thresholds, their median and maximum. It tells whether a state that reaches time_max
     unconverged is held back by a few loosely attached particles or by the whole network.
+    Also the linear-response G of that state: its CPU time and which solver gave it
+    (``Modulus.info``: CG's iterations and why it stopped).
     """
     import engine
+    from engine.elasticity import shear_modulus_details
     from engine.observables import net_forces
     from engine.simulation import Simulation
     cache = C.OUT / "protocol" / f"ladder_N{N}_a{alpha}_s1_d{ladder_dphi}"
@@ -411,9 +414,12 @@ def residual_forces(N, alpha, windows, states=3, force_tol=1e-10, ladder_dphi=2e
         pk = sim.packing()
         f = np.sqrt((net_forces(pk) ** 2).sum(axis=1))
         c = engine.contacts(pk)
+        t0 = time.process_time()
+        G = shear_modulus_details(pk, equilibrium_tol=None)
         rec = {"branch": branch, "phi0": phi0, "phi": rows[-1]["phi"], "Z": c.Z,
                "n_rattlers": int(c.n_rattlers), "steps": [r["steps"] for r in rows],
-               "converged": [r["converged"] for r in rows], "time": rows[-1]["time"]}
+               "converged": [r["converged"] for r in rows], "time": rows[-1]["time"],
+               "G": G.value, "G_cpu": time.process_time() - t0, "G_solve": G.info}
         for part, mask in (("network", ~c.rattler), ("rattlers", c.rattler)):
             fp = f[mask]
             rec[part] = {"n": int(mask.sum()),
@@ -425,7 +431,8 @@ def residual_forces(N, alpha, windows, states=3, force_tol=1e-10, ladder_dphi=2e
         log(f"  residual {branch} {rec['phi']}: Z {c.Z:.3f}, converged {rec['converged']}; "
             f"network max {rec['network']['max']:.2g} median {rec['network']['median']:.2g} "
             f"({rec['network']['above'][f'{force_tol:g}']}/{rec['network']['n']} above "
-            f"{force_tol:g}); rattlers max {rec['rattlers']['max']:.2g}")
+            f"{force_tol:g}); rattlers max {rec['rattlers']['max']:.2g}; G {G.value:.4g} in "
+            f"{rec['G_cpu']:.2f} s CPU, {G.info}")
     return out
 
 

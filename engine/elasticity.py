@@ -32,7 +32,8 @@ class Modulus:
     ``residual``: for linear response ||M u - Xi|| / max(||Xi||, ||(B_ij dr_ij)_pairs||) of the
     non-affine solve (the second norm keeps it meaningful when Xi cancels, as in a crystal); for the
     dynamic methods the quality figure documented in ``dynamic_moduli``. ``info``: any further
-    numbers the method measured (e.g. the loss modulus of the oscillatory method).
+    numbers the method measured (e.g. the loss modulus of the oscillatory method; for linear
+    response the solver whose solution was used and CG's iterations, see ``_solve``).
     """
     value: float
     residual: float       # see the class docstring
@@ -166,7 +167,7 @@ def _solve_direct(M, Xi, symmetric=True):
     return u
 
 
-def _solve(M, Xi, scale=None, solver="auto"):
+def _solve(M, Xi, scale=None, solver="auto", stats=None):
     """u with M u = Xi and the residual ||M u - Xi|| / max(||Xi||, scale).
 
     ``scale`` is the size of the terms Xi is summed from (||B_ij dr_ij|| over pairs): for a
@@ -174,28 +175,37 @@ def _solve(M, Xi, scale=None, solver="auto"):
     would be a ratio of round-off errors. ``solver``: "auto" (CG above ``DIRECT_MAX_DOF``
     degrees of freedom, else direct), "cg" or "direct". Every solution is checked: one whose
     residual exceeds ``RESIDUAL_TOL`` is replaced by the next method (CG -> symmetric LU ->
-    pivoting LU); the residual of the best one is returned.
+    pivoting LU); the residual of the best one is returned. ``stats`` (a dict, optional)
+    receives ``solver``, the method whose solution is returned ("cg", "direct" or
+    "direct_pivoting"), and, where CG ran, ``cg_iterations`` and ``cg_stopped``.
     """
+    stats = {} if stats is None else stats
     n = M.shape[0] // 3
     if n < 2:
+        stats["solver"] = "none"
         return np.zeros_like(Xi), 0.0
     if solver not in ("auto", "cg", "direct"):
         raise ValueError(f"solver = {solver!r}: must be 'auto', 'cg' or 'direct'")
     nb = max(np.linalg.norm(Xi), 0.0 if scale is None else scale)
     if solver == "auto":
         solver = "cg" if M.shape[0] > DIRECT_MAX_DOF else "direct"
-    attempts = ([lambda: _solve_cg(M, Xi)] if solver == "cg" else []) + [
-        lambda: _solve_direct(M, Xi, True), lambda: _solve_direct(M, Xi, False)]
+    cg = {}
+    attempts = ([("cg", lambda: _solve_cg(M, Xi, cg))] if solver == "cg" else []) + [
+        ("direct", lambda: _solve_direct(M, Xi, True)),
+        ("direct_pivoting", lambda: _solve_direct(M, Xi, False))]
     best = None
-    for attempt in attempts:
+    for name, attempt in attempts:
         u = attempt()
         if u is None or not np.all(np.isfinite(u)):
             continue
         res = _residual(M, u, Xi, nb)
         if best is None or res < best[1]:
             best = (u, res)
+            stats["solver"] = name
         if res < RESIDUAL_TOL:
             break
+    if cg:
+        stats.update(cg_iterations=cg["iterations"], cg_stopped=cg["stopped"])
     if best is None:
         raise EngineError("non-affine solve failed: no finite solution of M u = Xi")
     return best
@@ -226,7 +236,8 @@ def elastic_constants(packing, deformations, equilibrium_tol=1e-6, solver="auto"
         np.add.at(Xi, i, Bd)
         np.add.at(Xi, j, -Bd)
         Xi = Xi.ravel()
-        u, res = _solve(M, Xi, scale=float(np.linalg.norm(Bd)), solver=solver)
+        info = {}
+        u, res = _solve(M, Xi, scale=float(np.linalg.norm(Bd)), solver=solver, stats=info)
         nonaffine = float(Xi @ u)
         if kind == "bulk":
             # r -> (1 + eps) r, V = (1 + eps)^3 V0: K = -V dp/dV = U''(eps) / (9V) + 2p/3
@@ -238,7 +249,7 @@ def elastic_constants(packing, deformations, equilibrium_tol=1e-6, solver="auto"
             aff = affine / V
         if not np.isfinite(value):
             raise EngineError("non-finite elastic constant from the Hessian solve")
-        out.append(Modulus(float(value), res, float(aff), "linear_response"))
+        out.append(Modulus(float(value), res, float(aff), "linear_response", info))
     return out
 
 
@@ -271,7 +282,8 @@ def shear_modulus_details(packing, method="linear_response", *, planes="xy",
             raise ValueError(f"planes = {planes!r}: must be one of 'xy', 'xz', 'yz', 'all'")
         ms = elastic_constants(packing, [("shear", n) for n in names], equilibrium_tol, solver)
         return Modulus(float(np.mean([m.value for m in ms])), max(m.residual for m in ms),
-                       float(np.mean([m.affine for m in ms])), method)
+                       float(np.mean([m.affine for m in ms])), method,
+                       ms[0].info if len(ms) == 1 else {"planes": [m.info for m in ms]})
     if method in ("oscillatory", "quasistatic"):
         from . import dynamic_moduli
         return dynamic_moduli.measure(packing, method, **options)

@@ -183,6 +183,8 @@ def test_cg_and_direct_solves_agree(jammed, alpha):
     lu = shear_modulus_details(pk, solver="direct")
     assert cg.value == pytest.approx(lu.value, rel=1e-9)
     assert cg.residual < 1e-8 and lu.residual < 1e-12
+    assert cg.info["solver"] == "cg" and cg.info["cg_stopped"] == "converged"
+    assert lu.info["solver"] == "direct" and "cg_iterations" not in lu.info
     assert engine.bulk_modulus(pk, solver="cg") == pytest.approx(engine.bulk_modulus(pk), rel=1e-9)
     with pytest.raises(ValueError, match="solver"):
         shear_modulus_details(pk, solver="magic")
