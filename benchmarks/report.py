@@ -277,6 +277,14 @@ def equivalent(alpha):
     return "\n".join(out)
 
 
+def _G_solve(s):
+    g = s.get("G_solve")
+    if g is None:
+        return ""
+    cg = f" ({g['cg_iterations']}, {g['cg_stopped']})" if "cg_iterations" in g else ""
+    return f"{s['G']:.2g}; {s['G_cpu']:.2f}, {g.get('solver')}{cg}"
+
+
 def residual(alpha=0.001):
     """Where the converged mode's residual force sits (protocol_end_to_end.py --residual)."""
     d = _load(f"protocol_N4000_a{alpha}.json")
@@ -285,14 +293,15 @@ def residual(alpha=0.001):
     r = d["residual"]
     out = [f"From `protocol_N4000_a{alpha}.json` ({_prov(r)}).", "",
            "| branch | φ | Z | converged (3 states) | network: max \\|F_i\\| / median | network "
-           "above 1e-10 / 1e-8 | rattlers: n / max \\|F_i\\| |",
-           "|---|---|---|---|---|---|---|"]
+           "above 1e-10 / 1e-8 | rattlers: n / max \\|F_i\\| | linear-response G; CPU s, solver "
+           "(CG iterations, stop) |",
+           "|---|---|---|---|---|---|---|---|"]
     for s in r["states"]:
         nw, ra = s["network"], s["rattlers"]
         conv = "".join("y" if c else "n" for c in s["converged"])
         out.append(f"| {s['branch']} | {s['phi']} | {s['Z']:.3f} | {conv} | {nw['max']:.1e} / "
                    f"{nw['median']:.1e} | {nw['above']['1e-10']} / {nw['above']['1e-08']} of "
-                   f"{nw['n']} | {ra['n']} / {ra['max']:.1e} |")
+                   f"{nw['n']} | {ra['n']} / {ra['max']:.1e} | {_G_solve(s)} |")
     return "\n".join(out)
 
 
