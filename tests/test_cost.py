@@ -159,3 +159,21 @@ def test_main_rejects_bad_input(tmp_path, capsys):
     assert "misses" in capsys.readouterr().err
     assert cost.main(["--workers", "0"]) == 2
     assert not (tmp_path / "accuracy.md").exists()
+
+
+def test_finding_names_the_strain_amplitude_when_it_limits_the_dynamic_G():
+    import pandas as pd
+
+    def rows(variant, values, errors):
+        return [dict(knob="G_method", variant=variant, case="alpha=0, near", value=v, rank=k,
+                     error=e, reference=False) for k, (v, e) in enumerate(zip(values, errors))]
+    osc = rows("oscillatory Omega", [1e-2, 1e-3, 1e-4], [0.08, 0.03, 0.027])
+    qs = rows("quasistatic gamma0", [1e-3, 1e-4, 1e-5], [0.6, 0.04, 3e-7])
+    df = pd.DataFrame(osc + qs)
+    df.attrs.update(config={"G": {"gamma0": 1e-4}}, G_timing=[])
+    found = [f for f in cost._physics_findings(df) if "strain amplitude" in f]
+    assert len(found) == 1 and "0.027" in found[0] and "gamma0 = 1e-05" in found[0]
+    # where the small amplitude does not help either, the finding is not made
+    df2 = pd.DataFrame(osc + rows("quasistatic gamma0", [1e-3, 1e-4, 1e-5], [0.6, 0.04, 0.02]))
+    df2.attrs.update(df.attrs)
+    assert not [f for f in cost._physics_findings(df2) if "strain amplitude" in f]

@@ -1389,6 +1389,24 @@ def _physics_findings(df):
                        + (f"; at N = {', '.join(str(q['N']) for q in ok)} the same gamma0 agrees to "
                           f"{_e(max(q['err_vs_lr'] for q in ok))}" if ok else "")
                        + ".")
+    g0 = df.attrs.get("config", {}).get("G", {}).get("gamma0")
+    for case in dict.fromkeys(df[df.knob == "G_method"].case):
+        g = df[(df.knob == "G_method") & (df.case == case)]
+        om = g[g.variant == "oscillatory Omega"].sort_values("rank")
+        qs = g[g.variant == "quasistatic gamma0"]
+        same = qs[np.isclose(qs.value.astype(float), g0)] if g0 else qs.iloc[:0]
+        if not (len(om) and len(same) and len(qs)):
+            continue
+        e_om, e_same = float(om.error.iloc[-1]), float(same.error.iloc[0])
+        small = qs.loc[qs.value.astype(float).idxmin()]
+        if e_om > 1e-3 and e_same > 1e-3 and float(small.error) <= 1e-3:
+            out.append(f"**G_method / {case}**: the oscillatory G levels off "
+                       f"{_e(e_om)} from linear response as Omega falls (at Omega = "
+                       f"{_fmt(om.value.iloc[-1])}); the quasistatic G at the same gamma0 = "
+                       f"{g0:g} is {_e(e_same)} off and at gamma0 = {_fmt(small.value)} "
+                       f"{_e(float(small.error))}: the strain amplitude, not Omega, limits it here "
+                       "(contacts change within ±gamma0), so for this case the seed's gamma0 = "
+                       "1e-4 does not measure the linear modulus.")
     dp = df[(df.knob == "dphi")]
     if len(dp):
         noise = [n for n in dp.note if "below phi_p0" in n]
