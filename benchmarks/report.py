@@ -187,7 +187,8 @@ def protocol_estimates(name):
                    f"{r['md_steps']:.3g} | {r['skipped_steps']:.3g} |")
         if "with_G_cpu_s" in r:
             out.append(f"| {m} + linear-response G every {r['G_every']} states | "
-                       f"{r['with_G_cpu_s'] / 3600:.3f} ({r['with_G_cpu_s'] / 60:.1f} min) | | "
+                       f"{r['with_G_cpu_s'] / 3600:.3f} ({r['with_G_cpu_s'] / 60:.1f} min, of "
+                       f"which G {r['G_cpu_s'] / 60:.1f} min) | | "
                        f"{r['with_G_wall_s'] / 3600:.3f} | | |")
     ps = d.get("per_step")
     if ps:
@@ -412,8 +413,10 @@ def fire_first(name="fire_first.json"):
 SECTIONS = {"kernel": kernel, "checks": checks, "two_cores": two_cores, "scaling": scaling,
             "windows0": lambda: windows("protocol_N4000_a0.0.json"),
             "windows1": lambda: windows("protocol_N4000_a0.001.json"),
+            "windows1_G": lambda: windows("protocol_N4000_a0.001_G.json"),
             "estimates0": lambda: protocol_estimates("protocol_N4000_a0.0.json"),
             "estimates1": lambda: protocol_estimates("protocol_N4000_a0.001.json"),
+            "estimates1_G": lambda: protocol_estimates("protocol_N4000_a0.001_G.json"),
             "estimates_quick0": lambda: protocol_estimates("protocol_N500_a0.0.json"),
             "estimates_quick1": lambda: protocol_estimates("protocol_N500_a0.001.json"),
             "equivalent_quick0": lambda: protocol_estimates("protocol_N500_a0.0_equiv.json"),
