@@ -177,3 +177,24 @@ def test_finding_names_the_strain_amplitude_when_it_limits_the_dynamic_G():
     df2 = pd.DataFrame(osc + rows("quasistatic gamma0", [1e-3, 1e-4, 1e-5], [0.6, 0.04, 0.02]))
     df2.attrs.update(df.attrs)
     assert not [f for f in cost._physics_findings(df2) if "strain amplitude" in f]
+
+
+def test_the_report_says_which_engine_computed_the_reused_tasks(study, tmp_path):
+    df, results = study
+    current = df.attrs["engine_sources"]
+    assert df.attrs["engine_versions"] == {current: sum(df.attrs["engine_versions"].values())}
+    assert "Every task was computed by this engine" in cost._engine_versions_text(
+        df.attrs["engine_versions"], current)
+    # a task left in the cache by another engine version is reused, and the report says so
+    path = next((results / df.attrs["config"]["name"] / "tasks").glob("dt-*.json"))
+    original = path.read_text()
+    d = json.loads(original)
+    d["record"]["engine_sources"] = "0123456789ab"
+    path.write_text(json.dumps(d))
+    try:
+        again = cost.accuracy_table(True, overrides=TINY, results=results, workers=1)
+    finally:
+        path.write_text(original)
+    assert again.attrs["engine_versions"]["0123456789ab"] == 1
+    text = cost.write_report(again, tmp_path, "jamsweep cost (test)").read_text()
+    assert "computed by this engine" in text and "0123456789ab: 1" in text and "--fresh" in text

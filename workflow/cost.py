@@ -55,6 +55,7 @@ Decisions
 from __future__ import annotations
 
 import argparse
+import collections
 import contextlib
 import copy
 import hashlib
@@ -403,13 +404,21 @@ class Task:
         self.key = f"{self.kind}-{_key([self.kind, self.kwargs])}"
 
 
+def _engine_sources():
+    """Short SHA-256 of the engine's sources in this process (``runner.engine_stamp``)."""
+    from .runner import engine_stamp
+    return engine_stamp()["sources"][:12]
+
+
 def _run_task(kind, kwargs, cache, results):
     kw = dict(kwargs)
     if kind == "run":
         kw["results"] = results
     else:
         kw["cache"] = cache
-    return TASKS[kind](**kw)
+    rec = TASKS[kind](**kw)
+    rec["engine_sources"] = _engine_sources()   # which engine computed it (the cache outlives it)
+    return rec
 
 
 # --- the plan: tasks from the configuration -----------------------------------------------------
@@ -973,6 +982,9 @@ def accuracy_table(quick=True, config=None, *, results=None, workers=1, fresh=Fa
         wall_s=wall, cpu_s=float(sum(task_cpu(r) for r in rec.values())
                                  + sum(task_cpu(r) for r in rec_p.values())),
         full_estimate_s=estimate_full(cfg, tasks, rec, overrides, cache) if quick else None,
+        engine_sources=_engine_sources(),
+        engine_versions=dict(collections.Counter(
+            r.get("engine_sources", "unrecorded") for r in list(rec.values()) + list(rec_p.values()))),
         tasks_computed=n1 + n2, tasks_reused=r1 + r2, workers=workers, quick=bool(quick),
         loadavg_start=load0, loadavg_end=_loadavg(),
         prepared={f"N={ps['N']} alpha={ps['alpha']:g} seed={ps['seed']} {ps['state']}":
@@ -1438,6 +1450,18 @@ def _dirty():
     return " (with uncommitted changes in engine/)" if out else ""
 
 
+def _engine_versions_text(versions, current):
+    """Which engine code computed the tasks: the task cache is keyed on parameters only."""
+    n = sum(versions.values())
+    same = versions.get(current, 0)
+    if same == n:
+        return f"- Every task was computed by this engine (sources sha {current})."
+    other = ", ".join(f"{k}: {v}" for k, v in sorted(versions.items()) if k != current)
+    return (f"- Engine code of the tasks: {same} of {n} computed by this engine (sources sha "
+            f"{current}); the others by other versions or not recorded ({other}): reused from the "
+            "task cache, which is keyed on the task's parameters only; `--fresh` recomputes them.")
+
+
 def _full_estimate_text(est, done):
     if not est:
         return "."
@@ -1478,6 +1502,7 @@ def write_report(df, out, command, elapsed=None):
              f"{a['loadavg_end'][0]} at the end (the machine is shared: wall times include waiting "
              "for a core, so CPU times are the cost figures below).")
     L.append(f"- Git commit {git_commit()[:12]}{_dirty()}; {time.strftime('%Y-%m-%d %H:%M %Z')}.")
+    L.append(_engine_versions_text(a.get("engine_versions", {}), a.get("engine_sources")))
     if a["quick"]:
         est, done = a.get("full_estimate_s") or (None, 0.0)
         L.append("- The full study (`jamsweep cost`, no `--quick`) adds dphi down to the seed's 1e-4 "
