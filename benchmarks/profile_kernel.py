@@ -564,6 +564,7 @@ for _ in range(3):
 
 
 def pyspy_profiles(N, alpha, states=6):
+    import protocol_end_to_end as P
     here = str(Path(__file__).resolve().parent)
     out = {}
     C.bench_configuration(N, 0.66, alpha)
@@ -572,7 +573,7 @@ def pyspy_profiles(N, alpha, states=6):
         script = Path(td) / "bench.py"
         script.write_text(PYSPY_BENCH.format(here=here, path=str(bench_path), steps=2000))
         out["bench_advance"] = pyspy([str(script)], root="Simulation.advance")
-        lad = C.OUT / "protocol" / f"ladder_N{N}_a{alpha}_s1_d0.002"
+        lad = P.ladder_dir(N, alpha, 0.002)
         for branch, phi0, mode in (("compression", 0.30, "fixed"), ("compression", 0.64, "fixed"),
                                    ("compression", 0.64, "converged"),
                                    ("compression", 0.64, "converged:fire"),

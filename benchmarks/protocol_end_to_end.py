@@ -129,13 +129,22 @@ def run_state(sim, spec, phi, branch, G_spec=None):
     return rec
 
 
+def ladder_dir(N, alpha, dphi, seed=1):
+    """Where ``ladder`` keeps its window states (``<branch>_<phi0>.npz``)."""
+    return C.OUT / "protocol" / f"ladder_N{N}_a{alpha}_s{seed}_d{dphi}"
+
+
+def ladder_state(N, alpha, dphi, branch, phi0, seed=1):
+    """The ladder's state at the start of window (branch, phi0), as a ``Packing``."""
+    return C.load_packing(ladder_dir(N, alpha, dphi, seed) / f"{branch}_{phi0:.4f}.npz")
+
+
 def ladder(N, alpha, comp_windows, decomp_windows, dphi, seed=1, log=print):
     """Coarse converged-mode protocol; the (x, v, L) state at each window start (``Packing``)."""
     import engine
     from engine.simulation import Simulation
     spec = make_spec(N, alpha, "converged", dphi=dphi, seed=seed)
-    key = f"ladder_N{N}_a{alpha}_s{seed}_d{dphi}"
-    cache = C.OUT / "protocol" / key
+    cache = ladder_dir(N, alpha, dphi, seed)
     wanted = [("compression", p) for p in comp_windows] + [("decompression", p)
                                                            for p in decomp_windows]
     paths = {w: cache / f"{w[0]}_{w[1]:.4f}.npz" for w in wanted}
@@ -315,9 +324,8 @@ def per_step_costs(N, alpha, ladder_dphi=2e-3, steps=400, lammps=True, log=print
     """
     import glob
     from engine.simulation import Simulation
-    cache = C.OUT / "protocol" / f"ladder_N{N}_a{alpha}_s1_d{ladder_dphi}"
     out = {}
-    for path in sorted(glob.glob(str(cache / "*.npz"))):
+    for path in sorted(glob.glob(str(ladder_dir(N, alpha, ladder_dphi) / "*.npz"))):
         name = Path(path).stem
         branch, phi0 = name.split("_")
         pk = C.load_packing(path)
@@ -364,11 +372,9 @@ def equivalent_fixed_time(N, alpha, windows, force_tol=1e-10, ladder_dphi=2e-3, 
     none reaches error <= 1e-3" near jamming).
     """
     from engine.simulation import Simulation
-    cache = C.OUT / "protocol" / f"ladder_N{N}_a{alpha}_s1_d{ladder_dphi}"
     out = []
     for branch, phi0 in windows:
-        pk = C.load_packing(cache / f"{branch}_{phi0:.4f}.npz")
-        sim = Simulation(pk)
+        sim = Simulation(ladder_state(N, alpha, ladder_dphi, branch, phi0))
         phi = phi0 + (dphi if branch == "compression" else -dphi)
         sim.rescale(phi)
         sim.rebuild()
@@ -403,11 +409,10 @@ def residual_forces(N, alpha, windows, states=3, force_tol=1e-10, ladder_dphi=2e
     from engine.elasticity import shear_modulus_details
     from engine.observables import net_forces
     from engine.simulation import Simulation
-    cache = C.OUT / "protocol" / f"ladder_N{N}_a{alpha}_s1_d{ladder_dphi}"
     spec = make_spec(N, alpha, "converged", dphi=dphi, force_tol=force_tol)
     out = []
     for branch, phi0 in windows:
-        sim = Simulation(C.load_packing(cache / f"{branch}_{phi0:.4f}.npz"), eta=1.0, dt=0.05)
+        sim = Simulation(ladder_state(N, alpha, ladder_dphi, branch, phi0), eta=1.0, dt=0.05)
         sgn = 1.0 if branch == "compression" else -1.0
         rows = [run_state(sim, spec, round(phi0 + sgn * dphi * (k + 1), 10), branch)
                 for k in range(states)]
@@ -434,6 +439,20 @@ def residual_forces(N, alpha, windows, states=3, force_tol=1e-10, ladder_dphi=2e
             f"{force_tol:g}); rattlers max {rec['rattlers']['max']:.2g}; G {G.value:.4g} in "
             f"{rec['G_cpu']:.2f} s CPU, {G.info}")
     return out
+
+
+def _add_to_json(ns, N, key, measure, log):
+    """Run ``measure(data)`` (the protocol JSON of this N and alpha) and store its result, with
+    the load, machine and provenance, under ``key``."""
+    import json
+    path = Path(ns.json or C.OUT / f"protocol_N{N}_a{ns.alpha}.json")
+    data = json.loads(path.read_text())
+    with C.Load() as ld:
+        res = measure(data)
+    data[key] = {**res, **ld.record, "machine": C.machine(), "provenance": C.provenance()}
+    C.dump(data, path)
+    log(f"written {path}")
+    return data[key]
 
 
 def main(argv=None):
@@ -472,44 +491,28 @@ def main(argv=None):
                                                                  DECOMPRESSION_WINDOWS)
     log = lambda s: print(s, file=sys.stderr, flush=True)  # noqa: E731
     if ns.equivalent:
-        import json
-        path = Path(ns.json or C.OUT / f"protocol_N{N}_a{ns.alpha}.json")
-        data = json.loads(path.read_text())
-        wins = [tuple(k.split(":")) for k, s in data["windows"]["fixed"].items()
-                if s["rigid_fraction"] > 0.5]
-        wins = [(b, float(p)) for b, p in wins]
-        if len(wins) > 8:  # a spread-out subset: the cost is up to time_cap per state
-            wins = [wins[k] for k in np.linspace(0, len(wins) - 1, 8).round().astype(int)]
-        with C.Load() as ld:
-            eq = equivalent_fixed_time(N, ns.alpha, wins, log=log)
-        data["equivalent_fixed"] = {"force_tol": 1e-10, "states": eq, **ld.record}
-        C.dump(data, path)
-        log(f"written {path}")
+        def equivalent(data):
+            wins = [(b, float(p)) for b, p in (k.split(":") for k, s in
+                                               data["windows"]["fixed"].items()
+                                               if s["rigid_fraction"] > 0.5)]
+            if len(wins) > 8:  # a spread-out subset: the cost is up to time_cap per state
+                wins = [wins[k] for k in np.linspace(0, len(wins) - 1, 8).round().astype(int)]
+            return {"force_tol": 1e-10,
+                    "states": equivalent_fixed_time(N, ns.alpha, wins, ladder_dphi=ns.ladder_dphi,
+                                                    log=log)}
+        _add_to_json(ns, N, "equivalent_fixed", equivalent, log)
         return 0
     if ns.residual:
-        import json
-        path = Path(ns.json or C.OUT / f"protocol_N{N}_a{ns.alpha}.json")
-        data = json.loads(path.read_text())
         wins = [(b, float(p)) for b, p in (w.split(":") for w in ns.residual.split(","))]
-        with C.Load() as ld:
-            states = residual_forces(N, ns.alpha, wins, log=log)
-        data["residual"] = {"states": states, **ld.record, "machine": C.machine(),
-                            "provenance": C.provenance()}
-        C.dump(data, path)
-        log(f"written {path}")
+        _add_to_json(ns, N, "residual", lambda data: {"states": residual_forces(
+            N, ns.alpha, wins, ladder_dphi=ns.ladder_dphi, log=log)}, log)
         return 0
     if ns.per_step:
-        import json
-        path = Path(ns.json or C.OUT / f"protocol_N{N}_a{ns.alpha}.json")
-        data = json.loads(path.read_text())
         ok, detail = C.lammps_status()
-        with C.Load() as ld:
-            data["per_step"] = per_step_costs(N, ns.alpha, ns.ladder_dphi, lammps=ok, log=log)
-        data["per_step"].update(ld.record, lammps=detail)
-        C.dump(data, path)
-        log(f"engine without shortcuts {data['per_step']['engine_no_shortcuts_cpu_s'] / 3600:.2f} h"
-            f" CPU; LAMMPS {data['per_step'].get('lammps_cpu_s', float('nan')) / 3600:.2f} h CPU;"
-            f" written {path}")
+        r = _add_to_json(ns, N, "per_step", lambda data: dict(
+            per_step_costs(N, ns.alpha, ns.ladder_dphi, lammps=ok, log=log), lammps=detail), log)
+        log(f"engine without shortcuts {r['engine_no_shortcuts_cpu_s'] / 3600:.2f} h CPU; "
+            f"LAMMPS {r.get('lammps_cpu_s', float('nan')) / 3600:.2f} h CPU")
         return 0
     out = {"machine": C.machine(), "provenance": C.provenance(), "N": N, "alpha": ns.alpha,
            "command": " ".join(sys.argv)}
@@ -529,8 +532,6 @@ def main(argv=None):
                          "md_steps": extrapolate(wins, plan, "steps"),
                          "skipped_steps": extrapolate(wins, plan, "skipped")}
             if ns.G and any("G_cpu" in w for w in wins.values()):
-                g_all_cpu = extrapolate(wins, plan, "G_cpu")   # if every state had a G solve
-                g_all_wall = extrapolate(wins, plan, "G_wall")
                 # only rigid states cost a solve: weight by the rigid fraction per window
                 for s in wins.values():
                     s["G_cpu_eff"] = s.get("G_cpu", 0.0) * s["rigid_fraction"]
