@@ -64,10 +64,9 @@ DIRECT_MAX_DOF = 6000
 CG_MAX_ITER = 2000
 # ... and earlier when it is not on course to: every CG_CHECK_EVERY iterations the true residual
 # is measured; if its mean geometric decay since the start would not reach CG_RTOL within
-# CG_MAX_ITER iterations, CG stops and the direct solve takes over. On N = 4000
-# packings relaxed by the seed's protocol, converging solves have a relative residual of
-# 1e-4-1e-3 after 100 iterations and fall by 1e2-1e3 per 100; in the gel at phi = 0.55 it sits
-# near 1e-3 from iteration 100 to 2000 (so CG stops at 500 instead of 2000).
+# CG_MAX_ITER iterations, CG stops and the direct solve takes over. In the N = 4000 gel near
+# phi = 0.55, where CG stalls, it now stops after 500-900 iterations instead of 2000
+# (docs/benchmarks.md, the residual-force table of the protocol end to end).
 CG_CHECK_EVERY = 100
 CG_RTOL = 1e-11
 #: A solution is accepted when ||M u - Xi|| / max(||Xi||, scale) is below this.

@@ -558,6 +558,15 @@ def _single_threaded_env():
                 os.environ[n] = v
 
 
+def load_record(cache, key):
+    """The cached record of task ``key`` (None if absent or unreadable)."""
+    path = Path(cache) / "tasks" / f"{key}.json"
+    try:
+        return json.loads(path.read_text())["record"]
+    except (OSError, ValueError, KeyError):
+        return None
+
+
 def execute(tasks, cache, results, workers=1, fresh=False, progress=None):
     """Run (or load from the cache) every task; returns ({key: record}, n_computed, n_reused)."""
     from .store import atomic_write_json
@@ -565,13 +574,10 @@ def execute(tasks, cache, results, workers=1, fresh=False, progress=None):
     tdir.mkdir(parents=True, exist_ok=True)
     records, todo = {}, []
     for t in tasks:
-        path = tdir / f"{t.key}.json"
-        if not fresh and path.exists():
-            try:
-                records[t.key] = json.loads(path.read_text())["record"]
-                continue
-            except (ValueError, KeyError):
-                pass
+        rec = None if fresh else load_record(cache, t.key)
+        if rec is not None:
+            records[t.key] = rec
+            continue
         if t.key not in {u.key for u in todo}:
             todo.append(t)
     todo.sort(key=lambda t: -t.cost)
@@ -930,6 +936,12 @@ def timing_rows(cfg, tasks, rec):
 
 # --- the table ----------------------------------------------------------------------------------
 
+def _prepare_task(ps):
+    return Task("prepare", dict(ps=ps), f"prepare N={ps['N']} alpha={ps['alpha']:g} "
+                                        f"seed={ps['seed']} {ps['state']}",
+                ps["N"] * (5e5 if ps["state"] == "near" else 1e5))
+
+
 def accuracy_table(quick=True, config=None, *, results=None, workers=1, fresh=False,
                    overrides=None, progress=None, sweeps_dir=None):
     """Run (or load) the study and return its rows as a pandas.DataFrame (module docstring).
@@ -956,9 +968,7 @@ def accuracy_table(quick=True, config=None, *, results=None, workers=1, fresh=Fa
     t0, load0 = time.perf_counter(), _loadavg()
     try:
         tasks, packs = plan_tasks(cfg)
-        prep = [Task("prepare", dict(ps=ps), f"prepare N={ps['N']} alpha={ps['alpha']:g} "
-                                             f"seed={ps['seed']} {ps['state']}",
-                     ps["N"] * (5e5 if ps["state"] == "near" else 1e5)) for ps in packs]
+        prep = [_prepare_task(ps) for ps in packs]
         rec_p, n1, r1 = execute([t for t in prep if t.kwargs["ps"]["state"] == "far"], cache,
                                 cache, workers, fresh, progress)
         rec_n, n1b, r1b = execute([t for t in prep if t.kwargs["ps"]["state"] != "far"], cache,
@@ -1005,41 +1015,34 @@ def estimate_full(cfg, tasks, rec, overrides=None, cache=None):
     from the quick run: its CPU per planned atom-step, per knob, applied to the task's planned
     atom-steps (the eigensolves scaled as N^3, as their cost estimate is). That estimate is a
     lower bound: relaxation near jamming and the linear-response solves of runs slow down with
-    N (in the full study of 2026-12-15 the N = 4000 runs took 2-3x the quick runs' CPU per atom-step).
+    N, and the quick runs are small. Preparations likewise: measured if cached, else estimated.
     """
     full = load_config(cfg["source"] if cfg["source"] != "<dict>" else None, False, overrides)
     full_tasks, full_packs = plan_tasks(full)
-    tdir = None if cache is None else Path(cache) / "tasks"
 
     def cached(key):
-        path = None if tdir is None else tdir / f"{key}.json"
-        if key in rec:
-            return task_cpu(rec[key])
-        if path is not None and path.exists():
-            try:
-                return task_cpu(json.loads(path.read_text())["record"])
-            except (ValueError, KeyError):
-                return None
-        return None
+        r = rec[key] if key in rec else (None if cache is None else load_record(cache, key))
+        return None if r is None else task_cpu(r)
 
     total = measured = 0.0
+
+    def add(key, estimate):
+        nonlocal total, measured
+        cpu = cached(key)
+        total += estimate if cpu is None else cpu
+        measured += 0.0 if cpu is None else cpu
+
     for knob, ts in full_tasks.items():
         quick = {t.key: t for t in tasks.get(knob, [])}
         cost_q = sum(t.cost for t in quick.values())
         cpu_q = sum(task_cpu(rec[k]) for k in quick if k in rec)
         rate = cpu_q / cost_q if cost_q else 0.0
         for t in {t.key: t for t in ts}.values():
-            cpu = cached(t.key)
-            if cpu is None:
-                total += rate * t.cost
-            else:
-                total += cpu
-                measured += cpu
-    # preparations: the quick ones, plus near packings at large N (~50 far preparations each)
-    far = [ps for ps in full_packs if ps["state"] == "far"]
-    near = [ps for ps in full_packs if ps["state"] == "near"]
-    r_far = 24.0 / 4000   # CPU s per particle for a far preparation (N = 4000 measured ~24 s)
-    total += sum(ps["N"] * r_far for ps in far) + sum(ps["N"] * r_far * 10 for ps in near)
+            add(t.key, rate * t.cost)
+    # preparations: near packings cost ~10 far ones (N = 4000 far measured ~24 s)
+    r_far = 24.0 / 4000   # CPU s per particle for a far preparation
+    for ps in full_packs:
+        add(_prepare_task(ps).key, ps["N"] * r_far * (1 if ps["state"] == "far" else 10))
     return total, measured
 
 
@@ -1407,7 +1410,7 @@ def _physics_findings(df):
         om = g[g.variant == "oscillatory Omega"].sort_values("rank")
         qs = g[g.variant == "quasistatic gamma0"]
         same = qs[np.isclose(qs.value.astype(float), g0)] if g0 else qs.iloc[:0]
-        if not (len(om) and len(same) and len(qs)):
+        if not (len(om) and len(same)):
             continue
         e_om, e_same = float(om.error.iloc[-1]), float(same.error.iloc[0])
         small = qs.loc[qs.value.astype(float).idxmin()]
@@ -1417,8 +1420,8 @@ def _physics_findings(df):
                        f"{_fmt(om.value.iloc[-1])}); the quasistatic G at the same gamma0 = "
                        f"{g0:g} is {_e(e_same)} off and at gamma0 = {_fmt(small.value)} "
                        f"{_e(float(small.error))}: the strain amplitude, not Omega, limits it here "
-                       "(contacts change within ±gamma0), so for this case the seed's gamma0 = "
-                       "1e-4 does not measure the linear modulus.")
+                       f"(contacts change within ±gamma0), so for this case gamma0 = {g0:g} "
+                       "does not measure the linear modulus.")
     dp = df[(df.knob == "dphi")]
     if len(dp):
         noise = [n for n in dp.note if "below phi_p0" in n]
