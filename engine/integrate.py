@@ -17,6 +17,13 @@ run uses: the attractive branch, damping, the Lees–Edwards/SLLOD shear terms a
 terms are compiled out when not requested (closure constants are compile-time constants in Numba).
 The general kernel, ``kernel(True, True, True, True)``, computes the same physics for any run.
 
+The kernels are compiled with ``KERNEL_FASTMATH`` (fused multiply-adds, reassociation, reciprocal
+and approximate-function flags, but not the no-NaN/no-infinity flags, so that the finiteness
+checks stay) and index the neighbour list with unsigned integers, which spares Numba's
+negative-index wrap-around on every gather: together 1.25x faster pair loops on the bench
+configuration (docs/benchmarks.md). Results change at round-off (max |dF| ~ 4e-16) and stay
+bitwise reproducible for the same compiled kernel.
+
 The convergence check ("at rest": max |F_i| < ftol and kinetic energy per particle < ketol) weighs
 each particle's kinetic energy by ``kemask``: the caller excludes rattlers of a rigid packing,
 which fly freely inside their cages and carry no force (see ``Simulation.relax``).
@@ -41,6 +48,8 @@ NPAR = 13
 # layout of the float64 ``out`` array (written by the kernel)
 O_MAXF2, O_KE, O_VIRIAL, O_PRESSURE, O_NINTER, O_EDOT, O_DRIFT, O_MAXV2 = range(8)
 NOUT = 8
+# LLVM fast-math flags of the hot kernels: no 'nnan'/'ninf', which would fold isfinite to True
+KERNEL_FASTMATH = frozenset({"contract", "reassoc", "arcp", "afn", "nsz"})
 
 _cache = {}
 
@@ -54,7 +63,7 @@ def kernel(cohesive, damped, sheared, rated):
 
 
 def _make(cohesive, damped, sheared, rated):
-    @njit(cache=True, error_model="numpy", nogil=True)
+    @njit(cache=True, error_model="numpy", nogil=True, fastmath=set(KERNEL_FASTMATH))
     def run_steps(x, v, F, disp, start, nbr, box, par, nsteps, check_every, out, kemask):
         N = x.shape[0]
         alpha = par[P_ALPHA]
@@ -90,8 +99,8 @@ def _make(cohesive, damped, sheared, rated):
                 fx = 0.0
                 fy = 0.0
                 fz = 0.0
-                for k in range(start[i], start[i + 1]):
-                    j = nbr[k]
+                for k in range(np.uint64(start[i]), np.uint64(start[i + 1])):
+                    j = np.uint64(nbr[k])  # unsigned: no wrap-around check per gather
                     if sheared:
                         dx, dy, dz = min_image(xi0 - x[j, 0], xi1 - x[j, 1], xi2 - x[j, 2], L, off)
                     else:  # positions are wrapped into [0, L): one conditional shift

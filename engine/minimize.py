@@ -13,11 +13,12 @@ import numpy as np
 from numba import njit
 
 from .box import le_offset, min_image, min_image_wrapped
+from .integrate import KERNEL_FASTMATH
 
 FIRE_DONE, FIRE_CONVERGED, FIRE_REBUILD, FIRE_NONFINITE = 0, 1, 2, 3
 
 
-@njit(cache=True, error_model="numpy", nogil=True)
+@njit(cache=True, error_model="numpy", nogil=True, fastmath=set(KERNEL_FASTMATH))
 def elastic_forces(x, start, nbr, L, gamma, alpha, F):
     """Net elastic forces (seed Eq. 1, no damping) from a half Verlet list; returns max |F_i|^2.
 
@@ -34,8 +35,8 @@ def elastic_forces(x, start, nbr, L, gamma, alpha, F):
         fx = 0.0
         fy = 0.0
         fz = 0.0
-        for k in range(start[i], start[i + 1]):
-            j = nbr[k]
+        for k in range(np.uint64(start[i]), np.uint64(start[i + 1])):
+            j = np.uint64(nbr[k])  # unsigned indices, as engine.integrate's kernels
             if sheared:
                 dx, dy, dz = min_image(xi0 - x[j, 0], xi1 - x[j, 1], xi2 - x[j, 2], L, off)
             else:
