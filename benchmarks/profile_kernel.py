@@ -39,6 +39,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _common as C  # noqa: E402
 
 from engine.box import min_image_wrapped  # noqa: E402
+from engine.integrate import KERNEL_FASTMATH  # noqa: E402
+
+FM = set(KERNEL_FASTMATH)  # the engine kernels' flags (engine/integrate.py)
 
 
 # --- phase copies of the unsheared, unrated kernel (engine/integrate.py) -------------------------
@@ -53,7 +56,7 @@ def _zero(F, reps):
     return s
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=FM)
 def _pairs_variant(x, v, F, start, nbr, L, alpha, eta, reps, min_image, virial_on, newton):
     """``_pairs`` for alpha > 0 with parts switched off, to price them (timing only: without
     the minimum image, pairs across the boundary get wrong forces). ``newton`` False expects a
@@ -70,8 +73,8 @@ def _pairs_variant(x, v, F, start, nbr, L, alpha, eta, reps, min_image, virial_o
             fx = 0.0
             fy = 0.0
             fz = 0.0
-            for k in range(start[i], start[i + 1]):
-                j = nbr[k]
+            for k in range(np.uint64(start[i]), np.uint64(start[i + 1])):
+                j = np.uint64(nbr[k])
                 dx = xi0 - x[j, 0]
                 dy = xi1 - x[j, 1]
                 dz = xi2 - x[j, 2]
@@ -128,7 +131,7 @@ def _make_pairs(branch_free):
     ``rint`` minimum image, every listed pair evaluated and pairs beyond the cutoff zeroed by a
     select instead of the branch.
     """
-    @njit(cache=True, error_model="numpy")
+    @njit(cache=True, error_model="numpy", fastmath=FM)
     def pairs(x, v, F, start, nbr, L, alpha, eta, cohesive, damped, reps):
         N = x.shape[0]
         d = 1.0 - alpha
@@ -144,8 +147,8 @@ def _make_pairs(branch_free):
                 fx = 0.0
                 fy = 0.0
                 fz = 0.0
-                for k in range(start[i], start[i + 1]):
-                    j = nbr[k]
+                for k in range(np.uint64(start[i]), np.uint64(start[i + 1])):
+                    j = np.uint64(nbr[k])
                     dx = xi0 - x[j, 0]
                     dy = xi1 - x[j, 1]
                     dz = xi2 - x[j, 2]
@@ -204,7 +207,7 @@ _pairs = _make_pairs(False)
 _pairs_branch_free = _make_pairs(True)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FM)
 def _pairs_geometry(x, start, nbr, L, reps):
     """Only the list traversal and the distances (no force, no scatter): the memory cost."""
     N = x.shape[0]
@@ -214,15 +217,15 @@ def _pairs_geometry(x, start, nbr, L, reps):
             xi0 = x[i, 0]
             xi1 = x[i, 1]
             xi2 = x[i, 2]
-            for k in range(start[i], start[i + 1]):
-                j = nbr[k]
+            for k in range(np.uint64(start[i]), np.uint64(start[i + 1])):
+                j = np.uint64(nbr[k])
                 dx, dy, dz = min_image_wrapped(xi0 - x[j, 0], xi1 - x[j, 1], xi2 - x[j, 2], L)
                 if dx * dx + dy * dy + dz * dz < 1.0:
                     n_in += 1
     return n_in
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FM)
 def _integrate(x, v, F, disp, dt, reps):
     """Leapfrog kick and drift with the displacement bookkeeping (no wrap), F fixed."""
     N = x.shape[0]

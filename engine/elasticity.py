@@ -107,7 +107,7 @@ def _solve_cg(M, Xi, stats=None):
     soon as its residual's decay shows it will not get there (CG_CHECK_EVERY): past that the
     system is too ill-conditioned for CG to beat the direct solve that ``_solve`` falls back to.
     ``stats`` (a dict, optional) receives ``iterations`` and ``stopped`` ("converged",
-    "off course" or "max_iter").
+    "off course", "max_iter" or "non-finite").
     """
     b = Xi.reshape(-1, 3)
     b = (b - b.mean(axis=0)).ravel()
@@ -138,7 +138,11 @@ def _solve_cg(M, Xi, stats=None):
         return None
     if info != 0:
         stats["stopped"] = "max_iter"
-    return u if info == 0 and np.all(np.isfinite(u)) else None
+        return None
+    if not np.all(np.isfinite(u)):
+        stats["stopped"] = "non-finite"
+        return None
+    return u
 
 
 def _solve_direct(M, Xi, symmetric=True):

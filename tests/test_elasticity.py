@@ -233,3 +233,20 @@ def test_cg_gives_up_early_when_off_course_and_the_direct_solve_takes_over():
     assert stats["iterations"] <= el.CG_MAX_ITER // 2
     u, res = el._solve(M, Xi, solver="cg")
     assert res < 1e-10
+
+
+def test_cg_never_labels_a_non_finite_solution_converged(monkeypatch):
+    """If CG reports success with a non-finite solution, ``_solve_cg`` returns None and says
+    why (the label reaches ``Modulus.info``), instead of "converged"."""
+    import scipy.sparse as sp
+    from engine import elasticity as el
+    n = 30
+    M = sp.identity(3 * n, format="csr") * 2.0
+    Xi = np.random.default_rng(0).normal(size=3 * n)
+    Xi = (Xi.reshape(-1, 3) - Xi.reshape(-1, 3).mean(axis=0)).ravel()
+    stats = {}
+    assert el._solve_cg(M, Xi, stats) is not None and stats["stopped"] == "converged"
+    monkeypatch.setattr(el.spla, "cg", lambda A, b, **kw: (np.full_like(b, np.nan), 0))
+    stats = {}
+    assert el._solve_cg(M, Xi, stats) is None
+    assert stats["stopped"] == "non-finite"
