@@ -34,20 +34,20 @@ def _configuration(N, phi, alpha, seed=1):
     return pk.with_(velocities=1e-4 * rng.standard_normal(pk.positions.shape))
 
 
-def kernel_rate(N=4000, phi=0.66, alpha=0.001, steps=2000, repeats=3):
-    """Best-of-``repeats`` atom-steps per second of ``steps`` MD steps."""
+def kernel_rate(N=4000, phi=0.66, alpha=0.001, steps=2000, repeats=5):
+    """Best-of-``repeats`` atom-steps per second of ``steps`` MD steps (every repeat's rate in
+    ``all_atom_steps_per_s``: on a shared VM they spread by tens of per cent)."""
     from engine.simulation import Simulation
     pk = _configuration(N, phi, alpha)
     Simulation(pk, eta=1.0, dt=0.05).advance(10)  # compile / load the cached kernel
-    best = 0.0
+    rates = []
     for _ in range(repeats):
         sim = Simulation(pk, eta=1.0, dt=0.05)
         t0 = time.perf_counter()
         done, _, _ = sim.advance(steps)
-        dt = time.perf_counter() - t0
-        best = max(best, N * done / dt)
-    return {"N": N, "phi": phi, "alpha": alpha, "steps": steps, "atom_steps_per_s": best,
-            "rebuilds": sim.n_builds}
+        rates.append(N * done / (time.perf_counter() - t0))
+    return {"N": N, "phi": phi, "alpha": alpha, "steps": steps, "atom_steps_per_s": max(rates),
+            "all_atom_steps_per_s": [round(r) for r in rates], "rebuilds": sim.n_builds}
 
 
 def _child(args):
