@@ -542,7 +542,6 @@ def main(argv=None):
                 est[mode]["rigid_states"] = rigid_fraction_curve(wins, plan)
                 est[mode]["with_G_cpu_s"] = est[mode]["cpu_s"] + est[mode]["G_cpu_s"]
                 est[mode]["with_G_wall_s"] = est[mode]["wall_s"] + est[mode]["G_wall_s"]
-                del g_all_cpu, g_all_wall
         for mode in modes:
             if mode != "fixed" and "fixed" in est:  # against the seed's T_R = 100
                 est[mode]["speedup_over_fixed_wall"] = est["fixed"]["wall_s"] / est[mode]["wall_s"]
