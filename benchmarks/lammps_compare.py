@@ -421,7 +421,7 @@ def lammps_ranks(pk, steps, ranks, variant="granular"):
         write_data(pk, f"{wd}/config.data")
         npts = write_table(pk.alpha, f"{wd}/cohesion.table")[0] if pk.alpha > 0 else None
         cmds = input_script("config.data", pk.alpha, variant, ".", npts)
-        cmds += ["run 0", f"run 20 pre no post no", f"run {steps} pre no post yes"]
+        cmds += ["run 0", "run 20 pre no post no", f"run {steps} pre no post yes"]
         Path(f"{wd}/in.bench").write_text("\n".join(cmds) + "\n")
         env = C.single_thread_env()
         env["LD_LIBRARY_PATH"] = f"{sys.prefix}/lib:" + env.get("LD_LIBRARY_PATH", "")

@@ -15,7 +15,6 @@ simulation's own arrays (positions, velocities, forces, displacements, Verlet li
 
 import argparse
 import json
-import os
 import resource
 import subprocess
 import sys
@@ -34,7 +33,6 @@ def _rss_mb():
 
 def child(N, alpha, steps, repeats, G_max):
     rss = {"imports": None}
-    import numpy as np
     from engine import neighbours, protocols
     from engine.simulation import Simulation
     rss["imports"] = _rss_mb()
