@@ -19,10 +19,9 @@ from datetime import datetime, timezone
 import numpy as np
 import xarray as xr
 
-from . import integrate as ig
 from . import protocols
 from .errors import EngineError
-from .packing import Packing, random_packing
+from .packing import random_packing
 from .simulation import Simulation
 
 VERSION = "0.1.0"
@@ -118,7 +117,6 @@ def run(spec, *, checkpoint=None, progress=None, initial=None, shortcuts=True, s
         first, unjammed = int(state["next"]), int(state["unjammed"])
         rows = {k[4:]: list(state[k]) for k in state if k.startswith("row_")}
         extra = mechanics.extras_from_checkpoint(state)
-    n_done = first
     for i in range(first, len(steps)):
         step = steps[i]
         if progress is not None:
@@ -156,7 +154,6 @@ def run(spec, *, checkpoint=None, progress=None, initial=None, shortcuts=True, s
         row["wall_time"] = clock()
         for k, v in row.items():
             rows.setdefault(k, []).append(v)
-        n_done = i + 1
         if step.branch == "decompression" and spec.protocol == "phi":
             unjammed = 0 if c.rigid else unjammed + 1
             if spec.phi.stop_after_unjammed and unjammed >= spec.phi.stop_after_unjammed:

@@ -20,7 +20,6 @@ from numba import njit
 
 from . import neighbours
 from .box import le_offset, min_image
-from .forces import energy, force
 
 
 @njit(cache=True)

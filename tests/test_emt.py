@@ -7,7 +7,6 @@ from hypothesis import strategies as st
 
 from workflow.analysis.emt import (
     EC_FACTOR_G123,
-    EC_FACTOR_PAPER,
     G0,
     G_asymptotic,
     G_emt,

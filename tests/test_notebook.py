@@ -1,6 +1,5 @@
 """notebooks/query.ipynb executes against a small catalog of real engine runs."""
 
-import os
 from pathlib import Path
 
 import nbformat

@@ -53,7 +53,7 @@ def kernel_rate(N=4000, phi=0.66, alpha=0.001, steps=2000, repeats=5):
 def _child(args):
     env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1")
     cmd = [sys.executable, "-c", "import json,sys; from workflow.bench import kernel_rate; "
-           f"print(json.dumps(kernel_rate(**json.loads(sys.argv[1]))))", json.dumps(args)]
+           "print(json.dumps(kernel_rate(**json.loads(sys.argv[1]))))", json.dumps(args)]
     return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, text=True)
 
 
