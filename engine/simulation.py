@@ -7,6 +7,7 @@ interacts (whole steps x += k dt v, see ``integrate.free_flight_steps``) and no 
 when nothing moves and nothing interacts.
 """
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,6 +23,19 @@ from .packing import Packing, box_length
 DEFAULT_SKIN = 0.1  # measured: 0.1 gives 24% more atom-steps/s than 0.2 at phi = 0.66 (docs/benchmarks.md)
 MONITOR_EVERY = 2000   # steps between energy-drift checks of undriven runs
 DRIFT_TOL = 1e-4       # allowed growth of U + K between checks, relative to max(|U + K|, 1e-12 N)
+# A kernel call of at least PAUSE_ATOM_STEPS atom-steps starts with a PAUSE_S sleep. Measured on
+# the project's VM (benchmarks/pause_before_kernel.py, docs/benchmarks.md): a long kernel call
+# that starts straight after Python work runs slower for its whole length than one that starts
+# after the thread slept >= 1 ms; a likely cause is the host placing a waking vCPU on an idle
+# core. The pause costs at most PAUSE_S per PAUSE_ATOM_STEPS (2 ms per ~50 ms of kernel work).
+PAUSE_ATOM_STEPS = 500_000
+PAUSE_S = 0.002
+
+
+def pause_before(atom_steps):
+    """Sleep PAUSE_S before a kernel call of ``atom_steps`` >= PAUSE_ATOM_STEPS (see above)."""
+    if PAUSE_S > 0 and atom_steps >= PAUSE_ATOM_STEPS:
+        time.sleep(PAUSE_S)
 
 
 def max_stable_dt(eta, m=1.0, k=1.0, lam_max=16.0):
@@ -196,6 +210,7 @@ class Simulation:
                 left = min(left, MONITOR_EVERY)
             if kemask_rattlers:
                 self.update_kemask()  # rattlers may change as contacts form: refresh per chunk
+            pause_before(left * self.N)
             n, status = run(self.x, self.v, self.F, self.disp, self.start, self.nbr, self.box,
                             par, left, check_every if ftol > 0 else 0, self.out, self.kemask)
             done += n
