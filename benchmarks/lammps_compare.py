@@ -358,6 +358,10 @@ def time_lammps(pk, steps, variant):
     try:
         lm.run(0)
         lm.run(20, pre=False)  # warm the caches
+        # the same pause as before the engine's kernel calls (engine.simulation.PAUSE_S), so
+        # that both codes' timed runs start alike (it is inside the engine's timed advance)
+        from engine.simulation import pause_before
+        pause_before(pk.N * steps)
         t = _clock()
         lm.run(steps, pre=False)
         wc = _since(t)

@@ -410,6 +410,23 @@ def fire_first(name="fire_first.json"):
     return "\n".join(out)
 
 
+def pause(name="pause_before_kernel.json"):
+    d = _load(name)
+    if d is None:
+        return ""
+    out = [f"From `{name}` ({_prov(d)}): N = {d['N']}, α = {d['alpha']}, {d['rounds']} rounds of "
+           f"{d['states_per_round']} states per variant, alternately.", "",
+           "| kernel calls start | relaxation CPU per MD+FIRE step, median (range) | wall per "
+           "state, median |", "|---|---|---|"]
+    for k, label in (("pause", f"after a {d['pause_s'] * 1e3:.0f} ms sleep (shipped)"),
+                     ("no_pause", "straight after the Python work")):
+        r = d[k + "_summary"]
+        lo, hi = r["relax_cpu_us_per_step_range"]
+        out.append(f"| {label} | {r['relax_cpu_us_per_step_median']:.0f} µs ({lo:.0f}–{hi:.0f}) | "
+                   f"{r['wall_s_per_state_median']:.2f} s |")
+    return "\n".join(out)
+
+
 SECTIONS = {"kernel": kernel, "checks": checks, "two_cores": two_cores, "scaling": scaling,
             "windows0": lambda: windows("protocol_N4000_a0.0.json"),
             "windows1": lambda: windows("protocol_N4000_a0.001.json"),
@@ -425,7 +442,7 @@ SECTIONS = {"kernel": kernel, "checks": checks, "two_cores": two_cores, "scaling
             "full": full_runs, "agreement": full_agreement,
             "equivalent0": lambda: equivalent(0.0), "equivalent1": lambda: equivalent(0.001),
             "residual1": residual,
-            "throughput": throughput, "profile": profile,
+            "throughput": throughput, "profile": profile, "pause": pause,
             "pyspy0": lambda: pyspy(0.0), "pyspy1": lambda: pyspy(0.001)}
 
 
