@@ -438,6 +438,7 @@ SECTIONS = {"kernel": kernel, "checks": checks, "two_cores": two_cores, "scaling
             "estimates_quick1": lambda: protocol_estimates("protocol_N500_a0.001.json"),
             "equivalent_quick0": lambda: protocol_estimates("protocol_N500_a0.0_equiv.json"),
             "equivalent_quick1": lambda: protocol_estimates("protocol_N500_a0.001_equiv.json"),
+            "equivalent_N4000_1": lambda: protocol_estimates("protocol_N4000_a0.001_equiv.json"),
             "fire_first": fire_first,
             "full": full_runs, "agreement": full_agreement,
             "equivalent0": lambda: equivalent(0.0), "equivalent1": lambda: equivalent(0.001),
