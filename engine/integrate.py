@@ -20,8 +20,9 @@ The general kernel, ``kernel(True, True, True, True)``, computes the same physic
 The kernels are compiled with ``KERNEL_FASTMATH`` (fused multiply-adds, reassociation, reciprocal
 and approximate-function flags, but not the no-NaN/no-infinity flags, so that the finiteness
 checks stay) and index the neighbour list with unsigned integers, which spares Numba's
-negative-index wrap-around on every gather: together 1.25x faster pair loops on the bench
-configuration (docs/benchmarks.md). Results change at round-off (max |dF| ~ 4e-16) and stay
+negative-index wrap-around on every gather: together the bench kernel went from 502 to 399 us per
+step (N = 4000, alpha = 1e-3; docs/benchmarks.md, profile). Results change at round-off (the
+per-particle forces still agree with LAMMPS to 3e-15 at alpha = 0, docs/benchmarks.md) and stay
 bitwise reproducible for the same compiled kernel.
 
 The convergence check ("at rest": max |F_i| < ftol and kinetic energy per particle < ketol) weighs

@@ -123,3 +123,18 @@ def test_blow_up_raises_engine_error(jammed):
     assert e.value.step is not None and e.value.phi == 0.9
     assert "step=" in str(e.value)
 
+
+
+def test_pause_only_before_long_kernel_calls(monkeypatch):
+    """``simulation.pause_before`` sleeps PAUSE_S before calls of >= PAUSE_ATOM_STEPS
+    atom-steps only, and never when PAUSE_S is 0 (the A/B of benchmarks/pause_before_kernel)."""
+    from engine import simulation
+    slept = []
+    monkeypatch.setattr(simulation.time, "sleep", slept.append)
+    simulation.pause_before(simulation.PAUSE_ATOM_STEPS - 1)
+    assert slept == []
+    simulation.pause_before(simulation.PAUSE_ATOM_STEPS)
+    assert slept == [simulation.PAUSE_S]
+    monkeypatch.setattr(simulation, "PAUSE_S", 0.0)
+    simulation.pause_before(10 * simulation.PAUSE_ATOM_STEPS)
+    assert len(slept) == 1
