@@ -223,6 +223,15 @@ def _check_equilibrium(packing, equilibrium_tol):
                              f"equilibrium_tol = {equilibrium_tol:g}); relax it first")
 
 
+def _affine_forces(B, d, n, i, j):
+    """Bd = B_ij d_ij per pair and the affine force field Xi (3n,) it sums to on particles i, j."""
+    Bd = np.einsum("kab,kb->ka", B, d)
+    Xi = np.zeros((n, 3))
+    np.add.at(Xi, i, Bd)
+    np.add.at(Xi, j, -Bd)
+    return Bd, Xi.ravel()
+
+
 def elastic_constants(packing, deformations, equilibrium_tol=1e-6, solver="auto"):
     """(1/V)[affine - Xi^T M^+ Xi] for each (kind, plane) in ``deformations``, one Hessian."""
     _check_equilibrium(packing, equilibrium_tol)
@@ -233,12 +242,8 @@ def elastic_constants(packing, deformations, equilibrium_tol=1e-6, solver="auto"
     out = []
     for kind, plane in deformations:
         d = _strain_derivative(pairs.sep, kind, plane)
-        Bd = np.einsum("kab,kb->ka", B, d)
+        Bd, Xi = _affine_forces(B, d, keep.size, i, j)
         affine = float(np.einsum("ka,ka->", d, Bd))
-        Xi = np.zeros((keep.size, 3))
-        np.add.at(Xi, i, Bd)
-        np.add.at(Xi, j, -Bd)
-        Xi = Xi.ravel()
         info = {}
         u, res = _solve(M, Xi, scale=float(np.linalg.norm(Bd)), solver=solver, stats=info)
         nonaffine = float(Xi @ u)

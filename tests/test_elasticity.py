@@ -192,14 +192,10 @@ def test_cg_and_direct_solves_agree(jammed, alpha):
 
 def _shear_system(pk):
     """The stressed Hessian M and the affine force field Xi of simple xy shear (as elasticity)."""
-    from engine.elasticity import _strain_derivative
+    from engine.elasticity import _affine_forces, _strain_derivative
     from engine.hessian import hessian_parts
     M, pairs, B, keep, (i, j) = hessian_parts(pk, stressed=True, remove_rattlers=True)
-    Bd = np.einsum("kab,kb->ka", B, _strain_derivative(pairs.sep, "shear", "xy"))
-    Xi = np.zeros((keep.size, 3))
-    np.add.at(Xi, i, Bd)
-    np.add.at(Xi, j, -Bd)
-    return M, Xi.ravel()
+    return M, _affine_forces(B, _strain_derivative(pairs.sep, "shear", "xy"), keep.size, i, j)[1]
 
 
 @pytest.mark.parametrize("alpha", [0.0, 0.001])
