@@ -110,8 +110,8 @@ def test_full_estimate_counts_full_tasks_found_in_the_cache(study):
     cfg = df.attrs["config"]
     tasks, _ = cost.plan_tasks(cfg)
     cache = results / cfg["name"]
-    rec = {t.key: json.loads((cache / "tasks" / f"{t.key}.json").read_text())["record"]
-           for ts in tasks.values() for t in ts}
+    rec = {t.key: cost.load_record(cache, t.key) for ts in tasks.values() for t in ts}
+    assert None not in rec.values()
     total, measured = cost.estimate_full(cfg, tasks, rec, TINY, cache)
     full, _ = cost.plan_tasks(cost.load_config(None, False, TINY))
     new = [t for ts in full.values() for t in ts if t.key not in rec]

@@ -124,7 +124,6 @@ def test_blow_up_raises_engine_error(jammed):
     assert "step=" in str(e.value)
 
 
-
 def test_pause_only_before_long_kernel_calls(monkeypatch):
     """``simulation.pause_before`` sleeps PAUSE_S before calls of >= PAUSE_ATOM_STEPS
     atom-steps only, and never when PAUSE_S is 0 (the A/B of benchmarks/pause_before_kernel)."""

@@ -1024,25 +1024,20 @@ def estimate_full(cfg, tasks, rec, overrides=None, cache=None):
         r = rec[key] if key in rec else (None if cache is None else load_record(cache, key))
         return None if r is None else task_cpu(r)
 
-    total = measured = 0.0
-
-    def add(key, estimate):
-        nonlocal total, measured
-        cpu = cached(key)
-        total += estimate if cpu is None else cpu
-        measured += 0.0 if cpu is None else cpu
-
+    estimates = {}   # task key -> estimated CPU s
     for knob, ts in full_tasks.items():
         quick = {t.key: t for t in tasks.get(knob, [])}
         cost_q = sum(t.cost for t in quick.values())
         cpu_q = sum(task_cpu(rec[k]) for k in quick if k in rec)
         rate = cpu_q / cost_q if cost_q else 0.0
-        for t in {t.key: t for t in ts}.values():
-            add(t.key, rate * t.cost)
+        estimates.update((t.key, rate * t.cost) for t in ts)
     # preparations: near packings cost ~10 far ones (N = 4000 far measured ~24 s)
     r_far = 24.0 / 4000   # CPU s per particle for a far preparation
-    for ps in full_packs:
-        add(_prepare_task(ps).key, ps["N"] * r_far * (1 if ps["state"] == "far" else 10))
+    estimates.update((_prepare_task(ps).key, ps["N"] * r_far * (1 if ps["state"] == "far" else 10))
+                     for ps in full_packs)
+    cpu = {k: cached(k) for k in estimates}
+    measured = sum(c for c in cpu.values() if c is not None)
+    total = measured + sum(e for k, e in estimates.items() if cpu[k] is None)
     return total, measured
 
 
