@@ -265,6 +265,16 @@ def _wrap_reps(x, L, reps):
 
 # --- timing helpers ---------------------------------------------------------------------------
 
+def gas_configuration(N, phi=0.05, alpha=0.001, v_rms=1e-4, seed=1):
+    """A dilute gas: ``engine.random_packing`` at phi = 0.05 (no pair within d, 0.07 listed
+    pairs per particle) with random velocities of rms ``v_rms`` per component, like the gas
+    states of the seed's compression below phi ~ 0.15, where a state is T_R of moving gas."""
+    import engine
+    pk = engine.random_packing(N, phi, seed, alpha)
+    v = np.random.default_rng(seed).normal(0.0, v_rms, (N, 3))
+    return engine.Packing(pk.positions, pk.L, alpha, 0.0, v - v.mean(axis=0))
+
+
 def timed(fn, repeats):
     """(best CPU s, best wall s) of ``fn()`` over ``repeats`` calls."""
     cpu, wall = [], []
@@ -608,6 +618,7 @@ def main(argv=None):
     out = {"machine": C.machine(), "provenance": C.provenance(), "command": " ".join(sys.argv)}
     if not ns.pyspy_only:
         out["call_overhead"] = call_overhead()
+        out["gas"] = kernel_phases(gas_configuration(ns.N), ns.steps, ns.repeats)
         for a in alphas:
             pk = C.bench_configuration(ns.N, 0.66, a)
             out[f"alpha={a}"] = {
