@@ -6,9 +6,10 @@
 
 Numba kernels cannot be profiled line by line, so the step is split into its phases by timing
 copies of the kernel's loops (``_zero``, ``_pairs``, ``_pairs_geometry``, ``_integrate``; the
-same arithmetic as ``engine.integrate`` for the unsheared, unrated kernel) and the engine's own
-``box.wrap``, each over the same number of repetitions as the full kernel, on the same
-configuration and neighbour list. Their sum is compared with the full kernel.
+same arithmetic as ``engine.integrate`` for the unsheared, unrated kernel, whose drift loop
+wraps each particle into the box), each over the same number of repetitions as the full kernel,
+on the same configuration and neighbour list. Their sum is compared with the full kernel. The
+same split is made for a dilute gas (``gas_configuration``).
 
 Also timed: the full kernel called directly vs ``Simulation.advance`` (the Python wrapper with
 its energy-drift monitor), the fixed cost of one kernel call (dispatch, N = 2), a Verlet-list
@@ -38,7 +39,7 @@ from numba import njit
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _common as C  # noqa: E402
 
-from engine.box import min_image_wrapped  # noqa: E402
+from engine.box import min_image_wrapped, wrap_one  # noqa: E402
 from engine.integrate import KERNEL_FASTMATH  # noqa: E402
 
 FM = set(KERNEL_FASTMATH)  # the engine kernels' flags (engine/integrate.py)
@@ -141,13 +142,17 @@ def _make_pairs(branch_free):
         virial = 0.0
         for _ in range(reps):
             for i in range(N):
+                k0 = np.uint64(start[i])
+                k1 = np.uint64(start[i + 1])
+                if k0 == k1:
+                    continue
                 xi0 = x[i, 0]
                 xi1 = x[i, 1]
                 xi2 = x[i, 2]
                 fx = 0.0
                 fy = 0.0
                 fz = 0.0
-                for k in range(np.uint64(start[i]), np.uint64(start[i + 1])):
+                for k in range(k0, k1):
                     j = np.uint64(nbr[k])
                     dx = xi0 - x[j, 0]
                     dy = xi1 - x[j, 1]
@@ -226,8 +231,8 @@ def _pairs_geometry(x, start, nbr, L, reps):
 
 
 @njit(cache=True, fastmath=FM)
-def _integrate(x, v, F, disp, dt, reps):
-    """Leapfrog kick and drift with the displacement bookkeeping (no wrap), F fixed."""
+def _integrate(x, v, F, disp, dt, L, reps):
+    """Leapfrog kick and drift with the displacement bookkeeping and the wrap, F fixed."""
     N = x.shape[0]
     maxd2 = 0.0
     maxstep2 = 0.0
@@ -254,13 +259,8 @@ def _integrate(x, v, F, disp, dt, reps):
             x[i, 0] += ux
             x[i, 1] += uy
             x[i, 2] += uz
+            wrap_one(x, i, L, 0.0)
     return maxd2 + maxstep2
-
-
-def _wrap_reps(x, L, reps):
-    from engine.box import wrap
-    for _ in range(reps):
-        wrap(x, L, 0.0)
 
 
 # --- timing helpers ---------------------------------------------------------------------------
@@ -315,8 +315,7 @@ def kernel_phases(pk, steps, repeats):
     _pairs(x0, v0, F, sim.start, sim.nbr, sim.L, pk.alpha, 1.0, cohesive, damped, 1)
     _pairs_branch_free(x0, v0, F, sim.start, sim.nbr, sim.L, pk.alpha, 1.0, cohesive, damped, 1)
     _pairs_geometry(x0, sim.start, sim.nbr, sim.L, 1)
-    _integrate(xs, vs, F, ds, 0.05, 1)
-    _wrap_reps(xs, sim.L, 1)
+    _integrate(xs, vs, F, ds, 0.05, sim.L, 1)
     full()
     F[:] = 0.0
     _pairs(x0, v0, F, sim.start, sim.nbr, sim.L, pk.alpha, 1.0, cohesive, damped, 1)
@@ -337,9 +336,7 @@ def kernel_phases(pk, steps, repeats):
         # the integration with a tiny force so that nothing drifts far over the repetitions
         Ftiny = 1e-9 * Fstep
         res["integrate"] = timed(lambda: _integrate(xs, np.zeros_like(v0), Ftiny, ds, 0.05,
-                                                    steps), repeats)
-        xw = x0.copy()
-        res["wrap"] = timed(lambda: _wrap_reps(xw, sim.L, steps), repeats)
+                                                    sim.L, steps), repeats)
         if cohesive:
             a, L = pk.alpha, sim.L
             fs, fn = full_list(sim.start, sim.nbr)
@@ -356,7 +353,7 @@ def kernel_phases(pk, steps, repeats):
                                                          mi, vi, nw), repeats)
     per_step = {k: {"cpu_us": 1e6 * c / steps, "wall_us": 1e6 * w / steps}
                 for k, (c, w) in res.items()}
-    parts = ("zero_F", "pair_forces", "integrate", "wrap")
+    parts = ("zero_F", "pair_forces", "integrate")
     total = sum(per_step[k]["cpu_us"] for k in parts)
     full_us = per_step["full_kernel"]["cpu_us"]
     geo = per_step["pair_list_traversal"]["cpu_us"]

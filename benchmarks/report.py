@@ -342,17 +342,21 @@ def profile(name="profile_N4000.json"):
         return ""
     out = [f"From `{name}` ({_prov(d)}). µs per step, N = 4000, φ = 0.66, thread CPU time, "
            "best of n.", "",
-           "| part | α = 0 | α = 0.001 |", "|---|---|---|"]
+           "| part | α = 0 | α = 0.001 | gas: φ = 0.05, α = 0.001 |", "|---|---|---|---|"]
     a0, a1 = d.get("alpha=0.0", {}), d.get("alpha=0.001", {})
-    keys = list(a1.get("phases", a0.get("phases", {})).get("per_step", {}))
+    phases = [a0.get("phases", {}), a1.get("phases", {}), d.get("gas", {})]
+    keys = list(phases[1].get("per_step", phases[0].get("per_step", {})))
     for k in keys:
-        v0 = a0.get("phases", {}).get("per_step", {}).get(k, {}).get("cpu_us")
-        v1 = a1.get("phases", {}).get("per_step", {}).get(k, {}).get("cpu_us")
-        f0 = a0.get("phases", {}).get("fraction_of_full_kernel", {}).get(k)
-        f1 = a1.get("phases", {}).get("fraction_of_full_kernel", {}).get(k)
-        c0 = "" if v0 is None else f"{v0:.1f}" + ("" if f0 is None else f" ({f0:.0%})")
-        c1 = "" if v1 is None else f"{v1:.1f}" + ("" if f1 is None else f" ({f1:.0%})")
-        out.append(f"| {k} | {c0} | {c1} |")
+        cells = []
+        for p in phases:
+            v = p.get("per_step", {}).get(k, {}).get("cpu_us")
+            f = p.get("fraction_of_full_kernel", {}).get(k)
+            cells.append("" if v is None else f"{v:.1f}" + ("" if f is None else f" ({f:.0%})"))
+        out.append(f"| {k} | " + " | ".join(cells) + " |")
+    if d.get("gas"):
+        g = d["gas"]
+        out += ["", f"gas: {g['list_pairs_per_particle']:.3f} listed pairs per particle, "
+                f"{g['pairs_within_ell_c_per_particle']:.3f} within ℓc."]
     for a, lab in ((a0, "α = 0"), (a1, "α = 0.001")):
         if not a:
             continue
@@ -444,6 +448,7 @@ SECTIONS = {"kernel": kernel, "checks": checks, "two_cores": two_cores, "scaling
             "equivalent0": lambda: equivalent(0.0), "equivalent1": lambda: equivalent(0.001),
             "residual1": residual,
             "throughput": throughput, "profile": profile, "pause": pause,
+            "profile_before": lambda: profile("profile_N4000_before.json"),
             "pyspy0": lambda: pyspy(0.0), "pyspy1": lambda: pyspy(0.001)}
 
 

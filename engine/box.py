@@ -48,22 +48,28 @@ def min_image_wrapped(dx, dy, dz, L):
     return dx, dy, dz
 
 
+@njit(cache=True, inline="always")
+def wrap_one(x, i, L, offset):
+    """Put particle i back into [0, L)^3, shifting x across the sheared y faces (``wrap``)."""
+    if 0.0 <= x[i, 0] < L and 0.0 <= x[i, 1] < L and 0.0 <= x[i, 2] < L:
+        return  # most particles never leave the box in a step
+    ny = np.floor(x[i, 1] / L)
+    if ny != 0.0:
+        x[i, 1] -= ny * L
+        x[i, 0] -= ny * offset
+    x[i, 0] -= np.floor(x[i, 0] / L) * L
+    x[i, 2] -= np.floor(x[i, 2] / L) * L
+    # floor of a value just below 0 can round the result up to exactly L
+    for a in range(3):
+        if x[i, a] >= L:
+            x[i, a] -= L
+
+
 @njit(cache=True)
 def wrap(x, L, offset):
     """Put every particle back into [0, L)^3, shifting x across the sheared y faces."""
     for i in range(x.shape[0]):
-        if 0.0 <= x[i, 0] < L and 0.0 <= x[i, 1] < L and 0.0 <= x[i, 2] < L:
-            continue  # most particles never leave the box in a step
-        ny = np.floor(x[i, 1] / L)
-        if ny != 0.0:
-            x[i, 1] -= ny * L
-            x[i, 0] -= ny * offset
-        x[i, 0] -= np.floor(x[i, 0] / L) * L
-        x[i, 2] -= np.floor(x[i, 2] / L) * L
-        # floor of a value just below 0 can round the result up to exactly L
-        for a in range(3):
-            if x[i, a] >= L:
-                x[i, a] -= L
+        wrap_one(x, i, L, offset)
 
 
 def min_image_array(d, L, gamma):

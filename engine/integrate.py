@@ -25,6 +25,13 @@ step (N = 4000, alpha = 1e-3; docs/benchmarks.md, profile). Results change at ro
 per-particle forces still agree with LAMMPS to 3e-15 at alpha = 0, docs/benchmarks.md) and stay
 bitwise reproducible for the same compiled kernel.
 
+Two loops skip work that cannot change anything: the pair loop passes over a particle whose row
+of the half list is empty (its force is what the rows of other particles scatter to it; in a
+dilute gas most rows are empty), and the drift loop wraps each particle into the box right after
+moving it (``box.wrap_one``) instead of a second pass over all particles. Both leave the results
+bitwise unchanged; in a gas at phi = 0.05 they take the kernel from 50 to 38 us per step
+(docs/benchmarks.md, profile).
+
 The convergence check ("at rest": max |F_i| < ftol and kinetic energy per particle < ketol) weighs
 each particle's kinetic energy by ``kemask``: the caller excludes rattlers of a rigid packing,
 which fly freely inside their cages and carry no force (see ``Simulation.relax``).
@@ -33,7 +40,7 @@ which fly freely inside their cages and carry no force (see ``Simulation.relax``
 import numpy as np
 from numba import njit
 
-from .box import le_offset, min_image, min_image_wrapped, wrap
+from .box import le_offset, min_image, min_image_wrapped, wrap_one
 
 # status codes returned by a kernel call (FREE: no pair interacts; never with check_every < 0;
 # UNSTABLE: a particle moved more than half the skin in one step — the list could miss a
@@ -94,13 +101,17 @@ def _make(cohesive, damped, sheared, rated):
             # the barostat needs edot before the damping forces: use the last step's value
             edot = out[O_EDOT] if rated else 0.0
             for i in range(N):
+                k0 = np.uint64(start[i])
+                k1 = np.uint64(start[i + 1])
+                if k0 == k1:
+                    continue  # an empty row (most of them in a gas): F[i] gets only scatters
                 xi0 = x[i, 0]
                 xi1 = x[i, 1]
                 xi2 = x[i, 2]
                 fx = 0.0
                 fy = 0.0
                 fz = 0.0
-                for k in range(np.uint64(start[i]), np.uint64(start[i + 1])):
+                for k in range(k0, k1):
                     j = np.uint64(nbr[k])  # unsigned: no wrap-around check per gather
                     if sheared:
                         dx, dy, dz = min_image(xi0 - x[j, 0], xi1 - x[j, 1], xi2 - x[j, 2], L, off)
@@ -184,6 +195,9 @@ def _make(cohesive, damped, sheared, rated):
                 elif edot < -em:
                     edot = -em
                 out[O_EDOT] = edot
+            # the box after the step, into which the drift loop wraps each particle it moves
+            L_new = L * (1.0 + edot * dt) if rated else L
+            off_new = le_offset(L_new, box[B_GAMMA] + gdot * dt) if sheared else 0.0
             maxstep2 = 0.0
             for i in range(N):
                 vx = v[i, 0] + dt * F[i, 0]
@@ -219,14 +233,13 @@ def _make(cohesive, damped, sheared, rated):
                 x[i, 0] += ux
                 x[i, 1] += uy
                 x[i, 2] += uz
+                wrap_one(x, i, L_new, off_new)
             if maxstep2 > 0.25 * skin * skin or not np.isfinite(maxstep2):
                 return n + 1, UNSTABLE
-            if rated:
-                box[B_L] = L * (1.0 + edot * dt)
+            box[B_L] = L_new
             if sheared:
                 box[B_GAMMA] += gdot * dt
             box[B_T] += dt
-            wrap(x, box[B_L], le_offset(box[B_L], box[B_GAMMA]) if sheared else 0.0)
             lam = box[B_L] / box[B_L0]
             drift = 2.0 * np.sqrt(maxd2) + (abs(lam - 1.0) + lam * abs(box[B_GAMMA] - box[B_GAMMA0])) * r_list
             out[O_DRIFT] = drift
