@@ -28,9 +28,11 @@ bitwise reproducible for the same compiled kernel.
 Two loops skip work that cannot change anything: the pair loop passes over a particle whose row
 of the half list is empty (its force is what the rows of other particles scatter to it; in a
 dilute gas most rows are empty), and the drift loop wraps each particle into the box right after
-moving it (``box.wrap_one``) instead of a second pass over all particles. Both leave the results
-bitwise unchanged; in a gas at phi = 0.05 they take the kernel from 50 to 38 us per step
-(docs/benchmarks.md, profile).
+moving it (``box.wrap_one``) instead of a second pass over all particles. In a gas at phi = 0.05
+they take the kernel from 50 to 38 us per step (docs/benchmarks.md, profile). The unsheared
+kernels (every relaxation of the phi protocol) give bitwise the same results as before; the
+sheared ones differ at round-off (1e-19 in v after a step), since LLVM, free to reassociate,
+schedules the changed loop's SLLOD terms differently.
 
 The convergence check ("at rest": max |F_i| < ftol and kinetic energy per particle < ketol) weighs
 each particle's kinetic energy by ``kemask``: the caller excludes rattlers of a rigid packing,
@@ -197,7 +199,8 @@ def _make(cohesive, damped, sheared, rated):
                 out[O_EDOT] = edot
             # the box after the step, into which the drift loop wraps each particle it moves
             L_new = L * (1.0 + edot * dt) if rated else L
-            off_new = le_offset(L_new, box[B_GAMMA] + gdot * dt) if sheared else 0.0
+            gamma_new = box[B_GAMMA] + gdot * dt
+            off_new = le_offset(L_new, gamma_new) if sheared else 0.0
             maxstep2 = 0.0
             for i in range(N):
                 vx = v[i, 0] + dt * F[i, 0]
@@ -237,8 +240,7 @@ def _make(cohesive, damped, sheared, rated):
             if maxstep2 > 0.25 * skin * skin or not np.isfinite(maxstep2):
                 return n + 1, UNSTABLE
             box[B_L] = L_new
-            if sheared:
-                box[B_GAMMA] += gdot * dt
+            box[B_GAMMA] = gamma_new
             box[B_T] += dt
             lam = box[B_L] / box[B_L0]
             drift = 2.0 * np.sqrt(maxd2) + (abs(lam - 1.0) + lam * abs(box[B_GAMMA] - box[B_GAMMA0])) * r_list
