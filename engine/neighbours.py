@@ -3,7 +3,9 @@
 Cells are laid out in the sheared (lattice) coordinates s_x = x - g y (g the reduced strain), in
 which the Lees–Edwards box is an ordinary periodic box; a cell's width along s_x is widened by
 (1 + |g|) so that the 27 surrounding cells hold every pair closer than ``r_list`` in real space.
-The list is a half list in CSR form: the neighbours j > i of particle i are
+Without shear the positions are wrapped into the box (``Simulation.rebuild``), so a candidate
+pair's minimum image is one conditional shift per axis (``box.min_image_wrapped``) instead of
+the general floors. The list is a half list in CSR form: the neighbours j > i of particle i are
 ``nbr[start[i]:start[i+1]]``, each pair once, in an order that depends only on the positions.
 
 Rebuild rule (``needs_rebuild``): a listed pair's separation changes by at most
@@ -15,7 +17,7 @@ that bound is below the skin.
 import numpy as np
 from numba import njit
 
-from .box import le_offset, min_image
+from .box import le_offset, min_image, min_image_wrapped
 
 
 @njit(cache=True, nogil=True)
@@ -62,6 +64,7 @@ def _build(x, L, gamma, r_list, start, nbr):
         fill[cell[i]] += 1
     for i in range(N):
         start[i] = npairs
+        xi0, xi1, xi2 = x[i, 0], x[i, 1], x[i, 2]
         c = cell[i]
         cz = c % ncz
         cy = (c // ncz) % ncy
@@ -77,8 +80,12 @@ def _build(x, L, gamma, r_list, start, nbr):
                         j = members[m]
                         if j <= i:
                             continue
-                        dx, dy, dz = min_image(x[i, 0] - x[j, 0], x[i, 1] - x[j, 1],
-                                               x[i, 2] - x[j, 2], L, off)
+                        if off == 0.0:  # wrapped positions: one conditional shift per axis
+                            dx, dy, dz = min_image_wrapped(xi0 - x[j, 0], xi1 - x[j, 1],
+                                                           xi2 - x[j, 2], L)
+                        else:
+                            dx, dy, dz = min_image(xi0 - x[j, 0], xi1 - x[j, 1],
+                                                   xi2 - x[j, 2], L, off)
                         if dx * dx + dy * dy + dz * dz < rl2:
                             if npairs >= nbr.shape[0]:
                                 return -1
@@ -90,9 +97,16 @@ def _build(x, L, gamma, r_list, start, nbr):
 
 @njit(cache=True, nogil=True)
 def _sort_rows(start, nbr):
-    # order within a row independent of cell traversal, so the list depends only on positions
+    # order within a row independent of cell traversal, so the list depends only on positions;
+    # rows are short (a few to ~15 entries), where insertion sort beats a sort call per row
     for i in range(start.shape[0] - 1):
-        nbr[start[i]:start[i + 1]].sort()
+        for k in range(start[i] + 1, start[i + 1]):
+            v = nbr[k]
+            m = k - 1
+            while m >= start[i] and nbr[m] > v:
+                nbr[m + 1] = nbr[m]
+                m -= 1
+            nbr[m + 1] = v
 
 
 @njit(cache=True, nogil=True)
