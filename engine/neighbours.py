@@ -3,8 +3,10 @@
 Cells are laid out in the sheared (lattice) coordinates s_x = x - g y (g the reduced strain), in
 which the Lees–Edwards box is an ordinary periodic box; a cell's width along s_x is widened by
 (1 + |g|) so that the 27 surrounding cells hold every pair closer than ``r_list`` in real space.
-Without shear the positions are wrapped into the box (``Simulation.rebuild``), so a candidate
-pair's minimum image is one conditional shift per axis (``box.min_image_wrapped``) instead of
+The search visits each pair of adjacent cells once (a cell with itself and with the forward
+half of its 26 neighbours, ``HALF_STENCIL``) and files each pair under its lower index by a
+counting sort. The search runs on positions wrapped into the box (``build``), so without shear a
+candidate pair's minimum image is one conditional shift per axis (``box.min_image_wrapped``) instead of
 the general floors. The list is a half list in CSR form: the neighbours j > i of particle i are
 ``nbr[start[i]:start[i+1]]``, each pair once, in an order that depends only on the positions.
 
@@ -17,7 +19,12 @@ that bound is below the skin.
 import numpy as np
 from numba import njit
 
-from .box import le_offset, min_image, min_image_wrapped
+from .box import le_offset, min_image, min_image_wrapped, wrap
+
+
+# the forward half of the 26 neighbour offsets (lexicographically positive)
+HALF_STENCIL = np.array([(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)
+                         if (a, b, c) > (0, 0, 0)], dtype=np.int64)
 
 
 @njit(cache=True, nogil=True)
@@ -62,36 +69,51 @@ def _build(x, L, gamma, r_list, start, nbr):
     for i in range(N):
         members[fill[cell[i]]] = i
         fill[cell[i]] += 1
-    for i in range(N):
-        start[i] = npairs
-        xi0, xi1, xi2 = x[i, 0], x[i, 1], x[i, 2]
-        c = cell[i]
+    # each pair of adjacent cells once: a cell with itself (later members) and with the 13
+    # cells of the forward half of its 3x3x3 stencil; pairs go to (min, max), then by row
+    cap = nbr.shape[0]
+    lo = np.empty(cap, np.int64)
+    for c in range(ncell):
         cz = c % ncz
         cy = (c // ncz) % ncy
         cx = c // (ncz * ncy)
-        for ax in range(-1, 2):
-            ox = (cx + ax) % ncx
-            for ay in range(-1, 2):
-                oy = (cy + ay) % ncy
-                for az in range(-1, 2):
-                    oz = (cz + az) % ncz
+        for m1 in range(count[c], count[c + 1]):
+            i = members[m1]
+            xi0, xi1, xi2 = x[i, 0], x[i, 1], x[i, 2]
+            for h in range(14):
+                if h == 0:
+                    oc, first = c, m1 + 1
+                else:
+                    ox = (cx + HALF_STENCIL[h - 1, 0]) % ncx
+                    oy = (cy + HALF_STENCIL[h - 1, 1]) % ncy
+                    oz = (cz + HALF_STENCIL[h - 1, 2]) % ncz
                     oc = (ox * ncy + oy) * ncz + oz
-                    for m in range(count[oc], count[oc + 1]):
-                        j = members[m]
-                        if j <= i:
-                            continue
-                        if off == 0.0:  # wrapped positions: one conditional shift per axis
-                            dx, dy, dz = min_image_wrapped(xi0 - x[j, 0], xi1 - x[j, 1],
-                                                           xi2 - x[j, 2], L)
-                        else:
-                            dx, dy, dz = min_image(xi0 - x[j, 0], xi1 - x[j, 1],
-                                                   xi2 - x[j, 2], L, off)
-                        if dx * dx + dy * dy + dz * dz < rl2:
-                            if npairs >= nbr.shape[0]:
-                                return -1
-                            nbr[npairs] = j
-                            npairs += 1
-    start[N] = npairs
+                    first = count[oc]
+                for m2 in range(first, count[oc + 1]):
+                    j = members[m2]
+                    if off == 0.0:  # wrapped positions: one conditional shift per axis
+                        dx, dy, dz = min_image_wrapped(xi0 - x[j, 0], xi1 - x[j, 1],
+                                                       xi2 - x[j, 2], L)
+                    else:
+                        dx, dy, dz = min_image(xi0 - x[j, 0], xi1 - x[j, 1],
+                                               xi2 - x[j, 2], L, off)
+                    if dx * dx + dy * dy + dz * dz < rl2:
+                        if npairs >= cap:
+                            return -1
+                        lo[npairs] = min(i, j)
+                        nbr[npairs] = max(i, j)
+                        npairs += 1
+    # counting sort of the pairs by their lower index into the CSR rows
+    start[:] = 0
+    for k in range(npairs):
+        start[lo[k] + 1] += 1
+    for r in range(N):
+        start[r + 1] += start[r]
+    fill = start[:-1].copy()
+    hi = nbr[:npairs].copy()
+    for k in range(npairs):
+        nbr[fill[lo[k]]] = hi[k]
+        fill[lo[k]] += 1
     return npairs
 
 
@@ -133,9 +155,15 @@ def check_box(L, r_list):
 
 
 def build(x, L, gamma, r_list):
-    """Half Verlet list (start, nbr) of all pairs closer than r_list (see module docstring)."""
+    """Half Verlet list (start, nbr) of all pairs closer than r_list (see module docstring).
+
+    The cell search needs the positions in the box: if any is outside [0, L) (FIRE does not
+    wrap, a caller's packing may not be), the search runs on a wrapped copy."""
     check_box(L, r_list)
     N = x.shape[0]
+    if not (x.min() >= 0.0 and x.max() < L):
+        x = x.copy()
+        wrap(x, L, le_offset(L, gamma))
     start = np.empty(N + 1, np.int64)
     size = max(64, int(16 * N))
     while True:

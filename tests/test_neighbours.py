@@ -1,6 +1,7 @@
 """The Verlet list equals a brute-force pair search, in strained and rescaled boxes."""
 
 import numpy as np
+import pytest
 from hypothesis import given, settings, strategies as st
 
 from engine import neighbours
@@ -22,6 +23,35 @@ def test_list_equals_brute_force(N, L, gamma, r_list, seed):
     x = _config(N, L, gamma, seed)
     start, nbr = neighbours.build(x, L, gamma, r_list)
     assert neighbours.pairs_of(start, nbr) == neighbours.brute_force_pairs(x, L, gamma, r_list)
+
+
+@settings(max_examples=25, deadline=None)
+@given(N=st.integers(2, 600), L=st.floats(3.4, 12.0), r_list=st.floats(0.5, 1.1),
+       seed=st.integers(0, 2**31))
+def test_unsheared_list_equals_brute_force(N, L, r_list, seed):
+    """gamma = 0 takes the search's conditional-shift minimum image (a separate code path)."""
+    if L <= 3 * r_list:
+        return
+    x = _config(N, L, 0.0, seed)
+    start, nbr = neighbours.build(x, L, 0.0, r_list)
+    assert neighbours.pairs_of(start, nbr) == neighbours.brute_force_pairs(x, L, 0.0, r_list)
+    assert all(np.all(np.diff(nbr[start[i]:start[i + 1]]) > 0) for i in range(N))  # sorted rows
+
+
+@pytest.mark.parametrize("gamma", [0.0, 0.37])
+def test_positions_outside_the_box_give_the_list_of_the_wrapped_ones(gamma):
+    """FIRE leaves positions unwrapped, and a caller's packing may be anywhere: the list is
+    that of the wrapped positions, and the caller's array is not modified."""
+    L, r_list = 7.0, 1.1
+    x = _config(400, L, gamma, 3)
+    n = np.random.default_rng(4).integers(-2, 3, size=x.shape)
+    shifted = x + n * L
+    shifted[:, 0] += n[:, 1] * le_offset(L, gamma)  # a Lees–Edwards image (module box)
+    before = shifted.copy()
+    a = neighbours.build(x, L, gamma, r_list)
+    b = neighbours.build(shifted, L, gamma, r_list)
+    assert neighbours.pairs_of(*a) == neighbours.pairs_of(*b)
+    assert np.array_equal(shifted, before)
 
 
 def test_lees_edwards_wrap_is_periodic_in_strain():
