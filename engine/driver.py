@@ -126,6 +126,8 @@ def run(spec, *, checkpoint=None, progress=None, initial=None, shortcuts=True, s
         try:
             if spec.protocol == "phi":
                 sim.rescale(step.phi)
+                # a fresh list at every state: a resumed run builds one at its first state, so
+                # the uninterrupted run must too (test_checkpoint_resume_is_bitwise_identical)
                 sim.rebuild()
                 rx = spec.relax
                 relax = sim.relax(rx.time, mode=rx.mode, force_tol=rx.force_tol, ke_tol=rx.ke_tol,
