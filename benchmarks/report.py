@@ -418,7 +418,8 @@ def pause(name="pause_before_kernel.json"):
     d = _load(name)
     if d is None:
         return ""
-    out = [f"From `{name}` ({_prov(d)}): N = {d['N']}, α = {d['alpha']}, {d['rounds']} rounds of "
+    out = [f"From `{name}` ({_prov(d)}): N = {d['N']}, α = {d['alpha']}, from "
+           f"{d.get('start', 'the bench configuration, phi = 0.66')}, {d['rounds']} rounds of "
            f"{d['states_per_round']} states per variant, alternately.", "",
            "| kernel calls start | relaxation CPU per MD+FIRE step, median (range) | wall per "
            "state, median |", "|---|---|---|"]
@@ -450,6 +451,7 @@ SECTIONS = {"kernel": kernel, "checks": checks, "two_cores": two_cores, "scaling
             "equivalent0": lambda: equivalent(0.0), "equivalent1": lambda: equivalent(0.001),
             "residual1": residual,
             "throughput": throughput, "profile": profile, "pause": pause,
+            "pause_gas": lambda: pause("pause_before_kernel_gas.json"),
             "profile_before": lambda: profile("profile_N4000_before.json"),
             "pyspy0": lambda: pyspy(0.0), "pyspy1": lambda: pyspy(0.001)}
 

@@ -27,7 +27,9 @@ DRIFT_TOL = 1e-4       # allowed growth of U + K between checks, relative to max
 # the project's VM (benchmarks/pause_before_kernel.py, docs/benchmarks.md): a long kernel call
 # that starts straight after Python work runs slower for its whole length than one that starts
 # after the thread slept >= 1 ms; a likely cause is the host placing a waking vCPU on an idle
-# core. The pause costs at most PAUSE_S per PAUSE_ATOM_STEPS (2 ms per ~50 ms of kernel work).
+# core. The pause costs no CPU and PAUSE_S of wall per call: 2 ms per ~50 ms of kernel work in
+# a packing, per ~12 ms in a moving gas (a call ends at the next list rebuild), where it still
+# lowers the wall time per state (docs/benchmarks.md, the pause tables).
 PAUSE_ATOM_STEPS = 500_000
 PAUSE_S = 0.002
 
