@@ -127,13 +127,14 @@ def full_list(start, nbr):
 def _make_pairs(branch_free):
     """The pair loop, specialised at compile time (closure constant, as ``engine.integrate``).
 
-    ``branch_free`` False: the kernel's loop (minimum image by one conditional shift, a branch at
-    the cutoff, force law, damping, both sides). True: an experiment (commit 42993e5, reverted):
+    ``branch_free`` False: the kernel's loop (minimum image of the boundary pairs only, by one
+    conditional shift, ``neighbours.split_rows``; a branch at the cutoff, force law, damping,
+    both sides). True: an experiment (commit 42993e5, reverted):
     ``rint`` minimum image, every listed pair evaluated and pairs beyond the cutoff zeroed by a
     select instead of the branch.
     """
     @njit(cache=True, error_model="numpy", fastmath=FM)
-    def pairs(x, v, F, start, nbr, L, alpha, eta, cohesive, damped, reps):
+    def pairs(x, v, F, start, nbr, mid, L, alpha, eta, cohesive, damped, reps):
         N = x.shape[0]
         d = 1.0 - alpha
         sig = 1.0 - 2.0 * alpha
@@ -146,6 +147,7 @@ def _make_pairs(branch_free):
                 k1 = np.uint64(start[i + 1])
                 if k0 == k1:
                     continue
+                kb = np.uint64(mid[i])
                 xi0 = x[i, 0]
                 xi1 = x[i, 1]
                 xi2 = x[i, 2]
@@ -161,7 +163,7 @@ def _make_pairs(branch_free):
                         dx -= L * np.rint(dx * invL)
                         dy -= L * np.rint(dy * invL)
                         dz -= L * np.rint(dz * invL)
-                    else:
+                    elif k >= kb:  # boundary pairs only, as the kernel
                         dx, dy, dz = min_image_wrapped(dx, dy, dz, L)
                     r2 = dx * dx + dy * dy + dz * dz
                     inside = r2 < cut2
@@ -300,8 +302,8 @@ def kernel_phases(pk, steps, repeats):
     def full():
         x, v, F, disp = x0.copy(), v0.copy(), np.zeros_like(x0), np.zeros_like(x0)
         box = sim.box.copy()
-        n, status = run(x, v, F, disp, sim.start, sim.nbr, box, par, steps, 0, sim.out,
-                        sim.kemask)
+        n, status = run(x, v, F, disp, sim.start, sim.nbr, sim.mid, box, par, steps, 0,
+                        sim.out, sim.kemask)
         assert n == steps, (n, status)
 
     def advance():
@@ -312,25 +314,26 @@ def kernel_phases(pk, steps, repeats):
     xs, vs, ds = x0.copy(), v0.copy(), np.zeros_like(x0)
     # warm up (compile or load from cache)
     _zero(F, 1)
-    _pairs(x0, v0, F, sim.start, sim.nbr, sim.L, pk.alpha, 1.0, cohesive, damped, 1)
-    _pairs_branch_free(x0, v0, F, sim.start, sim.nbr, sim.L, pk.alpha, 1.0, cohesive, damped, 1)
+    _pairs(x0, v0, F, sim.start, sim.nbr, sim.mid, sim.L, pk.alpha, 1.0, cohesive, damped, 1)
+    _pairs_branch_free(x0, v0, F, sim.start, sim.nbr, sim.mid, sim.L, pk.alpha, 1.0, cohesive,
+                       damped, 1)
     _pairs_geometry(x0, sim.start, sim.nbr, sim.L, 1)
     _integrate(xs, vs, F, ds, 0.05, sim.L, 1)
     full()
     F[:] = 0.0
-    _pairs(x0, v0, F, sim.start, sim.nbr, sim.L, pk.alpha, 1.0, cohesive, damped, 1)
+    _pairs(x0, v0, F, sim.start, sim.nbr, sim.mid, sim.L, pk.alpha, 1.0, cohesive, damped, 1)
     Fstep = F.copy()
     res = {}
     with C.Load() as ld:
         res["full_kernel"] = timed(full, repeats)
         res["Simulation.advance"] = timed(advance, repeats)
         res["zero_F"] = timed(lambda: _zero(F, steps), repeats)
-        res["pair_forces"] = timed(lambda: _pairs(x0, v0, F, sim.start, sim.nbr, sim.L,
+        res["pair_forces"] = timed(lambda: _pairs(x0, v0, F, sim.start, sim.nbr, sim.mid, sim.L,
                                                   pk.alpha, 1.0, cohesive, damped, steps),
                                    repeats)
         res["pair_forces, branch-free select (tried, reverted)"] = timed(
-            lambda: _pairs_branch_free(x0, v0, F, sim.start, sim.nbr, sim.L, pk.alpha, 1.0,
-                                   cohesive, damped, steps), repeats)
+            lambda: _pairs_branch_free(x0, v0, F, sim.start, sim.nbr, sim.mid, sim.L, pk.alpha,
+                                       1.0, cohesive, damped, steps), repeats)
         res["pair_list_traversal"] = timed(lambda: _pairs_geometry(x0, sim.start, sim.nbr,
                                                                    sim.L, steps), repeats)
         # the integration with a tiny force so that nothing drifts far over the repetitions
@@ -382,8 +385,8 @@ def call_overhead(repeats=5, calls=2000):
     sim = Simulation(pk)
     run = ig.kernel(True, True, False, False)
     par = sim._par()
-    args = (sim.x, sim.v, sim.F, sim.disp, sim.start, sim.nbr, sim.box, par, 1, -1, sim.out,
-            sim.kemask)
+    args = (sim.x, sim.v, sim.F, sim.disp, sim.start, sim.nbr, sim.mid, sim.box, par, 1, -1,
+            sim.out, sim.kemask)
     run(*args)
 
     def kern():

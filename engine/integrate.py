@@ -25,10 +25,18 @@ step (N = 4000, alpha = 1e-3; docs/benchmarks.md, profile). Results change at ro
 per-particle forces still agree with LAMMPS to 3e-15 at alpha = 0, docs/benchmarks.md) and stay
 bitwise reproducible for the same compiled kernel.
 
+Without shear the kernels leave the positions unwrapped between list rebuilds (they drift less
+than half the skin out of the box) and take the minimum image only of a row's boundary pairs,
+those that needed it at the build (``neighbours.split_rows``, the ``mid`` array); an interior
+pair's raw difference stays its minimum image until the rebuild, which wraps the positions
+(``Simulation.rebuild``). About 10 % of the pairs are boundary pairs at N = 4000, and the bench
+kernel runs 8-13 % more atom-steps per second than with the minimum image of every pair
+(docs/benchmarks.md). The Lees–Edwards kernels wrap at every step and take it for every pair.
+
 Two loops skip work that cannot change anything: the pair loop passes over a particle whose row
 of the half list is empty (its force is what the rows of other particles scatter to it; in a
-dilute gas most rows are empty), and the drift loop wraps each particle into the box right after
-moving it (``box.wrap_one``) instead of a second pass over all particles. In a gas at phi = 0.05
+dilute gas most rows are empty), and the drift loop of the Lees–Edwards kernels wraps each particle into
+the box right after moving it (``box.wrap_one``) instead of a second pass over all particles. In a gas at phi = 0.05
 they take the kernel from 50 to 38 us per step (docs/benchmarks.md, profile). The unsheared
 kernels (every relaxation of the phi protocol) give bitwise the same results as before; the
 sheared ones differ at round-off (1e-19 in v after a step), since LLVM, free to reassociate,
@@ -74,7 +82,7 @@ def kernel(cohesive, damped, sheared, rated):
 
 def _make(cohesive, damped, sheared, rated):
     @njit(cache=True, error_model="numpy", nogil=True, fastmath=set(KERNEL_FASTMATH))
-    def run_steps(x, v, F, disp, start, nbr, box, par, nsteps, check_every, out, kemask):
+    def run_steps(x, v, F, disp, start, nbr, mid, box, par, nsteps, check_every, out, kemask):
         N = x.shape[0]
         alpha = par[P_ALPHA]
         eta = par[P_ETA]
@@ -107,6 +115,7 @@ def _make(cohesive, damped, sheared, rated):
                 k1 = np.uint64(start[i + 1])
                 if k0 == k1:
                     continue  # an empty row (most of them in a gas): F[i] gets only scatters
+                kb = np.uint64(mid[i])  # the row's boundary pairs (neighbours.split_rows)
                 xi0 = x[i, 0]
                 xi1 = x[i, 1]
                 xi2 = x[i, 2]
@@ -115,11 +124,14 @@ def _make(cohesive, damped, sheared, rated):
                 fz = 0.0
                 for k in range(k0, k1):
                     j = np.uint64(nbr[k])  # unsigned: no wrap-around check per gather
+                    dx = xi0 - x[j, 0]
+                    dy = xi1 - x[j, 1]
+                    dz = xi2 - x[j, 2]
                     if sheared:
-                        dx, dy, dz = min_image(xi0 - x[j, 0], xi1 - x[j, 1], xi2 - x[j, 2], L, off)
-                    else:  # positions are wrapped into [0, L): one conditional shift
-                        dx, dy, dz = min_image_wrapped(xi0 - x[j, 0], xi1 - x[j, 1],
-                                                       xi2 - x[j, 2], L)
+                        dx, dy, dz = min_image(dx, dy, dz, L, off)
+                    elif k >= kb:  # a boundary pair: one conditional shift per axis
+                        dx, dy, dz = min_image_wrapped(dx, dy, dz, L)
+                    # (an interior pair's raw difference is its minimum image until the rebuild)
                     r2 = dx * dx + dy * dy + dz * dz
                     if cohesive:
                         if r2 >= 1.0:
@@ -236,7 +248,8 @@ def _make(cohesive, damped, sheared, rated):
                 x[i, 0] += ux
                 x[i, 1] += uy
                 x[i, 2] += uz
-                wrap_one(x, i, L_new, off_new)
+                if sheared:  # unsheared positions stay unwrapped until the rebuild (above)
+                    wrap_one(x, i, L_new, off_new)
             if maxstep2 > 0.25 * skin * skin or not np.isfinite(maxstep2):
                 return n + 1, UNSTABLE
             box[B_L] = L_new

@@ -8,7 +8,9 @@ half of its 26 neighbours, ``HALF_STENCIL``) and files each pair under its lower
 counting sort. The search runs on positions wrapped into the box (``build``), so without shear a
 candidate pair's minimum image is one conditional shift per axis (``box.min_image_wrapped``) instead of
 the general floors. The list is a half list in CSR form: the neighbours j > i of particle i are
-``nbr[start[i]:start[i+1]]``, each pair once, in an order that depends only on the positions.
+``nbr[start[i]:start[i+1]]``, each pair once, in an order that depends only on the positions
+(ascending j; ``Simulation.rebuild`` then moves a row's boundary pairs to its end,
+``split_rows``).
 
 Rebuild rule (``needs_rebuild``): a listed pair's separation changes by at most
 2 max_i |u_i| + (|lambda - 1| + lambda |dgamma|) r_list, where u_i is the non-affine displacement
@@ -129,6 +131,48 @@ def _sort_rows(start, nbr):
                 nbr[m + 1] = nbr[m]
                 m -= 1
             nbr[m + 1] = v
+
+
+@njit(cache=True, nogil=True)
+def split_rows(x, start, nbr, L):
+    """Reorder each row into its interior pairs, then its boundary pairs; returns ``mid``, where
+    row i's boundary pairs begin.
+
+    A pair is *interior* when the raw difference x_i - x_j of the (wrapped) positions is its
+    minimum image (|d| <= L/2 on every axis), *boundary* when the image across a face is the
+    nearer one. Until the next build the particles move by less than half the skin and a pair
+    stays closer than r_list << L/2, so an interior pair's raw difference stays its minimum
+    image as long as the positions are not wrapped in between: the unsheared kernels
+    (``engine.integrate``) then skip the minimum image for interior pairs. Each part keeps the
+    row's order (a stable partition), so the list still depends only on the positions.
+    """
+    N = x.shape[0]
+    h = 0.5 * L
+    mid = np.empty(N, np.int64)
+    tmp = np.empty(nbr.shape[0], nbr.dtype)
+    for i in range(N):
+        a = start[i]
+        b = start[i + 1]
+        n_in = 0
+        for k in range(a, b):
+            j = nbr[k]
+            if (abs(x[i, 0] - x[j, 0]) <= h and abs(x[i, 1] - x[j, 1]) <= h
+                    and abs(x[i, 2] - x[j, 2]) <= h):
+                n_in += 1
+        lo = a
+        hi = a + n_in
+        for k in range(a, b):
+            j = nbr[k]
+            if (abs(x[i, 0] - x[j, 0]) <= h and abs(x[i, 1] - x[j, 1]) <= h
+                    and abs(x[i, 2] - x[j, 2]) <= h):
+                tmp[lo] = j
+                lo += 1
+            else:
+                tmp[hi] = j
+                hi += 1
+        mid[i] = a + n_in
+    nbr[:] = tmp
+    return mid
 
 
 @njit(cache=True, nogil=True)

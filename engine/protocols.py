@@ -81,8 +81,9 @@ def affine_shrink_to_contact(sim, rate, nsteps):
     Each step multiplies positions and L by (1 + rate dt), rate < 0. Returns the whole steps
     advanced: as many as possible (<= nsteps) with every pair still at r >= ell_c.
     """
-    tree = cKDTree(sim.x, boxsize=sim.L * (1 + 1e-15))
-    dist, _ = tree.query(sim.x, k=2)
+    x = sim.packing().positions  # wrapped (the kernels leave them unwrapped between rebuilds)
+    tree = cKDTree(x, boxsize=sim.L * (1 + 1e-15))
+    dist, _ = tree.query(x, k=2)
     r_min = float(dist[:, 1].min())
     step = 1.0 + rate * sim.dt
     k = int(np.floor(np.log(1.0 / r_min) / np.log(step) * (1 - 1e-9)))  # r_min * step^k >= 1

@@ -132,10 +132,21 @@ class Simulation:
         return self.N * np.pi * (1.0 - self.alpha) ** 3 / (6.0 * self.L**3)
 
     def packing(self):
-        return Packing(self.x.copy(), float(self.L), self.alpha, float(self.gamma), self.v.copy())
+        """The current state as a Packing, positions wrapped into the box (between list rebuilds
+        the unsheared kernels leave them unwrapped, see ``rebuild``)."""
+        x = self.x.copy()
+        wrap(x, self.L, le_offset(self.L, self.gamma))
+        return Packing(x, float(self.L), self.alpha, float(self.gamma), self.v.copy())
 
     def rebuild(self):
-        """Rebuild the Verlet list from the current positions (and reset the drift bookkeeping)."""
+        """Rebuild the Verlet list from the current positions (and reset the drift bookkeeping).
+
+        The positions are wrapped into the box here, and each row of the list is split into its
+        interior and boundary pairs (``neighbours.split_rows``, ``self.mid``): until the next
+        rebuild the unsheared kernels leave the positions unwrapped and take the minimum image
+        of boundary pairs only. The Lees–Edwards kernel wraps at every step and takes it for
+        every pair; after it, ``raw_valid`` is False and the next unsheared call rebuilds first.
+        """
         if not (np.all(np.isfinite(self.x)) and np.isfinite(self.L)):
             raise EngineError("non-finite positions: the integration blew up", phi=self.phi_label,
                               run_id=self.run_id)
@@ -145,6 +156,8 @@ class Simulation:
         except ValueError as e:  # the box shrank below what the minimum image allows
             raise EngineError(str(e), phi=self.phi_label or round(float(self.phi), 6),
                               run_id=self.run_id) from None
+        self.mid = neighbours.split_rows(self.x, self.start, self.nbr, self.L)
+        self.raw_valid = True
         r2, i, j = neighbours.closest_listed_pair(self.x, self.start, self.nbr, self.L, self.gamma)
         if r2 == 0.0:
             raise ValueError(f"positions: particles {i} and {j} coincide (r = 0); the force "
@@ -202,6 +215,9 @@ class Simulation:
         par = self._par(gdot, omega, p_target, A, edot_max, ftol, ketol)
         par[ig.P_PTOL] = ptol
         run = self._kernel(sheared, rated)
+        raw_kernel = self.specialise and not sheared  # relies on unwrapped positions (rebuild)
+        if raw_kernel and not self.raw_valid:
+            self.rebuild()  # the Lees–Edwards kernel wrapped the positions since the build
         done = skipped = 0
         converged = False
         monitor = not sheared and not rated
@@ -213,8 +229,9 @@ class Simulation:
             if kemask_rattlers:
                 self.update_kemask()  # rattlers may change as contacts form: refresh per chunk
             pause_before(left * self.N)
-            n, status = run(self.x, self.v, self.F, self.disp, self.start, self.nbr, self.box,
-                            par, left, check_every if ftol > 0 else 0, self.out, self.kemask)
+            n, status = run(self.x, self.v, self.F, self.disp, self.start, self.nbr, self.mid,
+                            self.box, par, left, check_every if ftol > 0 else 0, self.out,
+                            self.kemask)
             done += n
             if on_chunk is not None:
                 on_chunk(n)
@@ -235,8 +252,9 @@ class Simulation:
                     converged = True
                     break
                 # the damping force cancelled the elastic one (creep): not at rest; go on
-                n1, st = run(self.x, self.v, self.F, self.disp, self.start, self.nbr, self.box,
-                             par, min(200, nsteps - done - skipped), 0, self.out, self.kemask)
+                n1, st = run(self.x, self.v, self.F, self.disp, self.start, self.nbr, self.mid,
+                             self.box, par, min(200, nsteps - done - skipped), 0, self.out,
+                             self.kemask)
                 done += n1
                 if st == ig.REBUILD:
                     self.rebuild()
@@ -246,7 +264,7 @@ class Simulation:
                 if not self.shortcuts:
                     # integrate one plain step so that the no-shortcut path makes progress
                     n1, st = run(self.x, self.v, self.F, self.disp, self.start, self.nbr,
-                                 self.box, par, 1, -1, self.out, self.kemask)
+                                 self.mid, self.box, par, 1, -1, self.out, self.kemask)
                     done += n1
                     if st == ig.REBUILD:
                         self.rebuild()
@@ -260,12 +278,14 @@ class Simulation:
                     # a contact is imminent: integrate a step (FREE is only reported when no
                     # pair interacts, so integrate with the check switched off)
                     n1, st = run(self.x, self.v, self.F, self.disp, self.start, self.nbr,
-                                 self.box, par, 1, -1, self.out, self.kemask)
+                                 self.mid, self.box, par, 1, -1, self.out, self.kemask)
                     done += n1
                     if st == ig.REBUILD:
                         self.rebuild()
         if kemask_rattlers:
             self.kemask[:] = 1.0
+        if not raw_kernel:
+            self.raw_valid = False  # the Lees–Edwards kernel wraps the positions (``rebuild``)
         return done, skipped, converged
 
     def _elastic_max_force(self):
@@ -302,8 +322,7 @@ class Simulation:
             u = (k * self.dt) * self.v
             self.x += u
             self.disp += u
-            self.box[ig.B_T] += k * self.dt
-            wrap(self.x, self.L, le_offset(self.L, self.gamma))
+            self.box[ig.B_T] += k * self.dt  # unwrapped until the rebuild, as in the kernels
             if k < left and 2.0 * self._max_disp() >= 0.9 * self.skin:
                 self.rebuild()
         elif self._max_disp() > 0.25 * self.skin:
@@ -493,10 +512,14 @@ class Simulation:
     def _forces_now(self):
         """Refresh F and out[] at the current state without moving (a zero-step kernel call)."""
         par = self._par(ftol=0.0)
-        run = self._kernel(le_offset(self.L, self.gamma) != 0.0, False)
+        sheared = le_offset(self.L, self.gamma) != 0.0
+        if self.specialise and not sheared and not self.raw_valid:
+            self.rebuild()
+        run = self._kernel(sheared, False)
         x, v, disp = self.x.copy(), self.v.copy(), self.disp.copy()
         box = self.box.copy()
-        run(x, v, self.F, disp, self.start, self.nbr, box, par, 1, 1, self.out, self.kemask)
+        run(x, v, self.F, disp, self.start, self.nbr, self.mid, box, par, 1, 1, self.out,
+            self.kemask)
         if self.out[ig.O_NINTER] == 0:
             self.F[:] = 0.0
 

@@ -100,8 +100,38 @@ def test_specialised_and_general_kernels_agree(jammed, alpha):
     b = Simulation(pk, eta=1.0, dt=0.05, specialise=False)
     a.advance(300)
     b.advance(300)
-    np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-12)
+    # (packing(): the specialised kernel leaves positions unwrapped between list rebuilds)
+    np.testing.assert_allclose(a.packing().positions, b.packing().positions, rtol=0, atol=1e-12)
     np.testing.assert_allclose(a.v, b.v, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.001])
+def test_particles_crossing_the_faces_between_rebuilds(jammed, alpha):
+    """A uniform drift carries particles across the faces between list rebuilds, where the
+    unsheared kernel leaves them unwrapped and takes the minimum image of boundary pairs only
+    (``neighbours.split_rows``). Its trajectory must follow the general kernel's (minimum image
+    of every pair, wrapped every step), and its forces the brute-force pair route's."""
+    pk = jammed(alpha=alpha)
+    rng = np.random.default_rng(6)
+    v = 1e-3 * rng.standard_normal(pk.positions.shape) + np.array([0.3, -0.2, 0.25])
+    pk = pk.with_(velocities=v)
+    a = Simulation(pk, eta=1.0, dt=0.05, specialise=True)
+    b = Simulation(pk, eta=1.0, dt=0.05, specialise=False)
+    outside = 0
+    for _ in range(30):
+        a.advance(7)
+        b.advance(7)
+        outside += int(np.sum((a.x < 0) | (a.x >= a.L)))
+        np.testing.assert_allclose(a.packing().positions, b.packing().positions, rtol=0,
+                                   atol=1e-11)
+        v_now = a.v.copy()
+        a.v[:] = 0.0  # the elastic forces only (the brute-force route has no damping)
+        a._forces_now()
+        a.v[:] = v_now
+        F = engine.observables.net_forces(a.packing())
+        np.testing.assert_allclose(a.F, F, rtol=0, atol=1e-12)
+    assert outside > 0 and a.n_builds > 2  # the case was exercised
+    assert np.all((a.packing().positions >= 0) & (a.packing().positions < a.L))
 
 
 def test_specialised_kernel_skips_unused_effects():
