@@ -419,11 +419,11 @@ def fire_cost(pk, steps, repeats):
     def go():
         sim = Simulation(pk.with_(velocities=None))
         state = np.array([sim.dt, FIRE_DT_MAX, 0.1, 0.0, 0.0])
-        fire_steps(sim.x, sim.v, sim.F, sim.disp, sim.start, sim.nbr, sim.L, sim.gamma,
+        fire_steps(sim.x, sim.v, sim.F, sim.disp, sim.start, sim.nbr, sim.mid, sim.L, sim.gamma,
                    sim.alpha, state, 0.0, sim.skin, 5, 1e30)  # compiled, warmed
         t0 = time.thread_time()
-        n, _ = fire_steps(sim.x, sim.v, sim.F, sim.disp, sim.start, sim.nbr, sim.L, sim.gamma,
-                          sim.alpha, state, 0.0, sim.skin, steps, 1e30)
+        n, _ = fire_steps(sim.x, sim.v, sim.F, sim.disp, sim.start, sim.nbr, sim.mid, sim.L,
+                          sim.gamma, sim.alpha, state, 0.0, sim.skin, steps, 1e30)
         return (time.thread_time() - t0) / n
 
     best = min(go() for _ in range(repeats))

@@ -19,11 +19,13 @@ FIRE_DONE, FIRE_CONVERGED, FIRE_REBUILD, FIRE_NONFINITE = 0, 1, 2, 3
 
 
 @njit(cache=True, error_model="numpy", nogil=True, fastmath=set(KERNEL_FASTMATH))
-def elastic_forces(x, start, nbr, L, gamma, alpha, F):
+def elastic_forces(x, start, nbr, mid, L, gamma, alpha, F):
     """Net elastic forces (seed Eq. 1, no damping) from a half Verlet list; returns max |F_i|^2.
 
-    Positions must be wrapped into the box as the MD kernels keep them (plus drift below the
-    skin): without shear, the minimum image is one conditional shift per axis.
+    Positions as the MD kernels keep them: without shear, unwrapped since the list was built
+    (by less than half the skin), so that only each row's boundary pairs, from ``mid[i]`` on
+    (``neighbours.split_rows``), take the minimum image, one conditional shift per axis; with
+    shear, wrapped, and every pair takes the Lees–Edwards minimum image.
     """
     off = le_offset(L, gamma)
     sheared = off != 0.0
@@ -35,12 +37,16 @@ def elastic_forces(x, start, nbr, L, gamma, alpha, F):
         fx = 0.0
         fy = 0.0
         fz = 0.0
+        kb = np.uint64(mid[i])
         for k in range(np.uint64(start[i]), np.uint64(start[i + 1])):
             j = np.uint64(nbr[k])  # unsigned indices, as engine.integrate's kernels
+            dx = xi0 - x[j, 0]
+            dy = xi1 - x[j, 1]
+            dz = xi2 - x[j, 2]
             if sheared:
-                dx, dy, dz = min_image(xi0 - x[j, 0], xi1 - x[j, 1], xi2 - x[j, 2], L, off)
-            else:
-                dx, dy, dz = min_image_wrapped(xi0 - x[j, 0], xi1 - x[j, 1], xi2 - x[j, 2], L)
+                dx, dy, dz = min_image(dx, dy, dz, L, off)
+            elif k >= kb:
+                dx, dy, dz = min_image_wrapped(dx, dy, dz, L)
             r2 = dx * dx + dy * dy + dz * dz
             if r2 >= 1.0:
                 continue
@@ -64,7 +70,8 @@ def elastic_forces(x, start, nbr, L, gamma, alpha, F):
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
-def fire_steps(x, v, F, disp, start, nbr, L, gamma, alpha, state, ftol, skin, nsteps, time_max):
+def fire_steps(x, v, F, disp, start, nbr, mid, L, gamma, alpha, state, ftol, skin, nsteps,
+               time_max):
     """Up to ``nsteps`` FIRE steps, stopping once the FIRE time ``state[4]`` reaches
     ``time_max``. ``state`` = [dt, dt_max, a, n_positive, time] is updated.
 
@@ -79,7 +86,7 @@ def fire_steps(x, v, F, disp, start, nbr, L, gamma, alpha, state, ftol, skin, ns
         if u2 > maxd2:
             maxd2 = u2
     for n in range(nsteps):
-        m = elastic_forces(x, start, nbr, L, gamma, alpha, F)
+        m = elastic_forces(x, start, nbr, mid, L, gamma, alpha, F)
         if not np.isfinite(m):
             return n, FIRE_NONFINITE
         if m < ftol * ftol:

@@ -291,8 +291,10 @@ class Simulation:
     def _elastic_max_force(self):
         from .minimize import elastic_forces
         F = np.empty_like(self.x)
-        return float(np.sqrt(elastic_forces(self.x, self.start, self.nbr, self.L, self.gamma,
-                                            self.alpha, F)))
+        if not self.raw_valid and le_offset(self.L, self.gamma) == 0.0:
+            self.rebuild()  # the positions were wrapped since the split (``rebuild``)
+        return float(np.sqrt(elastic_forces(self.x, self.start, self.nbr, self.mid, self.L,
+                                            self.gamma, self.alpha, F)))
 
     def energy(self):
         """U + K (kinetic energy from the half-step velocities); U from the Verlet list."""
@@ -461,16 +463,19 @@ class Simulation:
         Returns (FIRE steps, converged, FIRE time).
         """
         from .minimize import FIRE_CONVERGED, FIRE_NONFINITE, FIRE_REBUILD, fire_steps
-        if self.L != self.box[ig.B_L0] or self.gamma != self.box[ig.B_GAMMA0]:
-            self.rebuild()  # FIRE's drift check counts moves only, at the box of the last build
+        if (self.L != self.box[ig.B_L0] or self.gamma != self.box[ig.B_GAMMA0]
+                or not self.raw_valid):
+            # FIRE's drift check counts moves only, at the box of the last build; without shear
+            # it needs positions not wrapped since the build (``rebuild``)
+            self.rebuild()
         dt_max = min(FIRE_DT_MAX_STEPS * self.dt, FIRE_DT_MAX)
         state = np.array([min(self.dt, dt_max), dt_max, 0.1, 0.0, 0.0])
         self.v[:] = 0.0
         steps = 0
         while state[4] < time_max:
             n, status = fire_steps(self.x, self.v, self.F, self.disp, self.start, self.nbr,
-                                   self.L, self.gamma, self.alpha, state, force_tol, self.skin,
-                                   2000, time_max)
+                                   self.mid, self.L, self.gamma, self.alpha, state, force_tol,
+                                   self.skin, 2000, time_max)
             steps += n
             if status == FIRE_NONFINITE:
                 raise EngineError("non-finite force during FIRE minimisation", step=steps,

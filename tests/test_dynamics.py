@@ -130,6 +130,9 @@ def test_particles_crossing_the_faces_between_rebuilds(jammed, alpha):
         a.v[:] = v_now
         F = engine.observables.net_forces(a.packing())
         np.testing.assert_allclose(a.F, F, rtol=0, atol=1e-12)
+        # FIRE's force kernel (engine.minimize.elastic_forces) takes the same unwrapped positions
+        fmax = np.sqrt(np.max(np.einsum("ij,ij->i", F, F)))
+        assert a._elastic_max_force() == pytest.approx(fmax, rel=1e-10, abs=1e-14)
     assert outside > 0 and a.n_builds > 2  # the case was exercised
     assert np.all((a.packing().positions >= 0) & (a.packing().positions < a.L))
 
