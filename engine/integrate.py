@@ -30,7 +30,7 @@ than half the skin out of the box) and take the minimum image only of a row's bo
 those that needed it at the build (``neighbours.split_rows``, the ``mid`` array); an interior
 pair's raw difference stays its minimum image until the rebuild, which wraps the positions
 (``Simulation.rebuild``). About 10 % of the pairs are boundary pairs at N = 4000, and the bench
-kernel runs 8-13 % more atom-steps per second than with the minimum image of every pair
+kernel runs 7-13 % more atom-steps per second than with the minimum image of every pair
 (docs/benchmarks.md). The Lees–Edwards kernels wrap at every step and take it for every pair.
 
 Two loops skip work that cannot change anything: the pair loop passes over a particle whose row
