@@ -442,6 +442,7 @@ SECTIONS = {"kernel": kernel, "checks": checks, "two_cores": two_cores, "scaling
             "estimates1_fast_G": lambda: protocol_estimates("protocol_N4000_a0.001_fast_G.json"),
             "windows1_fast_G": lambda: windows("protocol_N4000_a0.001_fast_G.json"),
             "estimates1_fast_G2": lambda: protocol_estimates("protocol_N4000_a0.001_fast_G2.json"),
+            "estimates1_fast_G3": lambda: protocol_estimates("protocol_N4000_a0.001_fast_G3.json"),
             "estimates_quick0": lambda: protocol_estimates("protocol_N500_a0.0.json"),
             "estimates_quick1": lambda: protocol_estimates("protocol_N500_a0.001.json"),
             "equivalent_quick0": lambda: protocol_estimates("protocol_N500_a0.0_equiv.json"),
