@@ -149,29 +149,21 @@ def split_rows(x, start, nbr, L):
     N = x.shape[0]
     h = 0.5 * L
     mid = np.empty(N, np.int64)
-    tmp = np.empty(nbr.shape[0], nbr.dtype)
+    bnd = np.empty(nbr.shape[0], nbr.dtype)  # a row's boundary pairs, until it is done
     for i in range(N):
-        a = start[i]
-        b = start[i + 1]
-        n_in = 0
-        for k in range(a, b):
+        n_in = start[i]
+        n_b = 0
+        for k in range(start[i], start[i + 1]):
             j = nbr[k]
             if (abs(x[i, 0] - x[j, 0]) <= h and abs(x[i, 1] - x[j, 1]) <= h
                     and abs(x[i, 2] - x[j, 2]) <= h):
+                nbr[n_in] = j  # never ahead of k: interior pairs move up in place
                 n_in += 1
-        lo = a
-        hi = a + n_in
-        for k in range(a, b):
-            j = nbr[k]
-            if (abs(x[i, 0] - x[j, 0]) <= h and abs(x[i, 1] - x[j, 1]) <= h
-                    and abs(x[i, 2] - x[j, 2]) <= h):
-                tmp[lo] = j
-                lo += 1
             else:
-                tmp[hi] = j
-                hi += 1
-        mid[i] = a + n_in
-    nbr[:] = tmp
+                bnd[n_b] = j
+                n_b += 1
+        mid[i] = n_in
+        nbr[n_in:start[i + 1]] = bnd[:n_b]
     return mid
 
 
