@@ -178,6 +178,13 @@ class Simulation:
                                   self.box[ig.B_GAMMA0], self.r_list) >= self.skin:
             self.rebuild()
 
+    def _refresh_split(self, raw):
+        """Rebuild first if a kernel about to take the interior pairs' raw differences (``raw``:
+        the specialised unsheared MD kernels, and FIRE's forces in an unstrained box) would see
+        positions that a wrapping kernel moved across the faces since the split (``rebuild``)."""
+        if raw and not self.raw_valid:
+            self.rebuild()
+
     def _max_disp(self):
         return float(np.sqrt(np.max(np.einsum("ij,ij->i", self.disp, self.disp))))
 
@@ -215,9 +222,8 @@ class Simulation:
         par = self._par(gdot, omega, p_target, A, edot_max, ftol, ketol)
         par[ig.P_PTOL] = ptol
         run = self._kernel(sheared, rated)
-        raw_kernel = self.specialise and not sheared  # relies on unwrapped positions (rebuild)
-        if raw_kernel and not self.raw_valid:
-            self.rebuild()  # the Lees–Edwards kernel wrapped the positions since the build
+        raw_kernel = self.specialise and not sheared
+        self._refresh_split(raw_kernel)
         done = skipped = 0
         converged = False
         monitor = not sheared and not rated
@@ -291,8 +297,7 @@ class Simulation:
     def _elastic_max_force(self):
         from .minimize import elastic_forces
         F = np.empty_like(self.x)
-        if not self.raw_valid and le_offset(self.L, self.gamma) == 0.0:
-            self.rebuild()  # the positions were wrapped since the split (``rebuild``)
+        self._refresh_split(le_offset(self.L, self.gamma) == 0.0)
         return float(np.sqrt(elastic_forces(self.x, self.start, self.nbr, self.mid, self.L,
                                             self.gamma, self.alpha, F)))
 
@@ -463,11 +468,9 @@ class Simulation:
         Returns (FIRE steps, converged, FIRE time).
         """
         from .minimize import FIRE_CONVERGED, FIRE_NONFINITE, FIRE_REBUILD, fire_steps
-        if (self.L != self.box[ig.B_L0] or self.gamma != self.box[ig.B_GAMMA0]
-                or not self.raw_valid):
-            # FIRE's drift check counts moves only, at the box of the last build; without shear
-            # it needs positions not wrapped since the build (``rebuild``)
-            self.rebuild()
+        if self.L != self.box[ig.B_L0] or self.gamma != self.box[ig.B_GAMMA0]:
+            self.rebuild()  # FIRE's drift check counts moves only, at the box of the last build
+        self._refresh_split(le_offset(self.L, self.gamma) == 0.0)
         dt_max = min(FIRE_DT_MAX_STEPS * self.dt, FIRE_DT_MAX)
         state = np.array([min(self.dt, dt_max), dt_max, 0.1, 0.0, 0.0])
         self.v[:] = 0.0
@@ -518,8 +521,7 @@ class Simulation:
         """Refresh F and out[] at the current state without moving (a zero-step kernel call)."""
         par = self._par(ftol=0.0)
         sheared = le_offset(self.L, self.gamma) != 0.0
-        if self.specialise and not sheared and not self.raw_valid:
-            self.rebuild()
+        self._refresh_split(self.specialise and not sheared)
         run = self._kernel(sheared, False)
         x, v, disp = self.x.copy(), self.v.copy(), self.disp.copy()
         box = self.box.copy()
