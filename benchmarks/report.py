@@ -125,15 +125,18 @@ def scaling(name="scaling.json"):
         return ""
     out = [f"From `{name}` ({_prov(d)}).", "",
            "| N | atom-steps/s (wall) | per CPU-s | ns per atom-step (CPU) | list pairs / particle "
-           "| rebuild (ms, ns/atom) | measure_state (ms) | linear-response G (s) | arrays (MB) | "
-           "peak RSS (MB) | load 1-min |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+           "(boundary share) | rebuild (ms, ns/atom) | measure_state (ms) | linear-response G (s) "
+           "| arrays (MB) | peak RSS (MB) | load 1-min |",
+           "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in d["results"]:
         if "error" in r:
             out.append(f"| {r['N']} | error | | | | | | | | | |")
             continue
         g = r.get("G_linear_response_s_cpu")
+        b = r.get("boundary_pair_fraction")
         out.append(f"| {r['N']} | {_M(r['atom_steps_per_s'])} | {_M(r['atom_steps_per_cpu_s'])}"
-                   f" | {r['ns_per_atom_step_cpu']:.0f} | {r['list_pairs_per_particle']:.2f} | "
+                   f" | {r['ns_per_atom_step_cpu']:.0f} | {r['list_pairs_per_particle']:.2f}"
+                   f"{'' if b is None else f' ({b:.0%})'} | "
                    f"{r['rebuild_ms_cpu']:.1f}, {r['rebuild_ns_per_atom']:.0f} | "
                    f"{r['measure_state_ms_cpu']:.1f} | {'' if g is None else f'{g:.2f}'} | "
                    f"{r['simulation_arrays_MB']:.2f} | "

@@ -10,7 +10,8 @@ a Verlet-list rebuild (``neighbours.build``); the per-state measurements
 (``protocols.measure_state``) and, up to ``--G-max`` particles, the linear-response G.
 Memory: the peak resident set size (``ru_maxrss``) after the imports, after building the
 simulation, after the timed steps, after the measurements and after G, and the bytes of the
-simulation's own arrays (positions, velocities, forces, displacements, Verlet list).
+simulation's own arrays (positions, velocities, forces, displacements, Verlet list with
+its interior/boundary split).
 """
 
 import argparse
@@ -42,7 +43,7 @@ def child(N, alpha, steps, repeats, G_max):
     sim = Simulation(pk, eta=1.0, dt=0.05)
     sim.advance(10)
     rss["simulation"] = _rss_mb()
-    arrays = sum(a.nbytes for a in (sim.x, sim.v, sim.F, sim.disp, sim.start, sim.nbr))
+    arrays = sum(a.nbytes for a in (sim.x, sim.v, sim.F, sim.disp, sim.start, sim.nbr, sim.mid))
     wall, cpu, builds = [], [], []
     with C.Load() as ld:
         for _ in range(repeats):
@@ -72,6 +73,8 @@ def child(N, alpha, steps, repeats, G_max):
            "ns_per_atom_step_wall": 1e9 * min(wall) / (N * steps),
            "rebuilds_per_run": builds,
            "list_pairs_per_particle": sim.nbr.size / N,
+           # pairs that take the minimum image (neighbours.split_rows), the rest skip it
+           "boundary_pair_fraction": 1.0 - float((sim.mid - sim.start[:-1]).sum()) / sim.nbr.size,
            "rebuild_ms_cpu": 1e3 * min(tb), "rebuild_ns_per_atom": 1e9 * min(tb) / N,
            "measure_state_ms_cpu": 1e3 * min(tm),
            "simulation_arrays_MB": arrays / 2**20,

@@ -35,12 +35,10 @@ kernel runs 7-13 % more atom-steps per second than with the minimum image of eve
 
 Two loops skip work that cannot change anything: the pair loop passes over a particle whose row
 of the half list is empty (its force is what the rows of other particles scatter to it; in a
-dilute gas most rows are empty), and the drift loop of the Lees–Edwards kernels wraps each particle into
-the box right after moving it (``box.wrap_one``) instead of a second pass over all particles. In a gas at phi = 0.05
-they take the kernel from 50 to 38 us per step (docs/benchmarks.md, profile). The unsheared
-kernels (every relaxation of the phi protocol) give bitwise the same results as before; the
-sheared ones differ at round-off (1e-19 in v after a step), since LLVM, free to reassociate,
-schedules the changed loop's SLLOD terms differently.
+dilute gas most rows are empty), and the drift loop of the Lees–Edwards kernels wraps each
+particle into the box right after moving it (``box.wrap_one``) instead of a second pass over all
+particles. In a gas at phi = 0.05 they took the kernel from 50 to 38 us per step
+(docs/benchmarks.md, profile).
 
 The convergence check ("at rest": max |F_i| < ftol and kinetic energy per particle < ketol) weighs
 each particle's kinetic energy by ``kemask``: the caller excludes rattlers of a rigid packing,

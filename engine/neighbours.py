@@ -7,8 +7,8 @@ The search visits each pair of adjacent cells once (a cell with itself and with 
 half of its 26 neighbours, ``HALF_STENCIL``) and files each pair under its lower index by a
 counting sort. The search runs on positions wrapped into the box (``build``), so without shear
 a candidate pair's minimum image is one conditional shift per axis (``box.min_image_wrapped``)
-instead of the general floors. The list is a half list in CSR form: the neighbours j > i of particle i are
-``nbr[start[i]:start[i+1]]``, each pair once, in an order that depends only on the positions
+instead of the general floors. The list is a half list in CSR form: the neighbours j > i of
+particle i are ``nbr[start[i]:start[i+1]]``, each pair once, in an order that depends only on the positions
 (ascending j; ``Simulation.rebuild`` then moves a row's boundary pairs to its end,
 ``split_rows``).
 
