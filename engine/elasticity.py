@@ -10,7 +10,8 @@ the space orthogonal to its zero modes. Rattlers are removed (rows, columns and 
 the three translations are removed by pinning one particle: Xi sums to zero, so the pinned
 solution solves M u = Xi exactly and Xi^T u is unchanged by translations. One sparse solve per
 deformation: SuperLU in symmetric mode up to ``DIRECT_MAX_DOF`` degrees of freedom, block-Jacobi
-preconditioned conjugate gradients above (``_solve``), each checked by its residual.
+preconditioned conjugate gradients above, matrix-free on the pair blocks (``cg``), with the
+direct solve as fallback (``_solve``); each solution is checked by its residual.
 """
 
 from dataclasses import dataclass, field
@@ -18,8 +19,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse.linalg as spla
 
+from . import cg
 from .errors import EngineError
-from .hessian import hessian_parts
+from .hessian import PairHessian, hessian_blocks
 from .observables import net_forces
 
 PLANES = {"xy": (0, 1), "xz": (0, 2), "yz": (1, 2)}
@@ -53,20 +55,22 @@ def _strain_derivative(sep, kind, plane):
     return d
 
 
-#: Above this many degrees of freedom the non-affine solve uses conjugate gradients first: the
-#: fill of the sparse LU grows fast in 3D. N = 4000 at p = 1.8e-4, one thread: CG 1.1-1.5 s
-#: (2142 iterations), symmetric-mode LU 2.5 s, COLAMD LU with partial pivoting 13 s.
-DIRECT_MAX_DOF = 6000
-# Where block-Jacobi CG converges on these Hessians it needs a few hundred iterations at
-# N = 4000; in the cohesive gel near phi = 0.5 it does not converge at all, and running it to
-# 5 x dof iterations cost tens of seconds before the direct solve (about a second) took over.
-# So CG gives up after 2000 (docs/benchmarks.md, "The seed's protocol end to end").
-CG_MAX_ITER = 2000
+#: Above this many degrees of freedom the non-affine solve uses conjugate gradients first, with
+#: the direct solve as fallback. The matrix-free CG beats SuperLU's symmetric-mode LU on jammed
+#: packings from N = 250 (4x) to N = 2000 (30x), and the fill of the LU grows fast in 3D;
+#: only the smallest systems, where either takes milliseconds, go straight to the direct
+#: solve (``python benchmarks/profile_kernel.py``, ``G_solvers``; docs/benchmarks.md).
+DIRECT_MAX_DOF = 300
+# CG runs matrix-free in one Numba kernel (``cg``, ``hessian.PairHessian``), at about 0.2 ms per
+# iteration at N = 4000: where it converges on these Hessians it needs 300-1500 iterations, in
+# the slowest positive-definite gels of the cohesive decompression near phi = 0.58 about 3500,
+# still well under the direct solve. So CG may run to 6000 before the direct solve takes over
+# (docs/benchmarks.md, "The seed's protocol end to end").
+CG_MAX_ITER = 6000
 # ... and earlier when it is not on course to: every CG_CHECK_EVERY iterations the true residual
 # is measured; if its mean geometric decay since the start would not reach CG_RTOL within
-# CG_MAX_ITER iterations, CG stops and the direct solve takes over. In the N = 4000 gel near
-# phi = 0.55, where CG stalls, it now stops after 500-900 iterations instead of 2000
-# (docs/benchmarks.md, the residual-force table of the protocol end to end).
+# CG_MAX_ITER iterations, CG stops and the direct solve takes over. A gel that is not at a
+# minimum (M not positive definite) stops CG at the first direction of non-positive curvature.
 CG_CHECK_EVERY = 100
 CG_RTOL = 1e-11
 #: A solution is accepted when ||M u - Xi|| / max(||Xi||, scale) is below this.
@@ -77,81 +81,39 @@ def _residual(M, u, Xi, nb):
     return float(np.linalg.norm(M @ u - Xi) / nb) if nb > 0 else 0.0
 
 
-def _block_jacobi(M):
-    """The inverse 3x3 diagonal blocks of M as a preconditioner (scalar Jacobi if singular)."""
-    n = M.shape[0] // 3
-    C = M.tocoo()
-    on = (C.row // 3) == (C.col // 3)
-    D = np.zeros((n, 3, 3))
-    np.add.at(D, (C.row[on] // 3, C.row[on] % 3, C.col[on] % 3), C.data[on])
-    try:
-        Dinv = np.linalg.inv(D)
-        return spla.LinearOperator(M.shape, dtype=float, matvec=lambda x: np.einsum(
-            "kab,kb->ka", Dinv, x.reshape(-1, 3)).ravel())
-    except np.linalg.LinAlgError:
-        d = M.diagonal()
-        dinv = np.where(d > 0, 1.0 / np.where(d > 0, d, 1.0), 1.0)
-        return spla.LinearOperator(M.shape, dtype=float, matvec=lambda x: dinv * x)
-
-
-class _OffCourse(Exception):
-    """Raised from the CG callback when CG will not converge within CG_MAX_ITER."""
-
-
-def _solve_cg(M, Xi, stats=None):
-    """Block-Jacobi preconditioned CG on the full (singular, consistent) M u = Xi.
+def _solve_cg(H, Xi, stats=None):
+    """Block-Jacobi preconditioned CG (``cg.solve``, matrix-free on the PairHessian H) on the
+    full (singular, consistent) M u = Xi.
 
     Xi is orthogonal to the translations, so CG stays in the range of M; the translation part
     of u is irrelevant (Xi^T u and M u do not see it). The error of Xi^T u is ||u - u*||_M^2,
-    quadratic in the CG error. CG gives up (returns None) after CG_MAX_ITER iterations, or as
-    soon as its residual's decay shows it will not get there (CG_CHECK_EVERY): past that the
-    system is too ill-conditioned for CG to beat the direct solve that ``_solve`` falls back to.
-    ``stats`` (a dict, optional) receives ``iterations`` and ``stopped`` ("converged",
-    "off course", "max_iter" or "non-finite").
+    quadratic in the CG error. CG gives up (returns None) after CG_MAX_ITER iterations, as
+    soon as its residual's decay shows it will not get there (CG_CHECK_EVERY), or at a search
+    direction of non-positive curvature: past that the direct solve that ``_solve`` falls back
+    to is the better route. ``stats`` (a dict, optional) receives ``iterations`` and
+    ``stopped`` (``cg.STOPPED``: "converged", "off course", "max_iter", "not positive
+    definite" or "non-finite").
     """
+    if not isinstance(H, PairHessian):
+        raise TypeError(f"H: CG needs a hessian.PairHessian, got {type(H).__name__}")
     b = Xi.reshape(-1, 3)
     b = (b - b.mean(axis=0)).ravel()
-    nb = float(np.linalg.norm(b))
     stats = {} if stats is None else stats
-    stats.update(iterations=0, stopped="converged")
-    if nb == 0.0:
-        return np.zeros_like(b)
-
-    def watch(xk):
-        stats["iterations"] += 1
-        k = stats["iterations"]
-        if k % CG_CHECK_EVERY:
-            return
-        r = float(np.linalg.norm(M @ xk - b)) / nb     # from 1 at the start (x0 = 0)
-        # iterations to CG_RTOL at the mean decay rate so far (robust to a slow interval)
-        if r > CG_RTOL and not (r < 1.0 and k * np.log(CG_RTOL) / np.log(r) <= CG_MAX_ITER):
-            raise _OffCourse
-
-    kw = dict(atol=0.0, M=_block_jacobi(M), maxiter=CG_MAX_ITER, callback=watch)
-    try:
-        try:
-            u, info = spla.cg(M, b, rtol=CG_RTOL, **kw)
-        except TypeError:  # scipy < 1.12
-            u, info = spla.cg(M, b, tol=CG_RTOL, **kw)
-    except _OffCourse:
-        stats["stopped"] = "off course"
-        return None
-    if info != 0:
-        stats["stopped"] = "max_iter"
-        return None
-    if not np.all(np.isfinite(u)):
-        stats["stopped"] = "non-finite"
-        return None
-    return u
+    u, k, stopped = cg.solve(H, b, CG_RTOL, CG_MAX_ITER, CG_CHECK_EVERY)
+    if stopped == "converged" and not np.all(np.isfinite(u)):
+        stopped = "non-finite"
+    stats.update(iterations=k, stopped=stopped)
+    return u if stopped == "converged" else None
 
 
-def _solve_direct(M, Xi, symmetric=True):
-    """Sparse LU of M with particle 0 pinned (removes the translations; exact since Xi sums to 0).
+def _solve_direct(H, Xi, symmetric=True):
+    """Sparse LU of M (H assembled) with particle 0 pinned (removes the translations; exact since Xi sums to 0).
 
     ``symmetric``: minimum-degree ordering of M + M^T and diagonal pivots (SuperLU's symmetric
     mode, a Cholesky-like factorisation, 3-6x faster than COLAMD with partial pivoting here);
     otherwise COLAMD with partial pivoting (for indefinite M). Exactly singular: least squares.
     """
+    M = H.tocsr() if isinstance(H, PairHessian) else H
     n = M.shape[0] // 3
     free = np.arange(3, 3 * n)
     A = M[free][:, free].tocsc()
@@ -173,6 +135,8 @@ def _solve_direct(M, Xi, symmetric=True):
 def _solve(M, Xi, scale=None, solver="auto", stats=None):
     """u with M u = Xi and the residual ||M u - Xi|| / max(||Xi||, scale).
 
+    M is a ``hessian.PairHessian`` (the direct solves alone also take a sparse matrix).
+
     ``scale`` is the size of the terms Xi is summed from (||B_ij dr_ij|| over pairs): for a
     centrosymmetric packing Xi cancels to round-off and a residual relative to ||Xi|| alone
     would be a ratio of round-off errors. ``solver``: "auto" (CG above ``DIRECT_MAX_DOF``
@@ -192,8 +156,8 @@ def _solve(M, Xi, scale=None, solver="auto", stats=None):
     nb = max(np.linalg.norm(Xi), 0.0 if scale is None else scale)
     if solver == "auto":
         solver = "cg" if M.shape[0] > DIRECT_MAX_DOF else "direct"
-    cg = {}
-    attempts = ([("cg", lambda: _solve_cg(M, Xi, cg))] if solver == "cg" else []) + [
+    cg_stats = {}
+    attempts = ([("cg", lambda: _solve_cg(M, Xi, cg_stats))] if solver == "cg" else []) + [
         ("direct", lambda: _solve_direct(M, Xi, True)),
         ("direct_pivoting", lambda: _solve_direct(M, Xi, False))]
     best = None
@@ -207,8 +171,8 @@ def _solve(M, Xi, scale=None, solver="auto", stats=None):
             stats["solver"] = name
         if res < RESIDUAL_TOL:
             break
-    if cg:
-        stats.update(cg_iterations=cg["iterations"], cg_stopped=cg["stopped"])
+    if cg_stats:
+        stats.update(cg_iterations=cg_stats["iterations"], cg_stopped=cg_stats["stopped"])
     if best is None:
         raise EngineError("non-affine solve failed: no finite solution of M u = Xi")
     return best
@@ -235,7 +199,7 @@ def _affine_forces(B, d, n, i, j):
 def elastic_constants(packing, deformations, equilibrium_tol=1e-6, solver="auto"):
     """(1/V)[affine - Xi^T M^+ Xi] for each (kind, plane) in ``deformations``, one Hessian."""
     _check_equilibrium(packing, equilibrium_tol)
-    M, pairs, B, keep, (i, j) = hessian_parts(packing, stressed=True, remove_rattlers=True)
+    M, pairs, B, keep, (i, j) = hessian_blocks(packing, stressed=True, remove_rattlers=True)
     if pairs.r.size == 0:
         return [Modulus(0.0, 0.0, 0.0, "linear_response") for _ in deformations]
     V = packing.volume

@@ -6,10 +6,16 @@ where <ij|u> = u_i - u_j, so the pair block B_ij enters as +B at (i,i) and (j,j)
 (i,j) and (j,i). The sum runs over every pair closer than ell_c (s_ij != 0). ``stressed=False``
 drops the tension term. Rattlers (``contacts``) can be removed: their rows and columns and every
 pair that involves them are dropped.
+
+``PairHessian`` holds M as its pair blocks and applies it without assembling it,
+M u = sum_<ij> |ij> B_ij (u_i - u_j): per pair 6 numbers (B_ij is symmetric) instead of the 36
+entries that the four blocks take in a sparse matrix, so that at N = 4000 the operator fits in
+the core's cache (the conjugate-gradient solves of ``elasticity``, ``cg``).
 """
 
 import numpy as np
 import scipy.sparse as sp
+from numba import njit
 
 from .forces import pair_force, stiffness_sign
 from .observables import contacts as _contacts
@@ -40,10 +46,80 @@ def assemble(N, i, j, B):
     return sp.csr_matrix((vals, (rows, cols)), shape=(3 * N, 3 * N))
 
 
-def hessian_parts(packing, stressed=True, remove_rattlers=False):
-    """(M, pairs, blocks, keep, (i, j)): ``keep`` the particle indices the matrix rows refer to
-    (row block k is particle keep[k]), ``pairs`` and ``blocks`` the pairs kept and their B_ij,
-    (i, j) those pairs' row-block indices in M."""
+#: the 6 entries (xx, xy, xz, yy, yz, zz) of a symmetric 3x3 block, in the flattened 3x3 order
+SYM6 = (0, 1, 2, 4, 5, 8)
+
+
+@njit(cache=True, nogil=True, fastmath={"contract", "reassoc", "nsz"})
+def apply_pairs(i_of, j_of, B6, u, out):
+    """out = M u for M = sum_<ij> |ij> B_ij <ij| with symmetric blocks B6 (M, 6) (see SYM6)."""
+    out[:] = 0.0
+    for k in range(i_of.size):
+        i = np.uint64(3 * i_of[k])
+        j = np.uint64(3 * j_of[k])
+        dx = u[i] - u[j]
+        dy = u[i + 1] - u[j + 1]
+        dz = u[i + 2] - u[j + 2]
+        b = B6[k]
+        fx = b[0] * dx + b[1] * dy + b[2] * dz
+        fy = b[1] * dx + b[3] * dy + b[4] * dz
+        fz = b[2] * dx + b[4] * dy + b[5] * dz
+        out[i] += fx
+        out[i + 1] += fy
+        out[i + 2] += fz
+        out[j] -= fx
+        out[j + 1] -= fy
+        out[j + 2] -= fz
+
+
+class PairHessian:
+    """M = sum_<ij> |ij> B_ij <ij| on n particles, applied from its pairs (module docstring).
+
+    ``i``, ``j``: the pairs' particle (row-block) indices, ``B`` (M, 3, 3) their symmetric
+    blocks. ``matvec(u)`` is M u; ``diagonal_blocks()`` the (n, 3, 3) blocks M_kk = sum of the
+    B of k's pairs; ``tocsr()`` the assembled sparse matrix (``assemble``, built once, on demand).
+    """
+
+    def __init__(self, n, i, j, B):
+        i, j = np.asarray(i, np.int64), np.asarray(j, np.int64)
+        B = np.asarray(B, float)
+        if B.shape != (i.size, 3, 3) or j.shape != i.shape:
+            raise ValueError(f"B: must have shape (pairs, 3, 3) = ({i.size}, 3, 3) with one i "
+                             f"and one j per pair; got {B.shape}, {i.shape}, {j.shape}")
+        if i.size and (min(i.min(), j.min()) < 0 or max(i.max(), j.max()) >= n):
+            raise ValueError(f"i, j: particle indices must lie in [0, {n}); got "
+                             f"[{min(i.min(), j.min())}, {max(i.max(), j.max())}]")
+        if not np.array_equal(B, B.transpose(0, 2, 1), equal_nan=True):
+            raise ValueError("B: the pair blocks must be symmetric")
+        self.n, self.i, self.j, self.B = int(n), i, j, B
+        self.B6 = np.ascontiguousarray(self.B.reshape(-1, 9)[:, list(SYM6)])
+        self.shape = (3 * self.n, 3 * self.n)
+        self._csr = None
+
+    def matvec(self, u):
+        u = np.ascontiguousarray(u, dtype=float)
+        out = np.empty(3 * self.n)
+        apply_pairs(self.i, self.j, self.B6, u, out)
+        return out
+
+    def __matmul__(self, u):
+        return self.matvec(u)
+
+    def diagonal_blocks(self):
+        D = np.zeros((self.n, 3, 3))
+        np.add.at(D, self.i, self.B)
+        np.add.at(D, self.j, self.B)
+        return D
+
+    def tocsr(self):
+        if self._csr is None:
+            self._csr = assemble(self.n, self.i, self.j, self.B)
+        return self._csr
+
+
+def hessian_blocks(packing, stressed=True, remove_rattlers=False):
+    """(H, pairs, blocks, keep, (i, j)) as ``hessian_parts``, with M as a ``PairHessian`` H
+    (not assembled)."""
     pairs = pairs_within_cutoff(packing)
     if pairs.r.size and pairs.r.min() == 0.0:
         raise ValueError("positions: two particles coincide (r = 0): the Hessian is undefined")
@@ -59,7 +135,15 @@ def hessian_parts(packing, stressed=True, remove_rattlers=False):
     from .observables import Pairs
     p = Pairs(pairs.i[sel], pairs.j[sel], pairs.sep[sel], pairs.r[sel])
     B = pair_blocks(packing, p, stressed)
-    return assemble(keep.size, i, j, B), p, B, keep, (i, j)
+    return PairHessian(keep.size, i, j, B), p, B, keep, (i, j)
+
+
+def hessian_parts(packing, stressed=True, remove_rattlers=False):
+    """(M, pairs, blocks, keep, (i, j)): ``keep`` the particle indices the matrix rows refer to
+    (row block k is particle keep[k]), ``pairs`` and ``blocks`` the pairs kept and their B_ij,
+    (i, j) those pairs' row-block indices in M."""
+    H, p, B, keep, ij = hessian_blocks(packing, stressed, remove_rattlers)
+    return H.tocsr(), p, B, keep, ij
 
 
 def hessian(packing, stressed=True, remove_rattlers=False):

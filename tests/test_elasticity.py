@@ -191,10 +191,11 @@ def test_cg_and_direct_solves_agree(jammed, alpha):
 
 
 def _shear_system(pk):
-    """The stressed Hessian M and the affine force field Xi of simple xy shear (as elasticity)."""
+    """The stressed Hessian M (a PairHessian) and the affine force field Xi of simple xy shear
+    (as elasticity)."""
     from engine.elasticity import _affine_forces, _strain_derivative
-    from engine.hessian import hessian_parts
-    M, pairs, B, keep, (i, j) = hessian_parts(pk, stressed=True, remove_rattlers=True)
+    from engine.hessian import hessian_blocks
+    M, pairs, B, keep, (i, j) = hessian_blocks(pk, stressed=True, remove_rattlers=True)
     return M, _affine_forces(B, _strain_derivative(pairs.sep, "shear", "xy"), keep.size, i, j)[1]
 
 
@@ -208,41 +209,77 @@ def test_cg_converges_on_a_jammed_packing(jammed, alpha):
     assert el._residual(M, u, Xi, np.linalg.norm(Xi)) < 1e-9
 
 
-def test_cg_gives_up_early_when_off_course_and_the_direct_solve_takes_over():
-    """A ring of 3000 unequal springs (per axis): CG needs ~ dof iterations, far past
-    CG_MAX_ITER; it must stop at a residual check, well before, and ``_solve`` still succeeds."""
-    import scipy.sparse as sp
-    from engine import elasticity as el
-    n = 3000
-    rng = np.random.default_rng(1)
-    k = rng.uniform(0.5, 1.5, n)                       # spring between i and i + 1 (mod n)
+def _spring_ring(n, k):
+    """The PairHessian of a ring of n springs k_i (between i and i + 1 mod n), isotropic:
+    B_i = k_i I, so every axis is the ring's Laplacian, and a random balanced load Xi."""
+    from engine.hessian import PairHessian
     i, j = np.arange(n), (np.arange(n) + 1) % n
-    L1 = sp.coo_matrix((np.concatenate([k, k, -k, -k]),
-                        (np.concatenate([i, j, i, j]), np.concatenate([i, j, j, i]))),
-                       shape=(n, n)).tocsr()
-    M = sp.kron(L1, sp.identity(3), format="csr")
-    Xi = rng.normal(size=3 * n)
-    Xi = (Xi.reshape(-1, 3) - Xi.reshape(-1, 3).mean(axis=0)).ravel()
+    H = PairHessian(n, np.minimum(i, j), np.maximum(i, j), k[:, None, None] * np.eye(3))
+    Xi = np.random.default_rng(2).normal(size=3 * n)
+    return H, (Xi.reshape(-1, 3) - Xi.reshape(-1, 3).mean(axis=0)).ravel()
+
+
+def test_pair_hessian_applies_the_assembled_matrix(jammed):
+    """The matrix-free product of the PairHessian equals the assembled CSR matrix's, on a
+    cohesive jammed packing (rattlers removed) and a random vector."""
+    M, _ = _shear_system(jammed(alpha=0.001))
+    u = np.random.default_rng(3).normal(size=M.shape[0])
+    ref = M.tocsr() @ u
+    assert np.abs(M @ u - ref).max() < 1e-12 * np.abs(ref).max()
+
+
+def test_cg_gives_up_early_when_off_course_and_the_direct_solve_takes_over(monkeypatch):
+    """A ring of 3000 unequal springs (per axis): CG needs ~ n/2 = 1500 iterations, here past
+    CG_MAX_ITER (set to 1000); it must stop at a residual check, well before, and ``_solve``
+    still succeeds."""
+    from engine import elasticity as el
+    monkeypatch.setattr(el, "CG_MAX_ITER", 1000)
+    H, Xi = _spring_ring(3000, np.random.default_rng(1).uniform(0.5, 1.5, 3000))
     stats = {}
-    assert el._solve_cg(M, Xi, stats) is None
+    assert el._solve_cg(H, Xi, stats) is None
     assert stats["stopped"] == "off course"
     assert stats["iterations"] <= el.CG_MAX_ITER // 2
-    u, res = el._solve(M, Xi, solver="cg")
+    u, res = el._solve(H, Xi, solver="cg")
     assert res < 1e-10
 
 
-def test_cg_never_labels_a_non_finite_solution_converged(monkeypatch):
-    """If CG reports success with a non-finite solution, ``_solve_cg`` returns None and says
-    why (the label reaches ``Modulus.info``), instead of "converged"."""
-    import scipy.sparse as sp
+def test_cg_on_the_ring_matches_the_direct_solve():
+    """Given the iterations (CG_MAX_ITER), CG converges on the same ring, to the direct
+    solution's Xi^T u (the energy of the non-affine response) and the same residual class."""
     from engine import elasticity as el
-    n = 30
-    M = sp.identity(3 * n, format="csr") * 2.0
-    Xi = np.random.default_rng(0).normal(size=3 * n)
-    Xi = (Xi.reshape(-1, 3) - Xi.reshape(-1, 3).mean(axis=0)).ravel()
+    H, Xi = _spring_ring(300, np.random.default_rng(1).uniform(0.5, 1.5, 300))
     stats = {}
-    assert el._solve_cg(M, Xi, stats) is not None and stats["stopped"] == "converged"
-    monkeypatch.setattr(el.spla, "cg", lambda A, b, **kw: (np.full_like(b, np.nan), 0))
+    u = el._solve_cg(H, Xi, stats)
+    assert stats["stopped"] == "converged"
+    ud = el._solve_direct(H, Xi)
+    assert Xi @ u == pytest.approx(Xi @ ud, rel=1e-10)
+    assert el._residual(H, u, Xi, np.linalg.norm(Xi)) < 1e-10
+
+
+def test_cg_stops_on_a_matrix_that_is_not_positive_definite():
+    """A spring of negative stiffness makes the ring's Hessian indefinite: CG stops at the
+    first direction of non-positive curvature, and ``_solve`` takes the direct solution."""
+    from engine import elasticity as el
+    k = np.ones(200)
+    k[::10] = -3.0
+    H, Xi = _spring_ring(200, k)
     stats = {}
-    assert el._solve_cg(M, Xi, stats) is None
+    assert el._solve_cg(H, Xi, stats) is None
+    assert stats["stopped"] == "not positive definite"
+    u, res = el._solve(H, Xi, solver="cg")
+    assert res < 1e-10
+
+
+def test_cg_never_labels_a_non_finite_solution_converged():
+    """A NaN in the blocks makes CG stop as "non-finite" (the label reaches
+    ``Modulus.info``), never "converged", and ``_solve_cg`` returns None."""
+    from engine import elasticity as el
+    k = np.full(30, 2.0)
+    H, Xi = _spring_ring(30, k)
+    stats = {}
+    assert el._solve_cg(H, Xi, stats) is not None and stats["stopped"] == "converged"
+    k[5] = np.nan
+    H, Xi = _spring_ring(30, k)
+    stats = {}
+    assert el._solve_cg(H, Xi, stats) is None
     assert stats["stopped"] == "non-finite"
