@@ -75,22 +75,28 @@ def _build(x, L, gamma, r_list, start, nbr):
     # cells of the forward half of its 3x3x3 stencil; pairs go to (min, max), then by row
     cap = nbr.shape[0]
     lo = np.empty(cap, np.int64)
+    near = np.empty(14, np.int64)  # the cell itself, then its forward half-stencil
     for c in range(ncell):
+        if count[c] == count[c + 1]:
+            continue  # an empty cell (most of them in a dilute gas)
         cz = c % ncz
         cy = (c // ncz) % ncy
         cx = c // (ncz * ncy)
+        near[0] = c
+        for h in range(13):  # periodic neighbours by a conditional shift, not an integer %
+            ox = cx + HALF_STENCIL[h, 0]
+            oy = cy + HALF_STENCIL[h, 1]
+            oz = cz + HALF_STENCIL[h, 2]
+            ox += ncx if ox < 0 else (-ncx if ox >= ncx else 0)
+            oy += ncy if oy < 0 else (-ncy if oy >= ncy else 0)
+            oz += ncz if oz < 0 else (-ncz if oz >= ncz else 0)
+            near[h + 1] = (ox * ncy + oy) * ncz + oz
         for m1 in range(count[c], count[c + 1]):
             i = members[m1]
             xi0, xi1, xi2 = x[i, 0], x[i, 1], x[i, 2]
             for h in range(14):
-                if h == 0:
-                    oc, first = c, m1 + 1
-                else:
-                    ox = (cx + HALF_STENCIL[h - 1, 0]) % ncx
-                    oy = (cy + HALF_STENCIL[h - 1, 1]) % ncy
-                    oz = (cz + HALF_STENCIL[h - 1, 2]) % ncz
-                    oc = (ox * ncy + oy) * ncz + oz
-                    first = count[oc]
+                oc = near[h]
+                first = m1 + 1 if h == 0 else count[oc]
                 for m2 in range(first, count[oc + 1]):
                     j = members[m2]
                     if off == 0.0:  # wrapped positions: one conditional shift per axis
