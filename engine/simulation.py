@@ -228,10 +228,12 @@ class Simulation:
         converged = False
         monitor = not sheared and not rated
         energy = self.energy() if monitor else 0.0
+        unchecked = 0  # steps since the last drift check (a call cut short by a rebuild is
+        # not checked on its own: in a moving gas that would be every ~200 steps)
         while done + skipped < nsteps:
             left = nsteps - done - skipped
             if monitor:
-                left = min(left, MONITOR_EVERY)
+                left = min(left, MONITOR_EVERY - unchecked)
             if kemask_rattlers:
                 self.update_kemask()  # rattlers may change as contacts form: refresh per chunk
             pause_before(left * self.N)
@@ -251,8 +253,11 @@ class Simulation:
                                   f"(dt = {self.dt} too large?)", step=done,
                                   phi=self.phi_label or round(float(self.phi), 6),
                                   run_id=self.run_id)
-            if monitor and n > 0:
+            unchecked += n
+            if monitor and unchecked > 0 and (status != ig.REBUILD
+                                              or unchecked >= MONITOR_EVERY):
                 energy = self._check_drift(energy, done)
+                unchecked = 0
             if status == ig.CONVERGED:
                 if self._elastic_max_force() < ftol:
                     converged = True
