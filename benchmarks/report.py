@@ -309,6 +309,30 @@ def residual(alpha=0.001):
     return "\n".join(out)
 
 
+def G_solve(name="G_solve.json"):
+    """The non-affine solve of the linear-response G, three routes (benchmarks/G_solve.py)."""
+    d = _load(name)
+    if d is None:
+        return ""
+    out = [f"From `{name}` ({_prov(d)}); thread CPU, best of the repeats; Xi^T u of every "
+           "converged route against the direct solution's.", "",
+           "| system | dof | matrix-free CG (engine): s, iterations, stop, answer from | "
+           "scipy `cg`, assembled: s, iterations, stop | direct (symmetric LU): s | "
+           "agreement |", "|---|---|---|---|---|---|"]
+    for r in d["systems"]:
+        if "skipped" in r:
+            out.append(f"| {r['system']} | skipped: {r['skipped']} | | | | |")
+            continue
+        c, sc, di = r["cg"], r["scipy_cg"], r["direct"]
+        ok = [c] + ([sc] if sc["stopped"] == "converged" else [])
+        agree = max(abs(x["XiTu"] - di["XiTu"]) / abs(di["XiTu"]) for x in ok)
+        out.append(f"| {r['system']} (φ = {r['phi']:.4f}) | {r['dof']} | {c['cpu_s']:.3f}, "
+                   f"{c['iterations']}, {c['stopped']}, {c['answer_from']} | "
+                   f"{sc['cpu_s']:.3f}, {sc['iterations']}, {sc['stopped']} | "
+                   f"{di['cpu_s']:.3f} | {agree:.1e} |")
+    return "\n".join(out)
+
+
 def throughput(name="sweep_throughput.json"):
     d = _load(name)
     if d is None:
@@ -456,6 +480,7 @@ SECTIONS = {"kernel": kernel, "checks": checks, "two_cores": two_cores, "scaling
             "equivalent0": lambda: equivalent(0.0), "equivalent1": lambda: equivalent(0.001),
             "residual1": residual,
             "throughput": throughput, "profile": profile, "pause": pause,
+            "G_solve": G_solve,
             "pause_gas": lambda: pause("pause_before_kernel_gas.json"),
             "profile_before": lambda: profile("profile_N4000_before.json"),
             "pyspy0": lambda: pyspy(0.0), "pyspy1": lambda: pyspy(0.001)}

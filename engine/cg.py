@@ -14,9 +14,15 @@ The kernel stops with one of:
   measured; if its mean geometric decay since the start would not reach rtol within ``maxiter``
   iterations, CG stops (the caller then takes a direct solve);
 - MAX_ITER: ``maxiter`` iterations;
-- NOT_POSITIVE: a search direction p with p^T M p <= 0. M is not positive definite on the
-  Krylov space (a packing not at a minimum), where CG's iterates mean nothing;
+- BREAKDOWN: a search direction p with p^T M p = 0, where the recursion cannot go on;
 - NON_FINITE: a NaN or infinity in the recursion.
+
+A direction of negative curvature, p^T M p < 0, does not stop CG: M is then not positive
+definite (a packing that is not at a minimum, or a cohesive one with a few tensile
+instabilities), CG loses its energy-norm optimality, but the recursion is still the Lanczos
+process on M and often converges to M^-1 b all the same (seen in the cohesive packings of the
+seed's protocol, where stopping there sent solves to the direct solver for nothing). The caller
+learns that it happened (``negative_curvature``) and checks the solution by its residual.
 """
 
 import numpy as np
@@ -24,9 +30,9 @@ from numba import njit
 
 from .hessian import apply_pairs
 
-CONVERGED, OFF_COURSE, MAX_ITER, NOT_POSITIVE, NON_FINITE = range(5)
+CONVERGED, OFF_COURSE, MAX_ITER, BREAKDOWN, NON_FINITE = range(5)
 STOPPED = {CONVERGED: "converged", OFF_COURSE: "off course", MAX_ITER: "max_iter",
-           NOT_POSITIVE: "not positive definite", NON_FINITE: "non-finite"}
+           BREAKDOWN: "breakdown", NON_FINITE: "non-finite"}
 
 _FAST = {"contract", "reassoc", "nsz"}   # no 'nnan'/'ninf': the finiteness checks must stay
 
@@ -60,12 +66,14 @@ def _precondition(D9, r, z):
 
 @njit(cache=True, nogil=True, fastmath=_FAST)
 def _pcg(i_of, j_of, B6, D9, b, x, rtol, maxiter, check_every):
-    """Preconditioned CG from x = 0 (x is overwritten); returns (iterations, status)."""
+    """Preconditioned CG from x = 0 (x is overwritten); returns (iterations, status, whether a
+    direction of negative curvature was met)."""
     n = b.size
     nb = np.sqrt(np.dot(b, b))
     x[:] = 0.0
+    negative = False
     if nb == 0.0:
-        return 0, CONVERGED
+        return 0, CONVERGED, negative
     r = b.copy()
     z = np.empty(n)
     q = np.empty(n)
@@ -78,9 +86,10 @@ def _pcg(i_of, j_of, B6, D9, b, x, rtol, maxiter, check_every):
         for a in range(n):
             pq += p[a] * q[a]
         if not _finite(pq):
-            return k, NON_FINITE
-        if pq <= 0.0:
-            return k, NOT_POSITIVE
+            return k, NON_FINITE, negative
+        if pq == 0.0:
+            return k, BREAKDOWN, negative
+        negative |= pq < 0.0
         step = rz / pq
         rr = 0.0
         for a in range(n):
@@ -88,9 +97,9 @@ def _pcg(i_of, j_of, B6, D9, b, x, rtol, maxiter, check_every):
             r[a] -= step * q[a]
             rr += r[a] * r[a]
         if not _finite(rr):
-            return k, NON_FINITE
+            return k, NON_FINITE, negative
         if np.sqrt(rr) <= rtol * nb:
-            return k, CONVERGED
+            return k, CONVERGED, negative
         if k % check_every == 0:
             apply_pairs(i_of, j_of, B6, x, q)
             tr = 0.0
@@ -99,13 +108,13 @@ def _pcg(i_of, j_of, B6, D9, b, x, rtol, maxiter, check_every):
             rel = np.sqrt(tr) / nb
             # iterations to rtol at the mean decay rate so far (robust to a slow interval)
             if rel > rtol and not (rel < 1.0 and k * log_rtol / np.log(rel) <= maxiter):
-                return k, OFF_COURSE
+                return k, OFF_COURSE, negative
         rz_new = _precondition(D9, r, z)
         beta = rz_new / rz
         rz = rz_new
         for a in range(n):
             p[a] = z[a] + beta * p[a]
-    return maxiter, MAX_ITER
+    return maxiter, MAX_ITER, negative
 
 
 def block_jacobi(H):
@@ -123,8 +132,9 @@ def block_jacobi(H):
 
 
 def solve(H, b, rtol, maxiter, check_every):
-    """u with H u = b by block-Jacobi PCG (module docstring): (u, iterations, stopped), where
-    ``stopped`` is one of the names in ``STOPPED``. u is returned whatever the stop."""
+    """u with H u = b by block-Jacobi PCG (module docstring): (u, iterations, stopped,
+    negative_curvature), where ``stopped`` is one of the names in ``STOPPED``. u is returned
+    whatever the stop."""
     b = np.ascontiguousarray(b, dtype=float)
     if b.shape != (3 * H.n,):
         raise ValueError(f"b: must have shape ({3 * H.n},); got {b.shape}")
@@ -132,6 +142,6 @@ def solve(H, b, rtol, maxiter, check_every):
         raise ValueError(f"rtol = {rtol}, maxiter = {maxiter}, check_every = {check_every}: "
                          "need 0 < rtol < 1, maxiter >= 1, check_every >= 1")
     x = np.empty_like(b)
-    k, status = _pcg(H.i, H.j, H.B6, block_jacobi(H), b, x, float(rtol), int(maxiter),
-                     int(check_every))
-    return x, int(k), STOPPED[status]
+    k, status, negative = _pcg(H.i, H.j, H.B6, block_jacobi(H), b, x, float(rtol),
+                               int(maxiter), int(check_every))
+    return x, int(k), STOPPED[status], bool(negative)

@@ -69,8 +69,7 @@ DIRECT_MAX_DOF = 300
 CG_MAX_ITER = 6000
 # ... and earlier when it is not on course to: every CG_CHECK_EVERY iterations the true residual
 # is measured; if its mean geometric decay since the start would not reach CG_RTOL within
-# CG_MAX_ITER iterations, CG stops and the direct solve takes over. A gel that is not at a
-# minimum (M not positive definite) stops CG at the first direction of non-positive curvature.
+# CG_MAX_ITER iterations, CG stops and the direct solve takes over.
 CG_CHECK_EVERY = 100
 CG_RTOL = 1e-11
 #: A solution is accepted when ||M u - Xi|| / max(||Xi||, scale) is below this.
@@ -88,21 +87,21 @@ def _solve_cg(H, Xi, stats=None):
     Xi is orthogonal to the translations, so CG stays in the range of M; the translation part
     of u is irrelevant (Xi^T u and M u do not see it). The error of Xi^T u is ||u - u*||_M^2,
     quadratic in the CG error. CG gives up (returns None) after CG_MAX_ITER iterations, as
-    soon as its residual's decay shows it will not get there (CG_CHECK_EVERY), or at a search
-    direction of non-positive curvature: past that the direct solve that ``_solve`` falls back
-    to is the better route. ``stats`` (a dict, optional) receives ``iterations`` and
-    ``stopped`` (``cg.STOPPED``: "converged", "off course", "max_iter", "not positive
-    definite" or "non-finite").
+    soon as its residual's decay shows it will not get there (CG_CHECK_EVERY): past that the
+    direct solve that ``_solve`` falls back to is the better route. ``stats`` (a dict,
+    optional) receives ``iterations``, ``stopped`` (``cg.STOPPED``: "converged", "off course",
+    "max_iter", "breakdown" or "non-finite") and ``negative_curvature`` (CG met a direction
+    p with p^T M p < 0: M is not positive definite, the packing not at a minimum).
     """
     if not isinstance(H, PairHessian):
         raise TypeError(f"H: CG needs a hessian.PairHessian, got {type(H).__name__}")
     b = Xi.reshape(-1, 3)
     b = (b - b.mean(axis=0)).ravel()
     stats = {} if stats is None else stats
-    u, k, stopped = cg.solve(H, b, CG_RTOL, CG_MAX_ITER, CG_CHECK_EVERY)
+    u, k, stopped, negative = cg.solve(H, b, CG_RTOL, CG_MAX_ITER, CG_CHECK_EVERY)
     if stopped == "converged" and not np.all(np.isfinite(u)):
         stopped = "non-finite"
-    stats.update(iterations=k, stopped=stopped)
+    stats.update(iterations=k, stopped=stopped, negative_curvature=negative)
     return u if stopped == "converged" else None
 
 
@@ -172,7 +171,8 @@ def _solve(M, Xi, scale=None, solver="auto", stats=None):
         if res < RESIDUAL_TOL:
             break
     if cg_stats:
-        stats.update(cg_iterations=cg_stats["iterations"], cg_stopped=cg_stats["stopped"])
+        stats.update(cg_iterations=cg_stats["iterations"], cg_stopped=cg_stats["stopped"],
+                     cg_negative_curvature=cg_stats["negative_curvature"])
     if best is None:
         raise EngineError("non-affine solve failed: no finite solution of M u = Xi")
     return best

@@ -256,18 +256,24 @@ def test_cg_on_the_ring_matches_the_direct_solve():
     assert el._residual(H, u, Xi, np.linalg.norm(Xi)) < 1e-10
 
 
-def test_cg_stops_on_a_matrix_that_is_not_positive_definite():
-    """A spring of negative stiffness makes the ring's Hessian indefinite: CG stops at the
-    first direction of non-positive curvature, and ``_solve`` takes the direct solution."""
+def test_cg_goes_on_through_negative_curvature_and_says_so():
+    """A ring with a few springs of negative stiffness is indefinite. CG does not stop at the
+    first direction of negative curvature (the Lanczos recursion still converges here); it
+    reports that it met one, and its Xi^T u is the direct solution's (with partial pivoting:
+    the symmetric-mode LU's diagonal pivots are inaccurate on this indefinite matrix, which
+    ``_solve``'s residual check catches)."""
     from engine import elasticity as el
     k = np.ones(200)
-    k[::10] = -3.0
+    k[::50] = -0.2
     H, Xi = _spring_ring(200, k)
     stats = {}
-    assert el._solve_cg(H, Xi, stats) is None
-    assert stats["stopped"] == "not positive definite"
-    u, res = el._solve(H, Xi, solver="cg")
-    assert res < 1e-10
+    u = el._solve_cg(H, Xi, stats)
+    assert stats["negative_curvature"] is True
+    assert stats["stopped"] == "converged"
+    assert Xi @ u == pytest.approx(Xi @ el._solve_direct(H, Xi, symmetric=False), rel=1e-9)
+    stats = {}
+    el._solve_cg(_spring_ring(200, np.ones(200))[0], Xi, stats)
+    assert stats["negative_curvature"] is False
 
 
 def test_cg_never_labels_a_non_finite_solution_converged():
