@@ -18,7 +18,8 @@ relaxed by FIRE to max |F_i| < 1e-10; cached under results/bench/configs), and t
 the seed's protocol at N = 4000, alpha = 1e-3 where G is dearest, when the protocol benchmark's
 ladder exists (``protocol_end_to_end.py``): from each window's ladder state, 4 states in the
 mode ``converged:1e-6:fire``, then the solve. The Xi^T u of every route is recorded; they must
-agree (``agree``: the largest relative difference from the direct solution's).
+agree (``agree``: the largest relative difference of a converged route from the direct
+solution's).
 """
 
 import argparse
@@ -32,8 +33,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _common as C  # noqa: E402
 
 NS = (250, 500, 1000, 2000, 4000)
-GEL_WINDOWS = (("compression", 0.55), ("compression", 0.64), ("decompression", 0.62),
-               ("decompression", 0.58), ("decompression", 0.55))
+GEL_WINDOWS = (("compression", 0.55), ("compression", 0.64), ("compression", 0.66),
+               ("decompression", 0.62), ("decompression", 0.58), ("decompression", 0.55),
+               ("decompression", 0.52))
 
 
 def jammed(N, alpha=0.001, phi=0.66, seed=1):
@@ -92,7 +94,8 @@ def solve_all(pk, repeats):
             st = {}
             u, res = el._solve(fresh(), Xi, scale=scale, solver="cg", stats=st)
             return u, {"answer_from": st["solver"], "iterations": st.get("cg_iterations"),
-                       "stopped": st.get("cg_stopped"), "residual": res}
+                       "stopped": st.get("cg_stopped"),
+                       "negative_curvature": st.get("cg_negative_curvature"), "residual": res}
         if name == "scipy_cg":
             u, st = _scipy_cg(fresh(), Xi)
             return u, {**st, "residual": el._residual(A, u, Xi, max(np.linalg.norm(Xi), scale))}
@@ -109,7 +112,8 @@ def solve_all(pk, repeats):
         out[name] = {"cpu_s": min(times), "all_s": [round(t, 4) for t in times],
                      "XiTu": float(Xi @ u), **info}
     ref = out["direct"]["XiTu"]
-    out["agree"] = max(abs(out[k]["XiTu"] - ref) / abs(ref) for k in ("cg", "scipy_cg"))
+    out["agree"] = max(abs(out[k]["XiTu"] - ref) / abs(ref) for k in ("cg", "scipy_cg")
+                       if k == "cg" or out[k]["stopped"] == "converged")
     return out
 
 
@@ -127,9 +131,9 @@ def main(argv=None):
                                env=C.single_thread_env())
     out = {"machine": C.machine(), "provenance": C.provenance(), "command": " ".join(sys.argv),
            "systems": []}
-    systems = [(f"jammed N = {N}, phi = 0.66", lambda N=N: jammed(N)) for N in ns.N or NS]
+    systems = [(f"jammed N = {N}", lambda N=N: jammed(N)) for N in ns.N or NS]
     if not ns.no_protocol:
-        systems += [(f"protocol {b} from {p} (N = 4000)", lambda b=b, p=p: protocol_state(b, p))
+        systems += [(f"protocol N = 4000, {b} from {p}", lambda b=b, p=p: protocol_state(b, p))
                     for b, p in GEL_WINDOWS]
     for label, make in systems:
         pk = make()

@@ -406,7 +406,9 @@ def rebuild_cost(pk, repeats):
     from engine import neighbours
     from engine.simulation import Simulation
     sim = Simulation(pk)
-    c, w = timed(lambda: neighbours.build(sim.x, sim.L, 0.0, sim.r_list), repeats)
+    time.sleep(0.01)  # after a pause, as the kernels (engine.simulation.PAUSE_S)
+    # a build is a few ms: many repeats, so that the best is not a slow interval of the VM
+    c, w = timed(lambda: neighbours.build(sim.x, sim.L, 0.0, sim.r_list), max(repeats, 30))
     return {"rebuild_ms_cpu": 1e3 * c, "rebuild_ms_wall": 1e3 * w}
 
 

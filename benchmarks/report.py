@@ -316,18 +316,19 @@ def G_solve(name="G_solve.json"):
         return ""
     out = [f"From `{name}` ({_prov(d)}); thread CPU, best of the repeats; Xi^T u of every "
            "converged route against the direct solution's.", "",
-           "| system | dof | matrix-free CG (engine): s, iterations, stop, answer from | "
+           "| system | φ | dof | matrix-free CG (engine): s, iterations, stop, answer from | "
            "scipy `cg`, assembled: s, iterations, stop | direct (symmetric LU): s | "
-           "agreement |", "|---|---|---|---|---|---|"]
+           "agreement |", "|---|---|---|---|---|---|---|"]
     for r in d["systems"]:
         if "skipped" in r:
-            out.append(f"| {r['system']} | skipped: {r['skipped']} | | | | |")
+            out.append(f"| {r['system']} | | skipped: {r['skipped']} | | | | |")
             continue
         c, sc, di = r["cg"], r["scipy_cg"], r["direct"]
         ok = [c] + ([sc] if sc["stopped"] == "converged" else [])
         agree = max(abs(x["XiTu"] - di["XiTu"]) / abs(di["XiTu"]) for x in ok)
-        out.append(f"| {r['system']} (φ = {r['phi']:.4f}) | {r['dof']} | {c['cpu_s']:.3f}, "
-                   f"{c['iterations']}, {c['stopped']}, {c['answer_from']} | "
+        neg = " (negative curvature met)" if c.get("negative_curvature") else ""
+        out.append(f"| {r['system']} | {r['phi']:.4f} | {r['dof']} | {c['cpu_s']:.3f}, "
+                   f"{c['iterations']}, {c['stopped']}{neg}, {c['answer_from']} | "
                    f"{sc['cpu_s']:.3f}, {sc['iterations']}, {sc['stopped']} | "
                    f"{di['cpu_s']:.3f} | {agree:.1e} |")
     return "\n".join(out)
@@ -470,6 +471,9 @@ SECTIONS = {"kernel": kernel, "checks": checks, "two_cores": two_cores, "scaling
             "windows1_fast_G": lambda: windows("protocol_N4000_a0.001_fast_G.json"),
             "estimates1_fast_G2": lambda: protocol_estimates("protocol_N4000_a0.001_fast_G2.json"),
             "estimates1_fast_G3": lambda: protocol_estimates("protocol_N4000_a0.001_fast_G3.json"),
+            "estimates1_fast_G4": lambda: protocol_estimates("protocol_N4000_a0.001_fast_G4.json"),
+            "estimates1_fast_G5": lambda: protocol_estimates("protocol_N4000_a0.001_fast_G5.json"),
+            "windows1_fast_G5": lambda: windows("protocol_N4000_a0.001_fast_G5.json"),
             "estimates_quick0": lambda: protocol_estimates("protocol_N500_a0.0.json"),
             "estimates_quick1": lambda: protocol_estimates("protocol_N500_a0.001.json"),
             "equivalent_quick0": lambda: protocol_estimates("protocol_N500_a0.0_equiv.json"),
