@@ -73,11 +73,13 @@ QUICK_DECOMP = (0.678, 0.60)
 def make_spec(N, alpha, mode, dphi=1e-4, G="none", seed=1, force_tol=1e-10, G_every=1):
     """The protocol's RunSpec; ``mode`` "fixed[:<T_R>]" (default T_R = 100 tau, the seed's) or
     "converged[:<force_tol>][:fire]" (``fire``: relax.fire_first, FIRE at once after each
-    step)."""
+    step); either may end in ":skin=<s>" (engine.skin, the Verlet skin; default the
+    engine's)."""
     from engine.spec import RunSpec
     mode, *opts = mode.split(":")
     fire = "fire" in opts
-    nums = [float(o) for o in opts if o != "fire"]
+    skins = [float(o[5:]) for o in opts if o.startswith("skin=")]
+    nums = [float(o) for o in opts if o != "fire" and not o.startswith("skin=")]
     time = nums[0] if nums and mode == "fixed" else 100.0
     if nums and mode == "converged":
         force_tol = nums[0]
@@ -86,7 +88,7 @@ def make_spec(N, alpha, mode, dphi=1e-4, G="none", seed=1, force_tol=1e-10, G_ev
         "phi": {"phi_initial": 0.01, "phi_max": 0.68, "phi_min": 0.50, "dphi": dphi},
         "relax": {"mode": mode, "time": time, "force_tol": force_tol, "fire_first": fire},
         "measure": {"G": {"method": G, "every": G_every}},
-        "engine": {"dt": 0.05, "eta": 1.0}})
+        "engine": {"dt": 0.05, "eta": 1.0, **({"skin": skins[0]} if skins else {})}})
 
 
 def _clock():

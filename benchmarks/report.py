@@ -166,10 +166,10 @@ def windows(name):
         pw = ps.get(f"{b}:{float(p)}", {})
         g = next((d["windows"][m][key].get("G_cpu") for m in modes
                   if "G_cpu" in d["windows"][m][key]), None)
+        ms = [f"{1e3 * pw[k]:.3f}" if k in pw else "" for k in ("engine_step_cpu",
+                                                                 "lammps_step_cpu")]
         out.append(f"| {b} | {float(p):.3f} | " + " | ".join(cells)
-                   + f" | {1e3 * pw.get('engine_step_cpu', np.nan):.3f} | "
-                     f"{1e3 * pw.get('lammps_step_cpu', np.nan):.3f} | "
-                     f"{'' if g is None else f'{g:.2f}'} |")
+                   + f" | {ms[0]} | {ms[1]} | {'' if g is None else f'{g:.2f}'} |")
     return "\n".join(out)
 
 
@@ -460,7 +460,9 @@ def pause(name="pause_before_kernel.json"):
     return "\n".join(out)
 
 
-SECTIONS = {"kernel": kernel, "checks": checks, "two_cores": two_cores, "scaling": scaling,
+SECTIONS = {"kernel": kernel,
+            "kernel_skin005": lambda: kernel("lammps_compare_1core_skin0.05.json"),
+            "checks": checks, "two_cores": two_cores, "scaling": scaling,
             "windows0": lambda: windows("protocol_N4000_a0.0.json"),
             "windows1": lambda: windows("protocol_N4000_a0.001.json"),
             "windows1_G": lambda: windows("protocol_N4000_a0.001_G.json"),
@@ -487,6 +489,7 @@ SECTIONS = {"kernel": kernel, "checks": checks, "two_cores": two_cores, "scaling
             "G_solve": G_solve,
             "pause_gas": lambda: pause("pause_before_kernel_gas.json"),
             "profile_before": lambda: profile("profile_N4000_before.json"),
+            "profile_ab74467": lambda: profile("profile_N4000_ab74467.json"),
             "pyspy0": lambda: pyspy(0.0), "pyspy1": lambda: pyspy(0.001)}
 
 
