@@ -64,8 +64,10 @@ def elastic_forces(x, start, nbr, mid, L, gamma, alpha, F):
     m = 0.0
     for i in range(x.shape[0]):
         f2 = F[i, 0] ** 2 + F[i, 1] ** 2 + F[i, 2] ** 2
-        if not f2 <= m:  # also takes a NaN, so that the caller sees it
+        if f2 > m:
             m = f2
+        elif not f2 <= m:  # a NaN: return it, so that the caller sees it (a running maximum
+            return f2      # would let the next finite particle overwrite it)
     return m
 
 

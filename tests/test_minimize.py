@@ -144,3 +144,19 @@ def test_fire_first_steps_of_either_sign_and_none(jammed):
         r = sim.relax(100.0, mode="converged", force_tol=1e-10, fire_first=True)
         assert r.converged and sim.at_rest
     assert len(taken) == 6 and all(t is not None for t in taken)  # FIRE-first every time
+
+
+def test_fire_sees_a_nan_at_once_wherever_it_sits(jammed):
+    """A NaN in one particle's position stops FIRE at its first step, whichever particle it is
+    (the max-force reduction once let a later, finite particle overwrite the NaN, so that FIRE
+    noticed only after the NaN had spread to a particle further down the array)."""
+    from engine.minimize import FIRE_NONFINITE, fire_steps
+    pk = jammed(alpha=0.001)
+    for i in (0, pk.N // 2, pk.N - 1):
+        sim = Simulation(pk, eta=0.0, dt=0.05)
+        sim.rebuild()
+        sim.x[i, 0] = np.nan
+        state = np.array([0.05, 0.4, 0.1, 0.0, 0.0])
+        n, status = fire_steps(sim.x, sim.v, sim.F, sim.disp, sim.start, sim.nbr, sim.mid,
+                               sim.L, 0.0, sim.alpha, state, 1e-10, sim.skin, 10, 100.0)
+        assert (n, status) == (0, FIRE_NONFINITE), i
