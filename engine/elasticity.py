@@ -22,7 +22,7 @@ import scipy.sparse.linalg as spla
 from . import cg
 from .errors import EngineError
 from .hessian import PairHessian, hessian_blocks
-from .observables import net_forces
+from .observables import net_forces, scatter_pairs
 
 PLANES = {"xy": (0, 1), "xz": (0, 2), "yz": (1, 2)}
 
@@ -190,10 +190,7 @@ def _check_equilibrium(packing, equilibrium_tol):
 def _affine_forces(B, d, n, i, j):
     """Bd = B_ij d_ij per pair and the affine force field Xi (3n,) it sums to on particles i, j."""
     Bd = np.einsum("kab,kb->ka", B, d)
-    Xi = np.zeros((n, 3))
-    np.add.at(Xi, i, Bd)
-    np.add.at(Xi, j, -Bd)
-    return Bd, Xi.ravel()
+    return Bd, scatter_pairs(n, i, j, Bd).ravel()
 
 
 def elastic_constants(packing, deformations, equilibrium_tol=1e-6, solver="auto"):

@@ -19,7 +19,7 @@ from numba import njit
 
 from .forces import pair_force, stiffness_sign
 from .observables import contacts as _contacts
-from .observables import pairs_within_cutoff
+from .observables import pairs_within_cutoff, scatter_pairs
 
 
 def pair_blocks(packing, pairs, stressed=True):
@@ -106,10 +106,9 @@ class PairHessian:
         return self.matvec(u)
 
     def diagonal_blocks(self):
-        D = np.zeros((self.n, 3, 3))
-        np.add.at(D, self.i, self.B)
-        np.add.at(D, self.j, self.B)
-        return D
+        # +B on both particles of every pair: the i's, then the j's (np.add.at's order)
+        return scatter_pairs(self.n, np.concatenate([self.i, self.j]), np.zeros(0, np.int64),
+                             np.concatenate([self.B, self.B]))
 
     def tocsr(self):
         if self._csr is None:

@@ -39,6 +39,30 @@ def _pair_geometry(x, start, nbr, L, gamma):
     return i_of, sep
 
 
+@njit(cache=True, nogil=True)
+def _scatter(n, i, j, V):
+    out = np.zeros((n, V.shape[1]))
+    for k in range(i.size):
+        for c in range(V.shape[1]):
+            out[i[k], c] += V[k, c]
+    for k in range(j.size):
+        for c in range(V.shape[1]):
+            out[j[k], c] -= V[k, c]
+    return out
+
+
+def scatter_pairs(n, i, j, V):
+    """sum over pairs of +V_k on particle i_k and -V_k on j_k, shape (n,) + V.shape[1:].
+
+    The same sums in the same order as ``np.add.at(out, i, V); np.add.at(out, j, -V)``
+    (bitwise), without add.at's slow unbuffered path (tens of times faster at N = 4000).
+    """
+    V = np.asarray(V, dtype=float)
+    flat = np.ascontiguousarray(V.reshape(V.shape[0], int(np.prod(V.shape[1:]))))
+    out = _scatter(int(n), np.asarray(i, np.int64), np.asarray(j, np.int64), flat)
+    return out.reshape((int(n),) + V.shape[1:])
+
+
 @dataclass(frozen=True)
 class Pairs:
     """Every pair closer than ell_c: indices i < j, separation r_i - r_j (min image), distance."""
@@ -113,11 +137,7 @@ def potential_energy(packing, pairs=None):
 def net_forces(packing, pairs=None):
     """The total elastic force on every particle, shape (N, 3)."""
     pairs = pairs_within_cutoff(packing) if pairs is None else pairs
-    F = pair_forces(packing, pairs)
-    out = np.zeros((packing.N, 3))
-    np.add.at(out, pairs.i, F)
-    np.add.at(out, pairs.j, -F)
-    return out
+    return scatter_pairs(packing.N, pairs.i, pairs.j, pair_forces(packing, pairs))
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from . import integrate as ig
-from .observables import contacts, net_forces, potential_energy, stress_tensor
+from .observables import net_forces, potential_energy, stress_tensor
 
 PHI_DECIMALS = 10  # phi grids are rounded so that runs with the same dphi share their values
 
@@ -150,7 +150,7 @@ def measure_state(sim, eta):
     pk = sim.packing()
     pairs = sim.pairs()
     T = stress_tensor(pk, kinetic=True, eta=eta, pairs=pairs)
-    c = contacts(pk, pairs)
+    c = sim.contacts()  # contacts(pk, pairs), computed once per state
     F = net_forces(pk, pairs)
     return pk, c, {
         "p": float(np.trace(T) / 3.0),

@@ -93,6 +93,7 @@ class Simulation:
                              f"{eta} (leapfrog stability bound; check_dt=False to override)")
         self.alpha = packing.alpha
         self.eta, self.dt, self.skin = float(eta), float(dt), float(skin)
+        self._memo = {}  # per-state pairs and contacts (``_per_state``)
         self.r_list = 1.0 + self.skin
         self.x = packing.positions.copy()
         self.v = packing.velocities.copy()
@@ -497,19 +498,42 @@ class Simulation:
         self.v[:] = 0.0
         return steps, False, float(state[4])
 
+    def _per_state(self, name, compute):
+        """``compute()`` once per state: while the positions (compared exactly), the box and
+        the Verlet list are those it was computed for (a rebuild may order a row's pairs
+        differently, which sums over the pairs would see at round-off). A protocol state asks
+        for its pairs and contacts several times at the same positions (the relaxation's
+        rigidity check, the bookkeeping at rest, ``protocols.measure_state``). The arrays
+        handed out are read-only, so that no caller can change what the next one gets."""
+        key = (float(self.L), float(self.gamma), getattr(self, "n_builds", 0))
+        memo = self._memo
+        if memo.get("key") != key or not np.array_equal(memo["x"], self.x):
+            memo.clear()
+            memo.update(key=key, x=self.x.copy())
+        if name not in memo:
+            value = compute()
+            for a in vars(value).values():
+                if isinstance(a, np.ndarray):
+                    a.flags.writeable = False
+            memo[name] = value
+        return memo[name]
+
     def pairs(self):
         """Every pair closer than ell_c (``observables.Pairs``), from the Verlet list (valid
         between rebuilds: it holds every pair within r_list) instead of a new cell search."""
         from .observables import Pairs, _pair_geometry
-        i, sep = _pair_geometry(self.x, self.start, self.nbr, self.L, self.gamma)
-        r = np.sqrt(np.einsum("ij,ij->i", sep, sep))
-        m = r < 1.0
-        return Pairs(i[m], self.nbr[m], sep[m], r[m])
+
+        def compute():
+            i, sep = _pair_geometry(self.x, self.start, self.nbr, self.L, self.gamma)
+            r = np.sqrt(np.einsum("ij,ij->i", sep, sep))
+            m = r < 1.0
+            return Pairs(i[m], self.nbr[m], sep[m], r[m])
+        return self._per_state("pairs", compute)
 
     def contacts(self):
         """``observables.contacts`` of the current state."""
         from .observables import contacts
-        return contacts(self.packing(), self.pairs())
+        return self._per_state("contacts", lambda: contacts(self.packing(), self.pairs()))
 
     def update_kemask(self):
         """Exclude the rattlers of a rigid packing from the at-rest kinetic-energy criterion."""
