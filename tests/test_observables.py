@@ -99,3 +99,38 @@ def test_coincident_particles_raise():
     pk = engine.Packing(x, engine.random_packing(100, 0.2, 1).L)
     with pytest.raises(ValueError, match="coincide"):
         engine.pressure(pk)
+
+
+def test_scatter_pairs_is_add_at_bitwise():
+    """``scatter_pairs`` sums +V on i and -V on j in np.add.at's order: bitwise the same, for
+    vectors and 3x3 blocks, repeated indices included."""
+    from engine.observables import scatter_pairs
+    rng = np.random.default_rng(5)
+    n, m = 50, 400
+    i, j = rng.integers(0, n, m), rng.integers(0, n, m)
+    for shape in ((m, 3), (m, 3, 3)):
+        V = rng.normal(size=shape)
+        ref = np.zeros((n,) + shape[1:])
+        np.add.at(ref, i, V)
+        np.add.at(ref, j, -V)
+        assert np.array_equal(scatter_pairs(n, i, j, V), ref)
+    assert scatter_pairs(n, i[:0], j[:0], np.zeros((0, 3))).shape == (n, 3)
+
+
+def test_simulation_contacts_follow_the_positions(jammed):
+    """Simulation.contacts is computed once per state, but a move of any particle, a rescale
+    or a rebuild gives the contacts of the new state (against observables.contacts)."""
+    from engine.observables import contacts
+    from engine.simulation import Simulation
+    sim = Simulation(jammed(alpha=0.001), eta=1.0, dt=0.05)
+    c0 = sim.contacts()
+    assert sim.contacts() is c0 and not c0.rattler.flags.writeable
+    sim.x[7] += 0.3                     # in place, as the kernels move particles
+    c1 = sim.contacts()
+    assert c1 is not c0
+    ref = contacts(sim.packing())
+    assert c1.Z == ref.Z and np.array_equal(c1.rattler, ref.rattler)
+    sim.rescale(sim.phi * 0.97)
+    sim.rebuild()
+    ref = contacts(sim.packing())
+    assert sim.contacts().Z == ref.Z and sim.contacts().n_interacting == ref.n_interacting
