@@ -7,8 +7,9 @@ the configuration it starts from: a run resumed from a checkpoint written betwee
 bitwise identical to an uninterrupted one.
 
 Checkpoints (``checkpoint=`` a ``Checkpoint``) are ``.npz`` files (numpy, no pickle): positions,
-velocities, the box array, the index of the next state, the rows so far (one array per column)
-and the unjammed-state counter.
+velocities, the box array, the index of the next state, the rows so far (one array per column),
+the unjammed-state counter and the simulation's relaxation bookkeeping
+(``Simulation.relax_state``: at rest or not, FIRE-first's predictor).
 """
 
 import os
@@ -22,7 +23,7 @@ import xarray as xr
 from . import protocols
 from .errors import EngineError
 from .packing import random_packing
-from .simulation import Simulation
+from .simulation import AT_REST_FORCE, Simulation
 
 VERSION = "0.1.0"
 
@@ -114,6 +115,12 @@ def run(spec, *, checkpoint=None, progress=None, initial=None, shortcuts=True, s
     if state is not None:
         sim.x[:], sim.v[:] = state["x"], state["v"]
         sim.box[:] = state["box"]
+        sim.rebuild()  # the list, split and drift bookkeeping of the restored positions
+        if "sim_at_rest" in state:  # checkpoints since the relaxation bookkeeping was added
+            sim.set_relax_state({k[4:]: state[k] for k in state if k.startswith("sim_")})
+        else:  # an older checkpoint: at rest as a packing handed over is judged (Simulation)
+            sim.at_rest = bool(0.5 * np.sum(sim.v * sim.v) < AT_REST_FORCE**2 * sim.N
+                               and sim._elastic_max_force() < AT_REST_FORCE)
         first, unjammed = int(state["next"]), int(state["unjammed"])
         rows = {k[4:]: list(state[k]) for k in state if k.startswith("row_")}
         extra = mechanics.extras_from_checkpoint(state)
@@ -162,6 +169,7 @@ def run(spec, *, checkpoint=None, progress=None, initial=None, shortcuts=True, s
                 break
         if checkpoint is not None and checkpoint.due() and i + 1 < len(steps):
             data = {"x": sim.x, "v": sim.v, "box": sim.box, "next": i + 1, "unjammed": unjammed}
+            data.update({f"sim_{k}": v for k, v in sim.relax_state().items()})
             data.update({f"row_{k}": np.asarray(v) for k, v in rows.items()})
             data.update(mechanics.extras_to_checkpoint(extra))
             checkpoint.save(data)

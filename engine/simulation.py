@@ -116,6 +116,32 @@ class Simulation:
         self._rest_pairs = self._pair_keys() if self.at_rest else None
 
     # --- state -------------------------------------------------------------------------------
+    def relax_state(self):
+        """The relaxation bookkeeping that outlives a state (``relax``, FIRE-first): at rest or
+        not, the strain since, the predictor and the interacting pairs at rest, as numpy arrays
+        for a checkpoint (``engine.driver``). Without it a resumed run would start its first
+        state without the predictor and differ from the uninterrupted one."""
+        u, dlnl = self._response if self._response is not None else (np.zeros((0, 3)), 0.0)
+        keys = self._rest_pairs if self._rest_pairs is not None else np.zeros(0, np.int64)
+        return {"at_rest": np.array(self.at_rest), "strain_since_rest": np.array(
+                    self.strain_since_rest), "dlnL_since_rest": np.array(self.dlnL_since_rest),
+                "has_response": np.array(self._response is not None), "response_u": u,
+                "response_dlnL": np.array(dlnl), "has_rest_pairs": np.array(
+                    self._rest_pairs is not None), "rest_pairs": keys,
+                "fire_first_restored": np.array(self.fire_first_restored)}
+
+    def set_relax_state(self, state):
+        """Restore what ``relax_state`` returned (after the positions, velocities and box)."""
+        self.at_rest = bool(state["at_rest"])
+        self.strain_since_rest = float(state["strain_since_rest"])
+        self.dlnL_since_rest = float(state["dlnL_since_rest"])
+        self._response = ((np.array(state["response_u"], dtype=float),
+                           float(state["response_dlnL"])) if bool(state["has_response"])
+                          else None)
+        self._rest_pairs = (np.array(state["rest_pairs"], dtype=np.int64)
+                            if bool(state["has_rest_pairs"]) else None)
+        self.fire_first_restored = int(state["fire_first_restored"])
+
     @property
     def L(self):
         return self.box[ig.B_L]

@@ -122,3 +122,32 @@ def test_checkpoint_resume_is_bitwise_identical(tmp_path, spec_factory):
     resumed = engine.run(spec, checkpoint=Checkpoint(tmp_path / "c.npz", 3, 1e9))
     for name in ("p", "Z", "G", "sigma_xy", "energy", "phi"):
         np.testing.assert_array_equal(ref[name].values, resumed[name].values)
+
+
+def test_fire_first_resume_keeps_the_predictor(tmp_path, spec_factory):
+    """FIRE-first carries bookkeeping from state to state (at rest, the predictor of the last
+    step's non-affine response). A run resumed from a checkpoint written where a predictor is
+    pending must be bitwise the uninterrupted run (before the bookkeeping was checkpointed
+    the resumed state started without the predictor and p, G and the steps differed)."""
+    from engine.driver import Checkpoint
+    spec = spec_factory(N=128, alpha=0.001, relax=dict(fire_first=True),
+                        phi=dict(phi_initial=0.3, phi_max=0.66, phi_min=0.6, dphi=0.001))
+    ref = engine.run(spec)
+
+    class Stop(Exception):
+        pass
+
+    def interrupt(i, n, step):
+        if i == 355:
+            raise Stop
+
+    path = tmp_path / "c.npz"
+    with pytest.raises(Stop):
+        engine.run(spec, checkpoint=Checkpoint(path, every_states=13, every_seconds=1e9),
+                   progress=interrupt)
+    with np.load(path) as z:
+        assert int(z["next"]) == 351 and bool(z["sim_has_response"]), \
+            "the scenario needs a pending predictor at the resumed state"
+    resumed = engine.run(spec, checkpoint=Checkpoint(path, 13, 1e9))
+    for name in ("p", "Z", "G", "relax_steps", "energy"):
+        np.testing.assert_array_equal(ref[name].values, resumed[name].values)
