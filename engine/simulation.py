@@ -118,9 +118,11 @@ class Simulation:
     # --- state -------------------------------------------------------------------------------
     def relax_state(self):
         """The relaxation bookkeeping that outlives a state (``relax``, FIRE-first): at rest or
-        not, the strain since, the predictor and the interacting pairs at rest, as numpy arrays
-        for a checkpoint (``engine.driver``). Without it a resumed run would start its first
-        state without the predictor and differ from the uninterrupted one."""
+        not, the strain since, the predictor and the interacting pairs at rest, and the
+        kernels' ``out`` array, whose box rate the barostat starts the next call from, as
+        numpy arrays for a checkpoint (``engine.driver``). Without them a resumed run would
+        start its first state without the predictor (phi protocol, FIRE-first) or at zero box
+        rate (pressure protocol) and differ from the uninterrupted one."""
         u, dlnl = self._response if self._response is not None else (np.zeros((0, 3)), 0.0)
         keys = self._rest_pairs if self._rest_pairs is not None else np.zeros(0, np.int64)
         return {"at_rest": np.array(self.at_rest), "strain_since_rest": np.array(
@@ -128,7 +130,8 @@ class Simulation:
                 "has_response": np.array(self._response is not None), "response_u": u,
                 "response_dlnL": np.array(dlnl), "has_rest_pairs": np.array(
                     self._rest_pairs is not None), "rest_pairs": keys,
-                "fire_first_restored": np.array(self.fire_first_restored)}
+                "fire_first_restored": np.array(self.fire_first_restored),
+                "out": self.out.copy()}  # the barostat's box rate carries over (O_EDOT)
 
     def set_relax_state(self, state):
         """Restore what ``relax_state`` returned (after the positions, velocities and box)."""
@@ -141,6 +144,8 @@ class Simulation:
         self._rest_pairs = (np.array(state["rest_pairs"], dtype=np.int64)
                             if bool(state["has_rest_pairs"]) else None)
         self.fire_first_restored = int(state["fire_first_restored"])
+        if "out" in state:
+            self.out[:] = state["out"]
 
     @property
     def L(self):

@@ -80,3 +80,28 @@ def test_repulsive_G_of_p_agrees_between_protocols():
     spread = np.std(np.concatenate([g_phi, g_p]), axis=0, ddof=1)
     diff = np.abs(g_phi.mean(0) - g_p.mean(0))
     assert np.all(diff < 2 * spread + 1e-12), (g_phi, g_p)
+
+
+def test_checkpoint_resume_is_bitwise_identical(tmp_path):
+    """The barostat starts each kernel call from the last box rate (``out[O_EDOT]``), which
+    the checkpoint must carry: before it did, a resumed pressure run differed in p."""
+    from engine.driver import Checkpoint
+    spec = pressure_spec()
+    ref = engine.run(spec)
+
+    class Stop(Exception):
+        pass
+
+    def interrupt(i, n, step):
+        if i == 3:
+            raise Stop
+
+    path = tmp_path / "c.npz"
+    with pytest.raises(Stop):
+        engine.run(spec, checkpoint=Checkpoint(path, every_states=2, every_seconds=1e9),
+                   progress=interrupt)
+    with np.load(path) as z:
+        assert int(z["next"]) == 2 and z["sim_out"][ig.O_EDOT] != 0.0
+    resumed = engine.run(spec, checkpoint=Checkpoint(path, 2, 1e9))
+    for name in ("p", "Z", "phi", "relax_steps", "energy"):
+        np.testing.assert_array_equal(ref[name].values, resumed[name].values)
