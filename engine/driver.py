@@ -22,6 +22,7 @@ import xarray as xr
 
 from . import protocols
 from .errors import EngineError
+from .observables import net_forces
 from .packing import random_packing
 from .simulation import AT_REST_FORCE, Simulation
 
@@ -115,12 +116,14 @@ def run(spec, *, checkpoint=None, progress=None, initial=None, shortcuts=True, s
     if state is not None:
         sim.x[:], sim.v[:] = state["x"], state["v"]
         sim.box[:] = state["box"]
-        sim.rebuild()  # the list, split and drift bookkeeping of the restored positions
+        # (no rebuild here: the first state rescales the positions as they were stored,
+        # unwrapped, as the uninterrupted run does, and rebuilds after that)
         if "sim_at_rest" in state:  # checkpoints since the relaxation bookkeeping was added
             sim.set_relax_state({k[4:]: state[k] for k in state if k.startswith("sim_")})
         else:  # an older checkpoint: at rest as a packing handed over is judged (Simulation)
+            F = net_forces(sim.packing())
             sim.at_rest = bool(0.5 * np.sum(sim.v * sim.v) < AT_REST_FORCE**2 * sim.N
-                               and sim._elastic_max_force() < AT_REST_FORCE)
+                               and np.sqrt(np.max(np.sum(F * F, axis=1))) < AT_REST_FORCE)
         first, unjammed = int(state["next"]), int(state["unjammed"])
         rows = {k[4:]: list(state[k]) for k in state if k.startswith("row_")}
         extra = mechanics.extras_from_checkpoint(state)
