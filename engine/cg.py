@@ -6,7 +6,7 @@ Alg. 9.1), the preconditioner the inverse 3x3 diagonal blocks of M. The matrix i
 its pair blocks (``hessian.apply_pairs``) and the whole iteration runs in one Numba call: at N =
 4000 an iteration costs a fraction of what scipy's ``cg`` on the assembled matrix costs, whose
 sparse product streams 36 numbers per pair and whose Python loop and preconditioner add more
-(docs/benchmarks.md, "The seed's protocol end to end").
+(``benchmarks/G_solve.py``; docs/benchmarks.md, the G-solve table under "Where the time goes").
 
 The kernel stops with one of:
 - CONVERGED: the recursive residual ||r_k|| <= rtol ||b||;

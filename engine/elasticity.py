@@ -57,15 +57,15 @@ def _strain_derivative(sep, kind, plane):
 
 #: Above this many degrees of freedom the non-affine solve uses conjugate gradients first, with
 #: the direct solve as fallback. The matrix-free CG beats SuperLU's symmetric-mode LU on jammed
-#: packings from N = 250 (4x) to N = 2000 (30x), and the fill of the LU grows fast in 3D;
+#: packings from N = 250 (4x) to N = 4000 (60x), and the fill of the LU grows fast in 3D;
 #: only the smallest systems, where either takes milliseconds, go straight to the direct
-#: solve (``python benchmarks/profile_kernel.py``, ``G_solvers``; docs/benchmarks.md).
+#: solve (``python benchmarks/G_solve.py``; docs/benchmarks.md, the G-solve table).
 DIRECT_MAX_DOF = 300
 # CG runs matrix-free in one Numba kernel (``cg``, ``hessian.PairHessian``), at about 0.2 ms per
 # iteration at N = 4000: where it converges on these Hessians it needs 300-1500 iterations, in
 # the slowest positive-definite gels of the cohesive decompression near phi = 0.58 about 3500,
 # still well under the direct solve. So CG may run to 6000 before the direct solve takes over
-# (docs/benchmarks.md, "The seed's protocol end to end").
+# (``benchmarks/G_solve.py``; docs/benchmarks.md, the G-solve table).
 CG_MAX_ITER = 6000
 # ... and earlier when it is not on course to: every CG_CHECK_EVERY iterations the true residual
 # is measured; if its mean geometric decay since the start would not reach CG_RTOL within
