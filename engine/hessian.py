@@ -98,6 +98,8 @@ class PairHessian:
 
     def matvec(self, u):
         u = np.ascontiguousarray(u, dtype=float)
+        if u.shape != (3 * self.n,):  # the kernel indexes without bounds checks
+            raise ValueError(f"u: must have shape ({3 * self.n},); got {u.shape}")
         out = np.empty(3 * self.n)
         apply_pairs(self.i, self.j, self.B6, u, out)
         return out

@@ -289,3 +289,17 @@ def test_cg_never_labels_a_non_finite_solution_converged():
     stats = {}
     assert el._solve_cg(H, Xi, stats) is None
     assert stats["stopped"] == "non-finite"
+
+
+def test_pair_hessian_rejects_bad_input():
+    """Bad blocks, indices or vectors are refused before the unchecked kernel sees them."""
+    from engine.hessian import PairHessian
+    H, _ = _spring_ring(10, np.ones(10))
+    with pytest.raises(ValueError, match="u: must have shape"):
+        H.matvec(np.zeros(29))
+    with pytest.raises(ValueError, match="particle indices"):
+        PairHessian(10, [0, 10], [1, 2], np.zeros((2, 3, 3)))
+    B = np.zeros((1, 3, 3))
+    B[0, 0, 1] = 1.0
+    with pytest.raises(ValueError, match="symmetric"):
+        PairHessian(10, [0], [1], B)
