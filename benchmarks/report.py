@@ -324,13 +324,11 @@ def G_solve(name="G_solve.json"):
             out.append(f"| {r['system']} | | skipped: {r['skipped']} | | | | |")
             continue
         c, sc, di = r["cg"], r["scipy_cg"], r["direct"]
-        ok = [c] + ([sc] if sc["stopped"] == "converged" else [])
-        agree = max(abs(x["XiTu"] - di["XiTu"]) / abs(di["XiTu"]) for x in ok)
         neg = " (negative curvature met)" if c.get("negative_curvature") else ""
         out.append(f"| {r['system']} | {r['phi']:.4f} | {r['dof']} | {c['cpu_s']:.3f}, "
                    f"{c['iterations']}, {c['stopped']}{neg}, {c['answer_from']} | "
                    f"{sc['cpu_s']:.3f}, {sc['iterations']}, {sc['stopped']} | "
-                   f"{di['cpu_s']:.3f} | {agree:.1e} |")
+                   f"{di['cpu_s']:.3f} | {r['agree']:.1e} |")
     return "\n".join(out)
 
 

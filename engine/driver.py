@@ -22,9 +22,8 @@ import xarray as xr
 
 from . import protocols
 from .errors import EngineError
-from .observables import net_forces
 from .packing import random_packing
-from .simulation import AT_REST_FORCE, Simulation
+from .simulation import Simulation
 
 VERSION = "0.1.0"
 
@@ -120,10 +119,8 @@ def run(spec, *, checkpoint=None, progress=None, initial=None, shortcuts=True, s
         # unwrapped, as the uninterrupted run does, and rebuilds after that)
         if "sim_at_rest" in state:  # checkpoints since the relaxation bookkeeping was added
             sim.set_relax_state({k[4:]: state[k] for k in state if k.startswith("sim_")})
-        else:  # an older checkpoint: at rest as a packing handed over is judged (Simulation)
-            F = net_forces(sim.packing())
-            sim.at_rest = bool(0.5 * np.sum(sim.v * sim.v) < AT_REST_FORCE**2 * sim.N
-                               and np.sqrt(np.max(np.sum(F * F, axis=1))) < AT_REST_FORCE)
+        else:  # an older checkpoint (its engine's runs are not resumed bitwise anyway)
+            sim.at_rest = False  # the first state relaxes by the damped dynamics
         first, unjammed = int(state["next"]), int(state["unjammed"])
         rows = {k[4:]: list(state[k]) for k in state if k.startswith("row_")}
         extra = mechanics.extras_from_checkpoint(state)

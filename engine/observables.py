@@ -55,7 +55,7 @@ def scatter_pairs(n, i, j, V):
     """sum over pairs of +V_k on particle i_k and -V_k on j_k, shape (n,) + V.shape[1:].
 
     The same sums in the same order as ``np.add.at(out, i, V); np.add.at(out, j, -V)``
-    (bitwise), without add.at's slow unbuffered path (tens of times faster at N = 4000).
+    (bitwise), without add.at's slow unbuffered path.
     """
     V = np.asarray(V, dtype=float)
     flat = np.ascontiguousarray(V.reshape(V.shape[0], int(np.prod(V.shape[1:]))))
