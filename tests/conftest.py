@@ -1,5 +1,6 @@
 import functools
 
+import numpy as np
 import pytest
 
 import engine
@@ -33,3 +34,31 @@ def small_spec(**kw):
 @pytest.fixture(scope="session")
 def spec_factory():
     return small_spec
+
+
+def resume_after_interrupt(spec, path, stop_at, every_states, check=None):
+    """Run ``spec`` with a checkpoint every ``every_states`` states, stop it as state
+    ``stop_at`` begins (as a killed worker), call ``check`` on the loaded checkpoint (if
+    given), then resume from it; returns the resumed run's dataset."""
+    from engine.driver import Checkpoint
+
+    class Stop(Exception):
+        pass
+
+    def interrupt(i, n, step):
+        if i == stop_at:
+            raise Stop
+
+    with pytest.raises(Stop):
+        engine.run(spec, checkpoint=Checkpoint(path, every_states, 1e9), progress=interrupt)
+    assert path.exists()
+    if check is not None:
+        with np.load(path) as z:
+            check(z)
+    return engine.run(spec, checkpoint=Checkpoint(path, every_states, 1e9))
+
+
+@pytest.fixture(scope="session")
+def resume_run():
+    return resume_after_interrupt
+

@@ -82,26 +82,15 @@ def test_repulsive_G_of_p_agrees_between_protocols():
     assert np.all(diff < 2 * spread + 1e-12), (g_phi, g_p)
 
 
-def test_checkpoint_resume_is_bitwise_identical(tmp_path):
+def test_checkpoint_resume_is_bitwise_identical(tmp_path, resume_run):
     """The barostat starts each kernel call from the last box rate (``out[O_EDOT]``), which
     the checkpoint must carry: before it did, a resumed pressure run differed in p."""
-    from engine.driver import Checkpoint
     spec = pressure_spec()
     ref = engine.run(spec)
 
-    class Stop(Exception):
-        pass
-
-    def interrupt(i, n, step):
-        if i == 3:
-            raise Stop
-
-    path = tmp_path / "c.npz"
-    with pytest.raises(Stop):
-        engine.run(spec, checkpoint=Checkpoint(path, every_states=2, every_seconds=1e9),
-                   progress=interrupt)
-    with np.load(path) as z:
+    def box_rate_pending(z):
         assert int(z["next"]) == 2 and z["sim_out"][ig.O_EDOT] != 0.0
-    resumed = engine.run(spec, checkpoint=Checkpoint(path, 2, 1e9))
+    resumed = resume_run(spec, tmp_path / "c.npz", stop_at=3, every_states=2,
+                         check=box_rate_pending)
     for name in ("p", "Z", "phi", "relax_steps", "energy"):
         np.testing.assert_array_equal(ref[name].values, resumed[name].values)

@@ -103,51 +103,27 @@ def test_stop_after_unjammed_ends_decompression(spec_factory):
     assert (dec.n_contacts.values[-2:] == 0).all()
 
 
-def test_checkpoint_resume_is_bitwise_identical(tmp_path, spec_factory):
-    from engine.driver import Checkpoint
+def test_checkpoint_resume_is_bitwise_identical(tmp_path, spec_factory, resume_run):
     spec = spec_factory(N=128, phi=dict(phi_initial=0.3, phi_max=0.66, phi_min=0.6, dphi=0.03))
     ref = engine.run(spec)
-
-    class Stop(Exception):
-        pass
-
-    def interrupt(i, n, step):
-        if i == 7:
-            raise Stop
-
-    ck = Checkpoint(tmp_path / "c.npz", every_states=3, every_seconds=1e9)
-    with pytest.raises(Stop):
-        engine.run(spec, checkpoint=ck, progress=interrupt)
-    assert (tmp_path / "c.npz").exists()
-    resumed = engine.run(spec, checkpoint=Checkpoint(tmp_path / "c.npz", 3, 1e9))
+    resumed = resume_run(spec, tmp_path / "c.npz", stop_at=7, every_states=3)
     for name in ("p", "Z", "G", "sigma_xy", "energy", "phi"):
         np.testing.assert_array_equal(ref[name].values, resumed[name].values)
 
 
-def test_fire_first_resume_keeps_the_predictor(tmp_path, spec_factory):
+def test_fire_first_resume_keeps_the_predictor(tmp_path, spec_factory, resume_run):
     """FIRE-first carries bookkeeping from state to state (at rest, the predictor of the last
     step's non-affine response). A run resumed from a checkpoint written where a predictor is
     pending must be bitwise the uninterrupted run (before the bookkeeping was checkpointed
     the resumed state started without the predictor and p, G and the steps differed)."""
-    from engine.driver import Checkpoint
     spec = spec_factory(N=128, alpha=0.001, relax=dict(fire_first=True),
                         phi=dict(phi_initial=0.3, phi_max=0.66, phi_min=0.6, dphi=0.001))
     ref = engine.run(spec)
 
-    class Stop(Exception):
-        pass
-
-    def interrupt(i, n, step):
-        if i == 355:
-            raise Stop
-
-    path = tmp_path / "c.npz"
-    with pytest.raises(Stop):
-        engine.run(spec, checkpoint=Checkpoint(path, every_states=13, every_seconds=1e9),
-                   progress=interrupt)
-    with np.load(path) as z:
+    def pending_predictor(z):
         assert int(z["next"]) == 351 and bool(z["sim_has_response"]), \
             "the scenario needs a pending predictor at the resumed state"
-    resumed = engine.run(spec, checkpoint=Checkpoint(path, 13, 1e9))
+    resumed = resume_run(spec, tmp_path / "c.npz", stop_at=355, every_states=13,
+                         check=pending_predictor)
     for name in ("p", "Z", "G", "relax_steps", "energy"):
         np.testing.assert_array_equal(ref[name].values, resumed[name].values)
