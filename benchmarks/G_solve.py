@@ -11,7 +11,10 @@ script times it three ways on the same M and Xi, one thread, best of ``--repeats
   (``elasticity._solve(..., solver="cg")``); the JSON says which solver gave the answer;
 - ``scipy_cg``: the route before it, ``scipy.sparse.linalg.cg`` on the assembled CSR matrix with
   the same block-Jacobi preconditioner and tolerance (no fallback; "stopped" says how it ended);
-- ``direct``: SuperLU in symmetric mode, particle 0 pinned (``elasticity._solve_direct``).
+- ``direct``: SuperLU in symmetric mode, particle 0 pinned, the particles in METIS's nested
+  dissection order (``elasticity._solve_direct``, the fallback);
+- ``direct_mmd``: the same LU in SuperLU's own ordering, minimum degree on M + M^T (the
+  fallback before).
 
 Systems: jammed packings (``--N``, alpha = 1e-3, phi = 0.66: random at phi = 0.3, rescaled and
 relaxed by FIRE to max |F_i| < 1e-10; cached under results/bench/configs), and the states of
@@ -79,6 +82,16 @@ def _scipy_cg(H, Xi):
     return u, {"iterations": n[0], "stopped": "converged" if info == 0 else f"info {info}"}
 
 
+def _direct_mmd(A, Xi):
+    """The symmetric-mode LU of the pinned M in SuperLU's minimum degree order of M + M^T."""
+    import scipy.sparse.linalg as spla
+    lu = spla.splu(A[3:, 3:].tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                   options=dict(SymmetricMode=True))
+    u = np.zeros_like(Xi)
+    u[3:] = lu.solve(Xi[3:])
+    return u, lu.L.nnz + lu.U.nnz
+
+
 def solve_all(pk, repeats):
     from engine import elasticity as el
     from engine.hessian import PairHessian, hessian_blocks
@@ -99,11 +112,15 @@ def solve_all(pk, repeats):
         if name == "scipy_cg":
             u, st = _scipy_cg(fresh(), Xi)
             return u, {**st, "residual": el._residual(A, u, Xi, max(np.linalg.norm(Xi), scale))}
+        if name == "direct_mmd":
+            u, fill = _direct_mmd(A, Xi)
+            return u, {"fill": int(fill),
+                       "residual": el._residual(A, u, Xi, max(np.linalg.norm(Xi), scale))}
         u = el._solve_direct(A, Xi, True)
         return u, {"residual": el._residual(A, u, Xi, max(np.linalg.norm(Xi), scale))}
 
     out = {"N_kept": int(keep.size), "pairs": int(i.size), "dof": 3 * int(keep.size)}
-    for name in ("cg", "scipy_cg", "direct"):
+    for name in ("cg", "scipy_cg", "direct", "direct_mmd"):
         times = []
         for _ in range(repeats):
             t0 = time.thread_time()
@@ -112,8 +129,9 @@ def solve_all(pk, repeats):
         out[name] = {"cpu_s": min(times), "all_s": [round(t, 4) for t in times],
                      "XiTu": float(Xi @ u), **info}
     ref = out["direct"]["XiTu"]
-    out["agree"] = max(abs(out[k]["XiTu"] - ref) / abs(ref) for k in ("cg", "scipy_cg")
-                       if k == "cg" or out[k]["stopped"] == "converged")
+    out["agree"] = max(abs(out[k]["XiTu"] - ref) / abs(ref)
+                       for k in ("cg", "scipy_cg", "direct_mmd")
+                       if k != "scipy_cg" or out[k]["stopped"] == "converged")
     return out
 
 
@@ -148,7 +166,8 @@ def main(argv=None):
         out["systems"].append(r)
         print(f"{label}: cg {r['cg']['cpu_s']:.3f} s ({r['cg']['iterations']} it, "
               f"{r['cg']['stopped']}, answer from {r['cg']['answer_from']}), scipy_cg "
-              f"{r['scipy_cg']['cpu_s']:.3f} s, direct {r['direct']['cpu_s']:.3f} s; agree "
+              f"{r['scipy_cg']['cpu_s']:.3f} s, direct {r['direct']['cpu_s']:.3f} s (MMD "
+              f"{r['direct_mmd']['cpu_s']:.3f} s); agree "
               f"{r['agree']:.1e}", file=sys.stderr, flush=True)
     out["load_at_end"] = C.loadavg()
     print(C.dump(out, ns.json or C.OUT / "G_solve.json"))

@@ -309,6 +309,11 @@ def residual(alpha=0.001):
     return "\n".join(out)
 
 
+def _mmd(r):
+    m = r.get("direct_mmd")  # not in the runs before the METIS order
+    return "" if m is None else f"{m['cpu_s']:.3f}"
+
+
 def G_solve(name="G_solve.json"):
     """The non-affine solve of the linear-response G, three routes (benchmarks/G_solve.py)."""
     d = _load(name)
@@ -317,18 +322,18 @@ def G_solve(name="G_solve.json"):
     out = [f"From `{name}` ({_prov(d)}); thread CPU, best of the repeats; Xi^T u of every "
            "converged route against the direct solution's.", "",
            "| system | φ | dof | matrix-free CG (engine): s, iterations, stop, answer from | "
-           "scipy `cg`, assembled: s, iterations, stop | direct (symmetric LU): s | "
-           "agreement |", "|---|---|---|---|---|---|---|"]
+           "scipy `cg`, assembled: s, iterations, stop | direct (symmetric LU, METIS order): s | "
+           "the same LU, SuperLU's MMD order: s | agreement |", "|---|---|---|---|---|---|---|---|"]
     for r in d["systems"]:
         if "skipped" in r:
-            out.append(f"| {r['system']} | | skipped: {r['skipped']} | | | | |")
+            out.append(f"| {r['system']} | | skipped: {r['skipped']} | | | | | |")
             continue
         c, sc, di = r["cg"], r["scipy_cg"], r["direct"]
         neg = " (negative curvature met)" if c.get("negative_curvature") else ""
         out.append(f"| {r['system']} | {r['phi']:.4f} | {r['dof']} | {c['cpu_s']:.3f}, "
                    f"{c['iterations']}, {c['stopped']}{neg}, {c['answer_from']} | "
                    f"{sc['cpu_s']:.3f}, {sc['iterations']}, {sc['stopped']} | "
-                   f"{di['cpu_s']:.3f} | {r['agree']:.1e} |")
+                   f"{di['cpu_s']:.3f} | {_mmd(r)} | {r['agree']:.1e} |")
     return "\n".join(out)
 
 

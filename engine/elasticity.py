@@ -17,6 +17,7 @@ direct solve as fallback (``_solve``); each solution is checked by its residual.
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from . import cg
@@ -105,21 +106,46 @@ def _solve_cg(H, Xi, stats=None):
     return u if stopped == "converged" else None
 
 
+def _particle_order(M):
+    """A fill-reducing order of the particles of the 3n x 3n matrix M: METIS's multilevel nested
+    dissection (``pymetis``) of the graph whose edges are the nonzero 3x3 blocks off the diagonal.
+
+    Ordered by particles, each particle's three rows stay together (dense 3x3 blocks, which
+    SuperLU's supernodes use). On the Hessians of the seed's protocol at N = 4000 its LU has
+    about 0.7 of the fill of SuperLU's own minimum degree ordering of M + M^T and takes 0.4-0.5
+    of the time (``benchmarks/G_solve.py``; docs/benchmarks.md, the G-solve table).
+    """
+    import pymetis
+    n = M.shape[0] // 3
+    C = M.tocoo()
+    a, b = C.row // 3, C.col // 3
+    off = a != b
+    G = sp.csr_matrix((np.ones(int(off.sum())), (a[off], b[off])), shape=(n, n))
+    G = (G + G.T).tocsr()  # symmetric pattern, as METIS needs, whatever M's round-off
+    perm, _ = pymetis.nested_dissection(pymetis.CSRAdjacency(G.indptr, G.indices))
+    return np.asarray(perm, dtype=np.int64)
+
+
 def _solve_direct(H, Xi, symmetric=True):
     """Sparse LU of M (H assembled) with particle 0 pinned (removes the translations; exact since Xi sums to 0).
 
-    ``symmetric``: minimum-degree ordering of M + M^T and diagonal pivots (SuperLU's symmetric
-    mode, a Cholesky-like factorisation, 3-6x faster than COLAMD with partial pivoting here);
-    otherwise COLAMD with partial pivoting (for indefinite M). Exactly singular: least squares.
+    ``symmetric``: the particles in nested-dissection order (``_particle_order``) and diagonal
+    pivots (SuperLU's symmetric mode, a Cholesky-like factorisation, 3-6x faster than COLAMD
+    with partial pivoting here); otherwise COLAMD with partial pivoting (for indefinite M).
+    Exactly singular: least squares.
     """
-    M = H.tocsr() if isinstance(H, PairHessian) else H
+    M = H.tocsr() if isinstance(H, PairHessian) else sp.csr_matrix(H)
     n = M.shape[0] // 3
-    free = np.arange(3, 3 * n)
+    if symmetric:
+        p = _particle_order(M)
+        free = (3 * p[p != 0][:, None] + np.arange(3)).ravel()  # particle 0 pinned
+    else:
+        free = np.arange(3, 3 * n)
     A = M[free][:, free].tocsc()
     b = Xi[free]
     try:
         if symmetric:
-            lu = spla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+            lu = spla.splu(A, permc_spec="NATURAL", diag_pivot_thresh=0.0,
                            options=dict(SymmetricMode=True))
         else:
             lu = spla.splu(A, permc_spec="COLAMD")

@@ -228,6 +228,25 @@ def test_pair_hessian_applies_the_assembled_matrix(jammed):
     assert np.abs(M @ u - ref).max() < 1e-12 * np.abs(ref).max()
 
 
+@pytest.mark.parametrize("alpha", [0.0, 0.001])
+def test_direct_solve_in_nested_dissection_order_matches_a_dense_solve(jammed, alpha):
+    """The sparse LU in METIS order (``_particle_order``) against numpy's dense solve of the
+    same pinned system, for the PairHessian and for the same matrix handed over assembled."""
+    from engine import elasticity as el
+    M, Xi = _shear_system(jammed(alpha=alpha))
+    n = M.n
+    p = el._particle_order(M.tocsr())
+    assert np.array_equal(np.sort(p), np.arange(n))
+    assert np.array_equal(p, el._particle_order(M.tocsr()))  # deterministic
+    A = M.tocsr().toarray()
+    ref = np.zeros_like(Xi)
+    ref[3:] = np.linalg.solve(A[3:, 3:], Xi[3:])
+    for H in (M, M.tocsr()):
+        u = el._solve_direct(H, Xi)
+        assert np.abs(u - ref).max() < 1e-9 * np.abs(ref).max()
+        assert el._residual(M, u, Xi, np.linalg.norm(Xi)) < 1e-12
+
+
 def test_cg_gives_up_early_when_off_course_and_the_direct_solve_takes_over(monkeypatch):
     """A ring of 3000 unequal springs (per axis): CG needs ~ n/2 = 1500 iterations, here past
     CG_MAX_ITER (set to 1000); it must stop at a residual check, well before, and ``_solve``
