@@ -21,7 +21,7 @@ A fixed-mode run is hours of compute, so the script measures windows and extrapo
 2. **Windows**: from each kept state, in each mode, ``--burn`` states at dphi = 1e-4 (not
    timed: they turn the coarse ladder's state into one of the fine protocol), then ``--states``
    timed states. Each state is exactly the driver's state body (``engine.driver.run``): rescale,
-   rebuild, ``Simulation.relax``, ``protocols.measure_state``; with ``--G k`` also
+   ``Simulation.relax``, ``protocols.measure_state``; with ``--G k`` also
    ``mechanics.measure_G_at`` (linear response) at every timed state where the packing is rigid,
    timed separately, to estimate the cost of G every k states. Per state: wall and CPU time of
    each part, MD steps integrated and skipped, p, Z.
@@ -106,7 +106,6 @@ def run_state(sim, spec, phi, branch, G_spec=None):
     t0 = _clock()
     sim.phi_label = phi
     sim.rescale(phi)
-    sim.rebuild()
     t_rescale = _since(t0)
     t1 = _clock()
     rx = spec.relax
@@ -379,7 +378,6 @@ def equivalent_fixed_time(N, alpha, windows, force_tol=1e-10, ladder_dphi=2e-3, 
         sim = Simulation(ladder_state(N, alpha, ladder_dphi, branch, phi0))
         phi = phi0 + (dphi if branch == "compression" else -dphi)
         sim.rescale(phi)
-        sim.rebuild()
         nmax = int(time_cap / sim.dt)
         t0 = time.process_time()
         done, skipped, conv = sim.advance(nmax, ftol=force_tol, ketol=force_tol**2,

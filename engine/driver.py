@@ -2,14 +2,13 @@
 
 The run visits the protocol's states in order (``protocols.plan``); at each it rescales (phi
 protocol) or retargets the barostat (pressure protocol), relaxes, measures, and appends one row.
-Before every state the neighbour list is rebuilt, so that a state's arithmetic depends only on
-the configuration it starts from: a run resumed from a checkpoint written between two states is
-bitwise identical to an uninterrupted one.
+A run resumed from a checkpoint written between two states is bitwise identical to an
+uninterrupted one.
 
 Checkpoints (``checkpoint=`` a ``Checkpoint``) are ``.npz`` files (numpy, no pickle): positions,
 velocities, the box array, the index of the next state, the rows so far (one array per column),
-the unjammed-state counter and the simulation's relaxation bookkeeping
-(``Simulation.relax_state``: at rest or not, FIRE-first's predictor).
+the unjammed-state counter and what the simulation carries from state to state
+(``Simulation.resume_state``: at rest or not, FIRE-first's predictor, the Verlet list).
 """
 
 import os
@@ -115,11 +114,10 @@ def run(spec, *, checkpoint=None, progress=None, initial=None, shortcuts=True, s
     if state is not None:
         sim.x[:], sim.v[:] = state["x"], state["v"]
         sim.box[:] = state["box"]
-        # (no rebuild here: the first state rescales the positions as they were stored,
-        # unwrapped, as the uninterrupted run does, and rebuilds after that)
         if "sim_at_rest" in state:  # checkpoints since the relaxation bookkeeping was added
-            sim.set_relax_state({k[4:]: state[k] for k in state if k.startswith("sim_")})
+            sim.set_resume_state({k[4:]: state[k] for k in state if k.startswith("sim_")})
         else:  # an older checkpoint (its engine's runs are not resumed bitwise anyway)
+            sim.rebuild()
             sim.at_rest = False  # the first state relaxes by the damped dynamics
         first, unjammed = int(state["next"]), int(state["unjammed"])
         rows = {k[4:]: list(state[k]) for k in state if k.startswith("row_")}
@@ -132,15 +130,11 @@ def run(spec, *, checkpoint=None, progress=None, initial=None, shortcuts=True, s
         sim.phi_label = step.phi if spec.protocol == "phi" else None
         try:
             if spec.protocol == "phi":
-                sim.rescale(step.phi)
-                # a fresh list at every state: a resumed run builds one at its first state, so
-                # the uninterrupted run must too (test_checkpoint_resume_is_bitwise_identical)
-                sim.rebuild()
+                sim.rescale(step.phi)  # rebuilds the list only if the drift calls for it
                 rx = spec.relax
                 relax = sim.relax(rx.time, mode=rx.mode, force_tol=rx.force_tol, ke_tol=rx.ke_tol,
                                   time_max=rx.time_max, fire_first=rx.fire_first)
             else:
-                sim.rebuild()
                 relax = protocols.relax_at_pressure(sim, step.p_target, spec)
             pk, c, row = protocols.measure_state(sim, spec.engine.eta)
         except EngineError as e:
@@ -169,7 +163,7 @@ def run(spec, *, checkpoint=None, progress=None, initial=None, shortcuts=True, s
                 break
         if checkpoint is not None and checkpoint.due() and i + 1 < len(steps):
             data = {"x": sim.x, "v": sim.v, "box": sim.box, "next": i + 1, "unjammed": unjammed}
-            data.update({f"sim_{k}": v for k, v in sim.relax_state().items()})
+            data.update({f"sim_{k}": v for k, v in sim.resume_state().items()})
             data.update({f"row_{k}": np.asarray(v) for k, v in rows.items()})
             data.update(mechanics.extras_to_checkpoint(extra))
             checkpoint.save(data)

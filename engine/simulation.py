@@ -116,13 +116,20 @@ class Simulation:
         self._rest_pairs = self._pair_keys() if self.at_rest else None
 
     # --- state -------------------------------------------------------------------------------
-    def relax_state(self):
-        """The relaxation bookkeeping that outlives a state (``relax``, FIRE-first): at rest or
-        not, the strain since, the predictor and the interacting pairs at rest, and the
-        kernels' ``out`` array, whose box rate the barostat starts the next call from, as
-        numpy arrays for a checkpoint (``engine.driver``). Without them a resumed run would
-        start its first state without the predictor (phi protocol, FIRE-first) or at zero box
-        rate (pressure protocol) and differ from the uninterrupted one."""
+    def resume_state(self):
+        """What a checkpoint must carry beside the positions, velocities and box for a resumed
+        run to be bitwise the uninterrupted one (``engine.driver``), as numpy arrays:
+
+        - the relaxation bookkeeping that outlives a state (``relax``, FIRE-first): at rest or
+          not, the strain since, the predictor and the interacting pairs at rest, and the
+          kernels' ``out`` array, whose box rate the barostat starts the next call from.
+          Without them a resumed run would start its first state without the predictor (phi
+          protocol, FIRE-first) or at zero box rate (pressure protocol);
+        - the Verlet list, its boundary split and the moves since it was built (``list_*``,
+          ``disp``). The list is rebuilt only when the moves and the box change since the
+          build call for it, not at every state; a resumed run with a list of its own would sum
+          the pairs in another order.
+        """
         u, dlnl = self._response if self._response is not None else (np.zeros((0, 3)), 0.0)
         keys = self._rest_pairs if self._rest_pairs is not None else np.zeros(0, np.int64)
         return {"at_rest": np.array(self.at_rest), "strain_since_rest": np.array(
@@ -131,10 +138,14 @@ class Simulation:
                 "response_dlnL": np.array(dlnl), "has_rest_pairs": np.array(
                     self._rest_pairs is not None), "rest_pairs": keys,
                 "fire_first_restored": np.array(self.fire_first_restored),
-                "out": self.out.copy()}  # the barostat's box rate carries over (O_EDOT)
+                "out": self.out.copy(),  # the barostat's box rate carries over (O_EDOT)
+                "list_start": self.start, "list_nbr": self.nbr, "list_mid": self.mid,
+                "list_raw_valid": np.array(self.raw_valid), "disp": self.disp.copy()}
 
-    def set_relax_state(self, state):
-        """Restore what ``relax_state`` returned (after the positions, velocities and box)."""
+    def set_resume_state(self, state):
+        """Restore what ``resume_state`` returned (after the positions, velocities and box; the
+        box array holds the box of the list's build). A state without the list (a checkpoint
+        from before it was saved) gets a new list."""
         self.at_rest = bool(state["at_rest"])
         self.strain_since_rest = float(state["strain_since_rest"])
         self.dlnL_since_rest = float(state["dlnL_since_rest"])
@@ -146,6 +157,14 @@ class Simulation:
         self.fire_first_restored = int(state["fire_first_restored"])
         if "out" in state:
             self.out[:] = state["out"]
+        if "list_start" in state:
+            self.start = np.array(state["list_start"], dtype=np.int64)
+            self.nbr = np.array(state["list_nbr"], dtype=np.int64)
+            self.mid = np.array(state["list_mid"], dtype=np.int64)
+            self.raw_valid = bool(state["list_raw_valid"])
+            self.disp[:] = state["disp"]
+        else:
+            self.rebuild()
 
     @property
     def L(self):
@@ -505,17 +524,22 @@ class Simulation:
         Returns (FIRE steps, converged, FIRE time).
         """
         from .minimize import FIRE_CONVERGED, FIRE_NONFINITE, FIRE_REBUILD, fire_steps
-        if self.L != self.box[ig.B_L0] or self.gamma != self.box[ig.B_GAMMA0]:
-            self.rebuild()  # FIRE's drift check counts moves only, at the box of the last build
         self._refresh_split(le_offset(self.L, self.gamma) == 0.0)
         dt_max = min(FIRE_DT_MAX_STEPS * self.dt, FIRE_DT_MAX)
         state = np.array([min(self.dt, dt_max), dt_max, 0.1, 0.0, 0.0])
         self.v[:] = 0.0
         steps = 0
         while state[4] < time_max:
+            # FIRE's drift check counts the moves; the box's change since the build (fixed
+            # during FIRE) takes its share of the skin first
+            box_drift = neighbours.drift_bound(0.0, self.L, self.box[ig.B_L0], self.gamma,
+                                               self.box[ig.B_GAMMA0], self.r_list)
+            if box_drift + 2.0 * self._max_disp() >= self.skin:
+                self.rebuild()
+                box_drift = 0.0
             n, status = fire_steps(self.x, self.v, self.F, self.disp, self.start, self.nbr,
                                    self.mid, self.L, self.gamma, self.alpha, state, force_tol,
-                                   self.skin, 2000, time_max)
+                                   self.skin - box_drift, 2000, time_max)
             steps += n
             if status == FIRE_NONFINITE:
                 raise EngineError("non-finite force during FIRE minimisation", step=steps,

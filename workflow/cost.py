@@ -254,7 +254,6 @@ def task_dt(ps, cache, dt, dphi, states, relax_time, eta):
         sim = Simulation(pk, eta=eta, dt=dt)
         for phi in phis:
             sim.rescale(phi)
-            sim.rebuild()
             r = sim.relax(relax_time, mode="fixed")
             steps += r.steps
             m = _measure(sim)
@@ -273,7 +272,6 @@ def task_relax(ps, cache, mode, dphi, eta, dt, time=None, force_tol=None, time_m
     sim = Simulation(pk, eta=eta, dt=dt)
     with Timer() as t:
         sim.rescale(pk.phi + dphi)
-        sim.rebuild()
         if mode == "fixed":
             r = sim.relax(time, mode="fixed")
         else:  # the reference is the seed's damped dynamics alone (damped for its whole
