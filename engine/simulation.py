@@ -288,9 +288,7 @@ class Simulation:
             if kemask_rattlers:
                 self.update_kemask()  # rattlers may change as contacts form: refresh per chunk
             pause_before(left * self.N)
-            n, status = run(self.x, self.v, self.F, self.disp, self.start, self.nbr, self.mid,
-                            self.box, par, left, check_every if ftol > 0 else 0, self.out,
-                            self.kemask)
+            n, status = self._call(run, par, left, check_every if ftol > 0 else 0)
             done += n
             if on_chunk is not None:
                 on_chunk(n)
@@ -314,9 +312,7 @@ class Simulation:
                     converged = True
                     break
                 # the damping force cancelled the elastic one (creep): not at rest; go on
-                n1, st = run(self.x, self.v, self.F, self.disp, self.start, self.nbr, self.mid,
-                             self.box, par, min(200, nsteps - done - skipped), 0, self.out,
-                             self.kemask)
+                n1, st = self._call(run, par, min(200, nsteps - done - skipped), 0)
                 done += n1
                 if st == ig.REBUILD:
                     self.rebuild()
@@ -325,8 +321,7 @@ class Simulation:
             elif status == ig.FREE:
                 if not self.shortcuts:
                     # integrate one plain step so that the no-shortcut path makes progress
-                    n1, st = run(self.x, self.v, self.F, self.disp, self.start, self.nbr,
-                                 self.mid, self.box, par, 1, -1, self.out, self.kemask)
+                    n1, st = self._call(run, par, 1, -1)
                     done += n1
                     if st == ig.REBUILD:
                         self.rebuild()
@@ -339,8 +334,7 @@ class Simulation:
                 if k == 0:
                     # a contact is imminent: integrate a step (FREE is only reported when no
                     # pair interacts, so integrate with the check switched off)
-                    n1, st = run(self.x, self.v, self.F, self.disp, self.start, self.nbr,
-                                 self.mid, self.box, par, 1, -1, self.out, self.kemask)
+                    n1, st = self._call(run, par, 1, -1)
                     done += n1
                     if st == ig.REBUILD:
                         self.rebuild()
@@ -349,6 +343,11 @@ class Simulation:
         if not raw_kernel:
             self.raw_valid = False  # the Lees–Edwards kernel wraps the positions (``rebuild``)
         return done, skipped, converged
+
+    def _call(self, run, par, nsteps, check_every):
+        """One call of the step kernel ``run`` on this simulation's arrays."""
+        return run(self.x, self.v, self.F, self.disp, self.start, self.nbr, self.mid, self.box,
+                   par, nsteps, check_every, self.out, self.kemask)
 
     def _elastic_max_force(self):
         from .minimize import elastic_forces
