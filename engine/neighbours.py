@@ -174,6 +174,50 @@ def split_rows(x, start, nbr, L):
 
 
 @njit(cache=True, nogil=True)
+def sublist(x, start, nbr, mid, L, gamma, r_cut):
+    """(start, nbr, mid) of the listed pairs closer than ``r_cut``, each row in its order.
+
+    Distances as the kernels take them (``engine.integrate``, ``engine.minimize``): in an
+    unstrained box the raw difference for a row's interior pairs and one conditional shift
+    per axis for its boundary pairs (from ``mid[i]`` on), in a strained one the Lees–Edwards
+    minimum image for every pair. The kept pairs stay in the row's order and split, so a
+    kernel that skips pairs beyond the cutoff adds up exactly the same terms, in the same
+    order, on the sub-list as on the list, as long as the sub-list holds every pair within
+    the cutoff (``Simulation.minimize`` keeps it for as long as the particles moved less than
+    half of r_cut - 1 since it was cut).
+    """
+    N = x.shape[0]
+    off = le_offset(L, gamma)
+    sheared = off != 0.0
+    rc2 = r_cut * r_cut
+    s2 = np.empty(N + 1, np.int64)
+    n2 = np.empty(nbr.shape[0], np.int64)
+    m2 = np.empty(N, np.int64)
+    kept = 0
+    for i in range(N):
+        s2[i] = kept
+        m2[i] = -1
+        for k in range(start[i], start[i + 1]):
+            if k == mid[i]:
+                m2[i] = kept
+            j = nbr[k]
+            dx = x[i, 0] - x[j, 0]
+            dy = x[i, 1] - x[j, 1]
+            dz = x[i, 2] - x[j, 2]
+            if sheared:
+                dx, dy, dz = min_image(dx, dy, dz, L, off)
+            elif k >= mid[i]:
+                dx, dy, dz = min_image_wrapped(dx, dy, dz, L)
+            if dx * dx + dy * dy + dz * dz < rc2:
+                n2[kept] = j
+                kept += 1
+        if m2[i] < 0:  # no boundary pairs in the row
+            m2[i] = kept
+    s2[N] = kept
+    return s2, n2[:kept].copy(), m2
+
+
+@njit(cache=True, nogil=True)
 def closest_listed_pair(x, start, nbr, L, gamma):
     """(r^2, i, j) of the closest pair in a half list (r^2 = inf when the list is empty)."""
     off = le_offset(L, gamma)

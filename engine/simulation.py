@@ -58,6 +58,12 @@ def max_stable_dt(eta, m=1.0, k=1.0, lam_max=16.0):
 # FIRE's undamped semi-implicit Euler steps. The earlier 4 dt needed more FIRE steps per
 # protocol state at dt = 0.05; 10 dt, at the bound itself, gained little more.
 FIRE_DT_MAX, FIRE_DT_MAX_STEPS = 0.8 * max_stable_dt(0.0), 8.0
+# FIRE works on a list of its own, cut from the Verlet list: the pairs within 1 + FIRE_SKIN
+# (``neighbours.sublist``; the same terms in the same order, so the same forces bit for bit).
+# A relaxation from a protocol step moves the particles far less than the MD of a gas, for
+# which the Verlet list's skin is chosen, and FIRE's force loop visits fewer pairs beyond the
+# cutoff (docs/benchmarks.md, "Where the time goes").
+FIRE_SKIN = 0.03
 
 
 # FIRE-first (``Simulation.relax``) only for small steps from a minimum: |d ln L| <= 2e-3 is
@@ -522,23 +528,31 @@ class Simulation:
 
         Returns (FIRE steps, converged, FIRE time).
         """
-        from .minimize import FIRE_CONVERGED, FIRE_NONFINITE, FIRE_REBUILD, fire_steps
+        from .minimize import FIRE_CONVERGED, FIRE_NONFINITE, fire_steps
         self._refresh_split(le_offset(self.L, self.gamma) == 0.0)
         dt_max = min(FIRE_DT_MAX_STEPS * self.dt, FIRE_DT_MAX)
         state = np.array([min(self.dt, dt_max), dt_max, 0.1, 0.0, 0.0])
         self.v[:] = 0.0
         steps = 0
+        moved = np.zeros_like(self.disp)  # since the FIRE list was cut
         while state[4] < time_max:
-            # FIRE's drift check counts the moves; the box's change since the build (fixed
-            # during FIRE) takes its share of the skin first
-            box_drift = neighbours.drift_bound(0.0, self.L, self.box[ig.B_L0], self.gamma,
-                                               self.box[ig.B_GAMMA0], self.r_list)
-            if box_drift + 2.0 * self._max_disp() >= self.skin:
+            # FIRE's list: the Verlet list's pairs within 1 + skin_f, skin_f what is left of
+            # the skin after the moves and the box change since the build, at most FIRE_SKIN
+            # (the minimum a packing near a minimum needs, see FIRE_SKIN)
+            left = self.skin - neighbours.drift_bound(self._max_disp(), self.L,
+                                                      self.box[ig.B_L0], self.gamma,
+                                                      self.box[ig.B_GAMMA0], self.r_list)
+            if left < 0.5 * FIRE_SKIN:
                 self.rebuild()
-                box_drift = 0.0
-            n, status = fire_steps(self.x, self.v, self.F, self.disp, self.start, self.nbr,
-                                   self.mid, self.L, self.gamma, self.alpha, state, force_tol,
-                                   self.skin - box_drift, 2000, time_max)
+                left = self.skin
+            skin_f = min(FIRE_SKIN, left)
+            start, nbr, mid = neighbours.sublist(self.x, self.start, self.nbr, self.mid,
+                                                 self.L, self.gamma, 1.0 + skin_f)
+            moved[:] = 0.0
+            n, status = fire_steps(self.x, self.v, self.F, moved, start, nbr, mid, self.L,
+                                   self.gamma, self.alpha, state, force_tol, skin_f, 2000,
+                                   time_max)
+            self.disp += moved
             steps += n
             if status == FIRE_NONFINITE:
                 raise EngineError("non-finite force during FIRE minimisation", step=steps,
@@ -547,8 +561,7 @@ class Simulation:
             if status == FIRE_CONVERGED:
                 self.v[:] = 0.0
                 return steps, True, float(state[4])
-            if status == FIRE_REBUILD:
-                self.rebuild()
+            # FIRE_REBUILD: the particles moved half of skin_f; cut a new FIRE list
         self.v[:] = 0.0
         return steps, False, float(state[4])
 

@@ -160,3 +160,22 @@ def test_fire_sees_a_nan_at_once_wherever_it_sits(jammed):
         n, status = fire_steps(sim.x, sim.v, sim.F, sim.disp, sim.start, sim.nbr, sim.mid,
                                sim.L, 0.0, sim.alpha, state, 1e-10, sim.skin, 10, 100.0)
         assert (n, status) == (0, FIRE_NONFINITE), i
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.001])
+def test_fire_on_its_sublist_moves_exactly_as_on_the_verlet_list(jammed, alpha):
+    """``Simulation.minimize`` runs FIRE on the pairs within 1 + FIRE_SKIN only: while no
+    Verlet-list rebuild intervenes, its path is bit for bit that of FIRE on the whole list."""
+    from engine.minimize import fire_steps
+    from engine.simulation import FIRE_DT_MAX, FIRE_DT_MAX_STEPS, Simulation
+    pk = jammed(alpha=alpha)
+    pk = pk.__class__(pk.positions + np.random.default_rng(5).normal(0, 2e-3, pk.positions.shape),
+                      pk.L, pk.alpha, pk.strain, pk.velocities * 0)
+    a, b = Simulation(pk), Simulation(pk)
+    steps, conv, _ = a.minimize(1e-9, 500.0)
+    dt_max = min(FIRE_DT_MAX_STEPS * b.dt, FIRE_DT_MAX)
+    state = np.array([min(b.dt, dt_max), dt_max, 0.1, 0.0, 0.0])
+    n, status = fire_steps(b.x, b.v, b.F, b.disp, b.start, b.nbr, b.mid, b.L, b.gamma,
+                           b.alpha, state, 1e-9, b.skin, steps + 10, 500.0)
+    assert a.n_builds == b.n_builds == 1 and conv and n == steps
+    assert np.array_equal(a.x, b.x)

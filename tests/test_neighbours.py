@@ -83,3 +83,31 @@ def test_drift_bound_triggers_for_rescale_beyond_skin():
     # a 10% box change moves pairs at r_list by 0.12 > skin 0.1
     assert neighbours.drift_bound(0.0, 1.1, 1.0, 0.0, 0.0, 1.2) >= 0.1
     assert neighbours.drift_bound(0.01, 1.0, 1.0, 0.02, 0.0, 1.2) < 0.1
+
+
+@settings(max_examples=30, deadline=None)
+@given(N=st.integers(2, 300), L=st.floats(3.7, 9.0), gamma=st.sampled_from([0.0, 0.0, 0.41]),
+       r_cut=st.floats(0.5, 1.1), seed=st.integers(0, 2**31))
+def test_sublist_keeps_the_listed_pairs_within_the_cutoff_in_row_order(N, L, gamma, r_cut,
+                                                                       seed):
+    """``sublist`` (FIRE's list) against a brute-force filter of the Verlet list's pairs by
+    their minimum-image distance, on positions moved off the box after the build (as the
+    unsheared kernels leave them): the same pairs, each row in its order, and the row split
+    into interior and boundary pairs where the kernels expect it."""
+    r_list = 1.1
+    if L <= 3 * r_list:
+        return
+    x = _config(N, L, gamma, seed)
+    start, nbr = neighbours.build(x, L, gamma, r_list)
+    mid = neighbours.split_rows(x, start, nbr, L)
+    x = x + np.random.default_rng(seed + 1).uniform(-0.02, 0.02, x.shape)  # drift, unwrapped
+    s2, n2, m2 = neighbours.sublist(x, start, nbr, mid, L, gamma, r_cut)
+    off = le_offset(L, gamma)
+    for i in range(N):
+        row = nbr[start[i]:start[i + 1]]
+        d = min_image_array(x[i] - x[row], L, gamma)
+        keep = np.einsum("ij,ij->i", d, d) < r_cut**2
+        assert np.array_equal(n2[s2[i]:s2[i + 1]], row[keep])
+        if off == 0.0:  # interior pairs (raw difference = minimum image) before m2[i]
+            interior = np.arange(start[i], start[i + 1]) < mid[i]
+            assert m2[i] - s2[i] == np.count_nonzero(interior & keep)
