@@ -58,9 +58,12 @@ DONE, REBUILD, CONVERGED, FREE, NONFINITE, UNSTABLE = 0, 1, 2, 3, 4, 5
 # layout of the float64 ``box`` array shared with the kernels (mutated in place)
 B_L, B_GAMMA, B_T, B_L0, B_GAMMA0 = 0, 1, 2, 3, 4
 # layout of the float64 ``par`` array (read only)
+# (P_SKIN: the Verlet list's skin, which bounds a step, UNSTABLE; P_LSKIN: the skin of the list
+# the kernel is handed, whose drift bound ends the call, REBUILD: the same list or a sub-list
+# of it, ``Simulation.advance``)
 (P_ALPHA, P_ETA, P_DT, P_GDOT, P_OMEGA, P_PTARGET, P_A, P_EDOTMAX, P_FTOL, P_KETOL, P_SKIN,
- P_RLIST, P_PTOL) = range(13)
-NPAR = 13
+ P_RLIST, P_PTOL, P_LSKIN) = range(14)
+NPAR = 14
 # layout of the float64 ``out`` array (written by the kernel)
 O_MAXF2, O_KE, O_VIRIAL, O_PRESSURE, O_NINTER, O_EDOT, O_DRIFT, O_MAXV2 = range(8)
 NOUT = 8
@@ -88,6 +91,7 @@ def _make(cohesive, damped, sheared, rated):
         d = 1.0 - alpha
         sig = 1.0 - 2.0 * alpha
         skin = par[P_SKIN]
+        list_skin = par[P_LSKIN]
         r_list = par[P_RLIST]
         ftol2 = par[P_FTOL] * par[P_FTOL]
         maxd2 = 0.0
@@ -256,7 +260,7 @@ def _make(cohesive, damped, sheared, rated):
             lam = box[B_L] / box[B_L0]
             drift = 2.0 * np.sqrt(maxd2) + (abs(lam - 1.0) + lam * abs(box[B_GAMMA] - box[B_GAMMA0])) * r_list
             out[O_DRIFT] = drift
-            if drift >= skin:
+            if drift >= list_skin:
                 return n + 1, REBUILD
         return nsteps, DONE
 

@@ -58,12 +58,21 @@ def max_stable_dt(eta, m=1.0, k=1.0, lam_max=16.0):
 # FIRE's undamped semi-implicit Euler steps. The earlier 4 dt needed more FIRE steps per
 # protocol state at dt = 0.05; 10 dt, at the bound itself, gained little more.
 FIRE_DT_MAX, FIRE_DT_MAX_STEPS = 0.8 * max_stable_dt(0.0), 8.0
-# FIRE works on a list of its own, cut from the Verlet list: the pairs within 1 + FIRE_SKIN
-# (``neighbours.sublist``; the same terms in the same order, so the same forces bit for bit).
-# A relaxation from a protocol step moves the particles far less than the MD of a gas, for
-# which the Verlet list's skin is chosen, and FIRE's force loop visits fewer pairs beyond the
-# cutoff (docs/benchmarks.md, "Where the time goes").
-FIRE_SKIN = 0.03
+# FIRE and the unsheared, unrated MD kernels work on a list cut from the Verlet list: its pairs
+# within 1 + INNER_SKIN (``neighbours.sublist``; a two-level list, like GROMACS's dynamic
+# pruning). The kernels skip pairs beyond the cutoff without arithmetic, so the forces are the
+# same bit for bit, but they visit about 15 % fewer pairs in a packing (docs/benchmarks.md,
+# "Where the time goes"). A new sub-list is cut when the particles moved half its skin (about
+# a step's cost), the Verlet list rebuilt when what is left of its skin falls below half of
+# INNER_SKIN. MD uses the sub-list only where it drops at least INNER_MIN_DROP pairs per
+# particle: in a moving gas the few listed pairs cost little and the calls would end sooner.
+# And an advance() stops cutting sub-lists once one lasted fewer than INNER_MIN_STEPS steps
+# (particles moving fast, as in a flowing or vibrating packing): each cut costs about a step.
+INNER_SKIN = 0.03
+INNER_MIN_DROP = 0.25
+INNER_MIN_STEPS = 100
+# a kernel call on the sub-list ended because the particles moved half its skin: cut a new one
+RECUT = -1
 
 
 # FIRE-first (``Simulation.relax``) only for small steps from a minimum: |d ln L| <= 2e-3 is
@@ -112,6 +121,7 @@ class Simulation:
         self.run_id, self.shortcuts, self.specialise = run_id, shortcuts, specialise
         self.phi_label = None  # the protocol's nominal phi, for error messages
         self.fire_first_restored = 0  # relaxations where FIRE-first was undone (``relax``)
+        self._inner_ok = True  # (``_call``, INNER_MIN_STEPS)
         self.rebuild()
         # at a minimum (``relax``, fire_first): handed over at rest, or the last relaxation
         # converged; ``strain_since_rest`` sums |d ln L| of the rescales since then
@@ -256,7 +266,7 @@ class Simulation:
         par[ig.P_GDOT], par[ig.P_OMEGA] = gdot, omega
         par[ig.P_PTARGET], par[ig.P_A], par[ig.P_EDOTMAX] = p_target, A, edot_max
         par[ig.P_FTOL], par[ig.P_KETOL] = ftol, ketol
-        par[ig.P_SKIN], par[ig.P_RLIST] = self.skin, self.r_list
+        par[ig.P_SKIN], par[ig.P_RLIST], par[ig.P_LSKIN] = self.skin, self.r_list, self.skin
         return par
 
     # --- advancing ---------------------------------------------------------------------------
@@ -281,6 +291,8 @@ class Simulation:
         run = self._kernel(sheared, rated)
         raw_kernel = self.specialise and not sheared
         self._refresh_split(raw_kernel)
+        inner = raw_kernel and not rated  # the sub-list (``_call``)
+        self._inner_ok = True
         done = skipped = 0
         converged = False
         monitor = not sheared and not rated
@@ -293,8 +305,7 @@ class Simulation:
                 left = min(left, MONITOR_EVERY - unchecked)
             if kemask_rattlers:
                 self.update_kemask()  # rattlers may change as contacts form: refresh per chunk
-            pause_before(left * self.N)
-            n, status = self._call(run, par, left, check_every if ftol > 0 else 0)
+            n, status = self._call(run, par, left, check_every if ftol > 0 else 0, inner)
             done += n
             if on_chunk is not None:
                 on_chunk(n)
@@ -309,7 +320,7 @@ class Simulation:
                                   phi=self.phi_label or round(float(self.phi), 6),
                                   run_id=self.run_id)
             unchecked += n
-            if monitor and unchecked > 0 and (status != ig.REBUILD
+            if monitor and unchecked > 0 and (status not in (ig.REBUILD, RECUT)
                                               or unchecked >= MONITOR_EVERY):
                 energy = self._check_drift(energy, done)
                 unchecked = 0
@@ -318,7 +329,7 @@ class Simulation:
                     converged = True
                     break
                 # the damping force cancelled the elastic one (creep): not at rest; go on
-                n1, st = self._call(run, par, min(200, nsteps - done - skipped), 0)
+                n1, st = self._call(run, par, min(200, nsteps - done - skipped), 0, inner)
                 done += n1
                 if st == ig.REBUILD:
                     self.rebuild()
@@ -327,7 +338,7 @@ class Simulation:
             elif status == ig.FREE:
                 if not self.shortcuts:
                     # integrate one plain step so that the no-shortcut path makes progress
-                    n1, st = self._call(run, par, 1, -1)
+                    n1, st = self._call(run, par, 1, -1, inner)
                     done += n1
                     if st == ig.REBUILD:
                         self.rebuild()
@@ -340,7 +351,7 @@ class Simulation:
                 if k == 0:
                     # a contact is imminent: integrate a step (FREE is only reported when no
                     # pair interacts, so integrate with the check switched off)
-                    n1, st = self._call(run, par, 1, -1)
+                    n1, st = self._call(run, par, 1, -1, inner)
                     done += n1
                     if st == ig.REBUILD:
                         self.rebuild()
@@ -350,10 +361,49 @@ class Simulation:
             self.raw_valid = False  # the Lees–Edwards kernel wraps the positions (``rebuild``)
         return done, skipped, converged
 
-    def _call(self, run, par, nsteps, check_every):
-        """One call of the step kernel ``run`` on this simulation's arrays."""
-        return run(self.x, self.v, self.F, self.disp, self.start, self.nbr, self.mid, self.box,
-                   par, nsteps, check_every, self.out, self.kemask)
+    def _call(self, run, par, nsteps, check_every, inner=False):
+        """One call of the step kernel ``run`` on this simulation's arrays: on the Verlet list,
+        or (``inner``: an unsheared, unrated kernel) on the sub-list ``_cut`` gives, when it
+        does. A call on the sub-list that ends because the particles moved half its skin
+        returns RECUT instead of REBUILD: the next call cuts a new one."""
+        cut = self._cut(md=True) if inner and self._inner_ok else None
+        pause_before(nsteps * self.N)  # right before the kernel (see PAUSE_S)
+        if cut is None:
+            return run(self.x, self.v, self.F, self.disp, self.start, self.nbr, self.mid,
+                       self.box, par, nsteps, check_every, self.out, self.kemask)
+        start, nbr, mid, skin_i = cut
+        moved = np.zeros_like(self.disp)
+        p = par.copy()  # the kernel's drift bound adds the box change since the build
+        p[ig.P_LSKIN] = skin_i + neighbours.drift_bound(0.0, self.L, self.box[ig.B_L0], self.gamma,
+                                                        self.box[ig.B_GAMMA0], self.r_list)
+        n, status = run(self.x, self.v, self.F, moved, start, nbr, mid, self.box, p, nsteps,
+                        check_every, self.out, self.kemask)
+        self.disp += moved
+        if status != ig.REBUILD:
+            return n, status
+        self._inner_ok = n >= INNER_MIN_STEPS  # (see INNER_MIN_STEPS)
+        return n, RECUT
+
+    def _cut(self, md):
+        """(start, nbr, mid, skin) of the sub-list within 1 + skin of the Verlet list's pairs,
+        skin = INNER_SKIN or what is left of the Verlet list's after the moves and the box
+        change since its build (see INNER_SKIN). With too little left the Verlet list is
+        rebuilt first, or for MD (``md``) None: the call takes the Verlet list itself and
+        rebuilds it when its drift bound says so, as does a call where the sub-list would not
+        drop INNER_MIN_DROP pairs per particle."""
+        left = self.skin - neighbours.drift_bound(self._max_disp(), self.L, self.box[ig.B_L0],
+                                                  self.gamma, self.box[ig.B_GAMMA0], self.r_list)
+        if left < 0.5 * INNER_SKIN:
+            if md:
+                return None
+            self.rebuild()
+            left = self.skin
+        skin = min(INNER_SKIN, left)
+        start, nbr, mid = neighbours.sublist(self.x, self.start, self.nbr, self.mid, self.L,
+                                             self.gamma, 1.0 + skin)
+        if md and self.nbr.size - nbr.size < INNER_MIN_DROP * self.N:
+            return None
+        return start, nbr, mid, skin
 
     def _elastic_max_force(self):
         from .minimize import elastic_forces
@@ -534,20 +584,9 @@ class Simulation:
         state = np.array([min(self.dt, dt_max), dt_max, 0.1, 0.0, 0.0])
         self.v[:] = 0.0
         steps = 0
-        moved = np.zeros_like(self.disp)  # since the FIRE list was cut
+        moved = np.zeros_like(self.disp)  # since the sub-list was cut
         while state[4] < time_max:
-            # FIRE's list: the Verlet list's pairs within 1 + skin_f, skin_f what is left of
-            # the skin after the moves and the box change since the build, at most FIRE_SKIN
-            # (the minimum a packing near a minimum needs, see FIRE_SKIN)
-            left = self.skin - neighbours.drift_bound(self._max_disp(), self.L,
-                                                      self.box[ig.B_L0], self.gamma,
-                                                      self.box[ig.B_GAMMA0], self.r_list)
-            if left < 0.5 * FIRE_SKIN:
-                self.rebuild()
-                left = self.skin
-            skin_f = min(FIRE_SKIN, left)
-            start, nbr, mid = neighbours.sublist(self.x, self.start, self.nbr, self.mid,
-                                                 self.L, self.gamma, 1.0 + skin_f)
+            start, nbr, mid, skin_f = self._cut(md=False)
             moved[:] = 0.0
             n, status = fire_steps(self.x, self.v, self.F, moved, start, nbr, mid, self.L,
                                    self.gamma, self.alpha, state, force_tol, skin_f, 2000,
@@ -561,7 +600,7 @@ class Simulation:
             if status == FIRE_CONVERGED:
                 self.v[:] = 0.0
                 return steps, True, float(state[4])
-            # FIRE_REBUILD: the particles moved half of skin_f; cut a new FIRE list
+            # FIRE_REBUILD: the particles moved half of skin_f; cut a new sub-list
         self.v[:] = 0.0
         return steps, False, float(state[4])
 

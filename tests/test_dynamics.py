@@ -170,3 +170,25 @@ def test_pause_only_before_long_kernel_calls(monkeypatch):
     monkeypatch.setattr(simulation, "PAUSE_S", 0.0)
     simulation.pause_before(10 * simulation.PAUSE_ATOM_STEPS)
     assert len(slept) == 1
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.001])
+def test_md_on_the_sublist_moves_exactly_as_on_the_verlet_list(jammed, alpha, monkeypatch):
+    """The unsheared MD kernels run on the Verlet list's pairs within 1 + INNER_SKIN
+    (``Simulation._call``): the trajectory is bit for bit that of the same kernel on the whole
+    list, over enough steps that the sub-list is cut anew."""
+    from engine.simulation import Simulation
+    pk = jammed(alpha=alpha)
+    pk = pk.with_(velocities=1e-3 * np.random.default_rng(7).standard_normal(pk.positions.shape))
+    a, b = Simulation(pk), Simulation(pk)
+    assert a._cut(md=True) is not None  # a packing: the sub-list drops enough pairs
+    calls = []
+    from engine import neighbours
+    cut = neighbours.sublist
+    monkeypatch.setattr(neighbours, "sublist", lambda *args: calls.append(1) or cut(*args))
+    a.advance(1500)
+    run = b._kernel(False, False)
+    n, status = run(b.x, b.v, b.F, b.disp, b.start, b.nbr, b.mid, b.box, b._par(), 1500, 0,
+                    b.out, b.kemask)
+    assert len(calls) >= 2 and a.n_builds == b.n_builds == 1 and n == 1500
+    assert np.array_equal(a.x, b.x) and np.array_equal(a.v, b.v)

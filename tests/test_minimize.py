@@ -164,7 +164,7 @@ def test_fire_sees_a_nan_at_once_wherever_it_sits(jammed):
 
 @pytest.mark.parametrize("alpha", [0.0, 0.001])
 def test_fire_on_its_sublist_moves_exactly_as_on_the_verlet_list(jammed, alpha):
-    """``Simulation.minimize`` runs FIRE on the pairs within 1 + FIRE_SKIN only: while no
+    """``Simulation.minimize`` runs FIRE on the pairs within 1 + INNER_SKIN only: while no
     Verlet-list rebuild intervenes, its path is bit for bit that of FIRE on the whole list."""
     from engine.minimize import fire_steps
     from engine.simulation import FIRE_DT_MAX, FIRE_DT_MAX_STEPS, Simulation
