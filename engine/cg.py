@@ -12,7 +12,12 @@ The kernel stops with one of:
 - CONVERGED: the recursive residual ||r_k|| <= rtol ||b||;
 - OFF_COURSE: every ``check_every`` iterations the true residual ||b - M u_k|| / ||b|| is
   measured; if its mean geometric decay since the start would not reach rtol within ``maxiter``
-  iterations, CG stops (the caller then takes a direct solve);
+  iterations, CG stops (the caller then takes a direct solve). Once a direction of negative
+  curvature has been met (below), also if its decay over the last ``RECENT_CHECKS`` checks
+  would not: on an indefinite M the residual can stall for good after a fast start, which the
+  mean rate notices only late (the decompression gels of the seed's protocol stalled near
+  1e-3 from a few hundred iterations on and ran to 1700-2000 before the mean rule stopped
+  them), while a positive-definite M keeps the mean rule, robust to a slow interval;
 - MAX_ITER: ``maxiter`` iterations;
 - BREAKDOWN: a search direction p with p^T M p = 0, where the recursion cannot go on;
 - NON_FINITE: a NaN or infinity in the recursion.
@@ -31,6 +36,7 @@ from numba import njit
 from .hessian import apply_pairs
 
 CONVERGED, OFF_COURSE, MAX_ITER, BREAKDOWN, NON_FINITE = range(5)
+RECENT_CHECKS = 5  # the recent decay of the off-course rule after negative curvature
 STOPPED = {CONVERGED: "converged", OFF_COURSE: "off course", MAX_ITER: "max_iter",
            BREAKDOWN: "breakdown", NON_FINITE: "non-finite"}
 
@@ -80,6 +86,7 @@ def _pcg(i_of, j_of, B6, D9, b, x, rtol, maxiter, check_every):
     rz = _precondition(D9, r, z)
     p = z.copy()
     log_rtol = np.log(rtol)
+    past = np.ones(maxiter // check_every + 1)  # the true residual at each check
     for k in range(1, maxiter + 1):
         apply_pairs(i_of, j_of, B6, p, q)
         pq = 0.0
@@ -109,6 +116,13 @@ def _pcg(i_of, j_of, B6, D9, b, x, rtol, maxiter, check_every):
             # iterations to rtol at the mean decay rate so far (robust to a slow interval)
             if rel > rtol and not (rel < 1.0 and k * log_rtol / np.log(rel) <= maxiter):
                 return k, OFF_COURSE, negative
+            c = k // check_every
+            past[c] = rel
+            if negative and rel > rtol and c > RECENT_CHECKS:
+                # ... and, M indefinite, at the decay rate of the last RECENT_CHECKS checks
+                decay = np.log(rel / past[c - RECENT_CHECKS]) / (RECENT_CHECKS * check_every)
+                if not (decay < 0.0 and k + np.log(rtol / rel) / decay <= maxiter):
+                    return k, OFF_COURSE, negative
         rz_new = _precondition(D9, r, z)
         beta = rz_new / rz
         rz = rz_new

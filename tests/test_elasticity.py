@@ -295,6 +295,44 @@ def test_cg_goes_on_through_negative_curvature_and_says_so():
     assert stats["negative_curvature"] is False
 
 
+def _two_rings(n2, k2, scale):
+    """Two disjoint spring rings in one PairHessian: 40 unit springs, which CG solves at once,
+    and n2 springs k2 whose share of the balanced random load is ``scale`` times smaller."""
+    from engine.hessian import PairHessian
+    n1 = 40
+    i = np.concatenate([np.arange(n1), n1 + np.arange(n2)])
+    j = np.concatenate([(np.arange(n1) + 1) % n1, n1 + (np.arange(n2) + 1) % n2])
+    k = np.concatenate([np.ones(n1), k2])
+    H = PairHessian(n1 + n2, np.minimum(i, j), np.maximum(i, j), k[:, None, None] * np.eye(3))
+    Xi = np.random.default_rng(2).normal(size=(n1 + n2, 3))
+    Xi[n1:] *= scale
+    Xi[:n1] -= Xi[:n1].mean(axis=0)
+    Xi[n1:] -= Xi[n1:].mean(axis=0)
+    return H, Xi.ravel()
+
+
+def test_cg_on_an_indefinite_matrix_stops_once_its_residual_stalls():
+    """After a direction of negative curvature, CG also judges its course by the recent decay
+    (``cg.RECENT_CHECKS``): on two rings whose indefinite one (a spring in 9 at k = -0.4)
+    carries 1e-4 of the load, the residual falls fast and then stalls, and CG stops within
+    600 iterations (the mean-rate rule alone ran to 1700); an indefinite system on which CG
+    keeps converging (a spring in 7 at -0.3) still converges."""
+    from engine import elasticity as el
+    k2 = np.random.default_rng(1).uniform(0.5, 1.5, 1000)
+    k2[::9] = -0.4
+    stats = {}
+    assert el._solve_cg(*_two_rings(1000, k2, 1e-4), stats) is None
+    assert stats["stopped"] == "off course" and stats["negative_curvature"]
+    assert stats["iterations"] <= 600
+    k2 = np.random.default_rng(1).uniform(0.5, 1.5, 400)
+    k2[::7] = -0.3
+    H, Xi = _two_rings(400, k2, 1e-3)
+    stats = {}
+    u = el._solve_cg(H, Xi, stats)
+    assert stats["stopped"] == "converged" and stats["negative_curvature"]
+    assert Xi @ u == pytest.approx(Xi @ el._solve_direct(H, Xi, symmetric=False), rel=1e-8)
+
+
 def test_cg_never_labels_a_non_finite_solution_converged():
     """A NaN in the blocks makes CG stop as "non-finite" (the label reaches
     ``Modulus.info``), never "converged", and ``_solve_cg`` returns None."""
