@@ -393,6 +393,13 @@ class Simulation:
         drop INNER_MIN_DROP pairs per particle."""
         left = self.skin - neighbours.drift_bound(self._max_disp(), self.L, self.box[ig.B_L0],
                                                   self.gamma, self.box[ig.B_GAMMA0], self.r_list)
+        if self.skin <= INNER_SKIN:  # (``engine.skin`` set that low) no room for a sub-list
+            if md:
+                return None
+            if left <= 0.0:
+                self.rebuild()
+                left = self.skin
+            return self.start, self.nbr, self.mid, left
         if left < 0.5 * INNER_SKIN:
             if md:
                 return None

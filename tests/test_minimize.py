@@ -179,3 +179,15 @@ def test_fire_on_its_sublist_moves_exactly_as_on_the_verlet_list(jammed, alpha):
                            b.alpha, state, 1e-9, b.skin, steps + 10, 500.0)
     assert a.n_builds == b.n_builds == 1 and conv and n == steps
     assert np.array_equal(a.x, b.x)
+
+
+def test_fire_with_a_skin_below_the_sublist_skin_uses_the_verlet_list(jammed):
+    """``engine.skin`` may be set below INNER_SKIN: FIRE then works on the Verlet list itself
+    and still reaches equilibrium."""
+    from engine.simulation import INNER_SKIN, Simulation
+    pk = jammed(alpha=0.001)
+    pk = pk.__class__(pk.positions + np.random.default_rng(6).normal(0, 2e-3, pk.positions.shape),
+                      pk.L, pk.alpha, pk.strain, pk.velocities * 0)
+    sim = Simulation(pk, skin=0.5 * INNER_SKIN)
+    steps, conv, _ = sim.minimize(1e-9, 2000.0)
+    assert conv and sim._elastic_max_force() < 1e-9 and sim.n_builds > 1
