@@ -4,7 +4,7 @@
     python benchmarks/report.py G_solve
 
 G = (1/V)[affine - Xi^T M^+ Xi] (``engine.elasticity``) needs one sparse solve per state. This
-script times it three ways on the same M and Xi, one thread, best of ``--repeats`` (thread CPU):
+script times it four ways on the same M and Xi, one thread, best of ``--repeats`` (thread CPU):
 
 - ``cg``: the engine's route, block-Jacobi CG matrix-free on the pair blocks in one Numba kernel
   (``engine.cg``, ``hessian.PairHessian``), with the symmetric-mode LU as fallback when CG stops
@@ -89,7 +89,7 @@ def _direct_mmd(A, Xi):
                    options=dict(SymmetricMode=True))
     u = np.zeros_like(Xi)
     u[3:] = lu.solve(Xi[3:])
-    return u, lu.L.nnz + lu.U.nnz
+    return u
 
 
 def solve_all(pk, repeats):
@@ -113,9 +113,8 @@ def solve_all(pk, repeats):
             u, st = _scipy_cg(fresh(), Xi)
             return u, {**st, "residual": el._residual(A, u, Xi, max(np.linalg.norm(Xi), scale))}
         if name == "direct_mmd":
-            u, fill = _direct_mmd(A, Xi)
-            return u, {"fill": int(fill),
-                       "residual": el._residual(A, u, Xi, max(np.linalg.norm(Xi), scale))}
+            u = _direct_mmd(A, Xi)
+            return u, {"residual": el._residual(A, u, Xi, max(np.linalg.norm(Xi), scale))}
         u = el._solve_direct(A, Xi, True)
         return u, {"residual": el._residual(A, u, Xi, max(np.linalg.norm(Xi), scale))}
 

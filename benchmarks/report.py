@@ -315,7 +315,7 @@ def _mmd(r):
 
 
 def G_solve(name="G_solve.json"):
-    """The non-affine solve of the linear-response G, three routes (benchmarks/G_solve.py)."""
+    """The non-affine solve of the linear-response G, four routes (benchmarks/G_solve.py)."""
     d = _load(name)
     if d is None:
         return ""

@@ -58,7 +58,7 @@ def _strain_derivative(sep, kind, plane):
 
 #: Above this many degrees of freedom the non-affine solve uses conjugate gradients first, with
 #: the direct solve as fallback. The matrix-free CG beats SuperLU's symmetric-mode LU on jammed
-#: packings from N = 250 (4x) to N = 4000 (60x), and the fill of the LU grows fast in 3D;
+#: packings from N = 250 (4x) to N = 4000 (30x), and the fill of the LU grows fast in 3D;
 #: only the smallest systems, where either takes milliseconds, go straight to the direct
 #: solve (``python benchmarks/G_solve.py``; docs/benchmarks.md, the G-solve table).
 DIRECT_MAX_DOF = 300
@@ -111,9 +111,9 @@ def _particle_order(M):
     dissection (``pymetis``) of the graph whose edges are the nonzero 3x3 blocks off the diagonal.
 
     Ordered by particles, each particle's three rows stay together (dense 3x3 blocks, which
-    SuperLU's supernodes use). On the Hessians of the seed's protocol at N = 4000 its LU has
-    about 0.7 of the fill of SuperLU's own minimum degree ordering of M + M^T and takes 0.4-0.5
-    of the time (``benchmarks/G_solve.py``; docs/benchmarks.md, the G-solve table).
+    SuperLU's supernodes use). On the Hessians of the seed's protocol at N = 4000 its LU takes
+    0.4-0.55 of the time it takes in SuperLU's own minimum degree order of M + M^T
+    (``benchmarks/G_solve.py``; docs/benchmarks.md, the G-solve table).
     """
     import pymetis
     n = M.shape[0] // 3

@@ -179,6 +179,7 @@ class Simulation:
             self.mid = np.array(state["list_mid"], dtype=np.int64)
             self.raw_valid = bool(state["list_raw_valid"])
             self.disp[:] = state["disp"]
+            self._memo.clear()  # (``_per_state``: its key does not see a restored list)
         else:
             self.rebuild()
 

@@ -315,8 +315,8 @@ def test_cg_on_an_indefinite_matrix_stops_once_its_residual_stalls():
     """After a direction of negative curvature, CG also judges its course by the recent decay
     (``cg.RECENT_CHECKS``): on two rings whose indefinite one (a spring in 9 at k = -0.4)
     carries 1e-4 of the load, the residual falls fast and then stalls, and CG stops within
-    600 iterations (the mean-rate rule alone ran to 1700); an indefinite system on which CG
-    keeps converging (a spring in 7 at -0.3) still converges."""
+    600 iterations, where the mean-rate rule alone does not stop it yet; an indefinite system
+    on which CG keeps converging (a spring in 7 at -0.3) still converges."""
     from engine import elasticity as el
     k2 = np.random.default_rng(1).uniform(0.5, 1.5, 1000)
     k2[::9] = -0.4

@@ -162,6 +162,12 @@ def test_fire_sees_a_nan_at_once_wherever_it_sits(jammed):
         assert (n, status) == (0, FIRE_NONFINITE), i
 
 
+def _perturbed(pk, seed):
+    """pk with every position moved by a random 2e-3 and at rest: off its minimum, for FIRE."""
+    dx = np.random.default_rng(seed).normal(0, 2e-3, pk.positions.shape)
+    return pk.with_(positions=pk.positions + dx, velocities=np.zeros_like(pk.positions))
+
+
 @pytest.mark.parametrize("alpha", [0.0, 0.001])
 def test_fire_on_its_sublist_moves_exactly_as_on_the_verlet_list(jammed, alpha):
     """``Simulation.minimize`` runs FIRE on the pairs within 1 + INNER_SKIN only: while no
@@ -169,8 +175,7 @@ def test_fire_on_its_sublist_moves_exactly_as_on_the_verlet_list(jammed, alpha):
     from engine.minimize import fire_steps
     from engine.simulation import FIRE_DT_MAX, FIRE_DT_MAX_STEPS, Simulation
     pk = jammed(alpha=alpha)
-    pk = pk.__class__(pk.positions + np.random.default_rng(5).normal(0, 2e-3, pk.positions.shape),
-                      pk.L, pk.alpha, pk.strain, pk.velocities * 0)
+    pk = _perturbed(pk, 5)
     a, b = Simulation(pk), Simulation(pk)
     steps, conv, _ = a.minimize(1e-9, 500.0)
     dt_max = min(FIRE_DT_MAX_STEPS * b.dt, FIRE_DT_MAX)
@@ -186,8 +191,7 @@ def test_fire_with_a_skin_below_the_sublist_skin_uses_the_verlet_list(jammed):
     and still reaches equilibrium."""
     from engine.simulation import INNER_SKIN, Simulation
     pk = jammed(alpha=0.001)
-    pk = pk.__class__(pk.positions + np.random.default_rng(6).normal(0, 2e-3, pk.positions.shape),
-                      pk.L, pk.alpha, pk.strain, pk.velocities * 0)
+    pk = _perturbed(pk, 6)
     sim = Simulation(pk, skin=0.5 * INNER_SKIN)
     steps, conv, _ = sim.minimize(1e-9, 2000.0)
     assert conv and sim._elastic_max_force() < 1e-9 and sim.n_builds > 1

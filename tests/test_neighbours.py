@@ -90,7 +90,7 @@ def test_drift_bound_triggers_for_rescale_beyond_skin():
        r_cut=st.floats(0.5, 1.1), seed=st.integers(0, 2**31))
 def test_sublist_keeps_the_listed_pairs_within_the_cutoff_in_row_order(N, L, gamma, r_cut,
                                                                        seed):
-    """``sublist`` (FIRE's list) against a brute-force filter of the Verlet list's pairs by
+    """``sublist`` (the list of FIRE and the unsheared MD kernels) against a brute-force filter of the Verlet list's pairs by
     their minimum-image distance, on positions moved off the box after the build (as the
     unsheared kernels leave them): the same pairs, each row in its order, and the row split
     into interior and boundary pairs where the kernels expect it."""
