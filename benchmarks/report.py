@@ -33,7 +33,15 @@ def _load_str(r):
 def _prov(d):
     p = d.get("provenance", {})
     return (f"commit {p.get('git_commit')}, engine sha {p.get('engine_sha256')}"
-            f"{' (dirty)' if p.get('engine_dirty') else ''}, {d.get('machine', {}).get('date')}")
+            f"{' (dirty)' if p.get('engine_dirty') else ''}, {d.get('machine', {}).get('date')}"
+            f"{_cpu(d)}")
+
+
+def _cpu(d):
+    """', on <cpu>' for the machines since the Xeon VM of 2026-12-15 (whose JSON files are
+    the unmarked ones, docs/benchmarks.md)."""
+    cpu = d.get("machine", {}).get("cpu", "")
+    return f", on {cpu}" if cpu and "Xeon" not in cpu else ""
 
 
 def kernel(name="lammps_compare_1core.json"):
@@ -205,6 +213,26 @@ def protocol_estimates(name):
     return "\n".join(out)
 
 
+def bench(name):
+    """The JSON ``jamsweep bench`` printed (kept under ``name``): per case the best one-thread
+    rate, every repeat, and the two-process aggregate."""
+    d = _load(name)
+    if d is None:
+        return ""
+    m = d.get("machine", {})
+    when = f"commit {m['git_commit']}, {m['date']}, " if "date" in m else ""
+    out = [f"From `{name}` ({when}{m.get('cpu')}, {m.get('cores')} cores, numba "
+           f"{m.get('numba')}).", "",
+           "| case | atom-steps/s, one thread, best (every repeat) | all cores, aggregate |",
+           "|---|---|---|"]
+    for r in d["results"]:
+        reps = ", ".join(f"{x / 1e6:.2f}" for x in r["all_atom_steps_per_s"])
+        out.append(f"| α = {r['alpha']}, N = {r['N']}, φ = {r['phi']} | "
+                   f"{r['atom_steps_per_s'] / 1e6:.2f} M ({reps}) | "
+                   f"{r.get('all_cores_aggregate', float('nan')) / 1e6:.1f} M |")
+    return "\n".join(out)
+
+
 def full_runs(N=4000):
     rows = []
     for p in sorted(C.OUT.glob(f"protocol_N{N}_a*_full*.json")):
@@ -219,12 +247,48 @@ def full_runs(N=4000):
                 if "G_states" in r else ""
             rows.append(f"| {d['alpha']} | {m}{g} | {r['states']} | {r['wall_s'] / 60:.1f} | "
                         f"{r['cpu_s'] / 60:.1f} | {steps:.3g} | {skipped:.3g} | {conv:.0%} | "
-                        f"{_load_str(r)} | `{p.name}` ({d['provenance']['git_commit']}) |")
+                        f"{_load_str(r)} | `{p.name}` ({d['provenance']['git_commit']}"
+                        f"{_cpu(d)}) |")
     if not rows:
         return ""
     return "\n".join(["| α | mode | states | wall (min) | CPU (min) | MD+FIRE steps | skipped "
                       "exactly | states converged | load 1-min | file (commit) |",
                       "|---|---|---|---|---|---|---|---|---|---|"] + rows)
+
+
+# the phi ranges of the seed's protocol where the cost per state differs (docs/benchmarks.md)
+FULL_RANGES = (("compression", 0.0, 0.05), ("compression", 0.05, 0.3), ("compression", 0.3, 0.45),
+               ("compression", 0.45, 0.6), ("compression", 0.6, 0.69),
+               ("decompression", 0.6, 0.69), ("decompression", 0.0, 0.6))
+
+
+def full_ranges(name):
+    """Where a full run's time went: per range of phi, the states' wall time, MD+FIRE steps,
+    wall per step, and the median wall time of the states with G and without (a median: the
+    first state, which relaxes the random placement, is a G state and takes seconds)."""
+    d = _load(name)
+    if d is None:
+        return ""
+    out = [f"From `{name}` ({_prov(d)}).", "",
+           "| mode | branch | φ | states | wall (min) | MD+FIRE steps | µs per step | "
+           "wall per state, median, with / without G (s) |", "|---|---|---|---|---|---|---|---|"]
+    for m, r in d["full"].items():
+        if "state_wall" not in r:
+            continue
+        phi, br, w, s = (np.asarray(r[k]) for k in ("phi", "branch", "state_wall", "relax_steps"))
+        has_G = np.array([g is not None and g == g for g in r["G"]])
+        for b, lo, hi in FULL_RANGES:
+            m_ = (br == b) & (phi >= lo) & (phi < hi)
+            if not m_.any():
+                continue
+            g = (f"{np.median(w[m_ & has_G]):.3f} / {np.median(w[m_ & ~has_G]):.3f}"
+                 if (m_ & has_G).any() and (m_ & ~has_G).any() else "")
+            out.append(f"| {m} | {b} | {lo:g}–{hi:g} | {m_.sum()} | {w[m_].sum() / 60:.2f} | "
+                       f"{int(s[m_].sum())} | {w[m_].sum() / max(s[m_].sum(), 1) * 1e6:.0f} | "
+                       f"{g} |")
+        out.append(f"| {m} | all | | {len(w)} | {w.sum() / 60:.2f} | {int(s.sum())} | "
+                   f"{w.sum() / max(s.sum(), 1) * 1e6:.0f} | |")
+    return "\n".join(out)
 
 
 def full_agreement(N=4000):
@@ -490,6 +554,11 @@ SECTIONS = {"kernel": kernel,
             "windows1_fast_G9": lambda: windows("protocol_N4000_a0.001_fast_G9.json"),
             "kernel_inner": lambda: kernel("lammps_compare_1core_inner.json"),
             "kernel_inner2": lambda: kernel("lammps_compare_1core_inner2.json"),
+            "bench_epyc": lambda: bench("bench_epyc.json"),
+            "bench_epyc2": lambda: bench("bench_epyc2.json"),
+            "kernel_epyc": lambda: kernel("lammps_compare_1core_epyc.json"),
+            "kernel_epyc2": lambda: kernel("lammps_compare_1core_epyc2.json"),
+            "kernel_epyc3": lambda: kernel("lammps_compare_1core_epyc3.json"),
             "estimates_quick0": lambda: protocol_estimates("protocol_N500_a0.0.json"),
             "estimates_quick1": lambda: protocol_estimates("protocol_N500_a0.001.json"),
             "equivalent_quick0": lambda: protocol_estimates("protocol_N500_a0.0_equiv.json"),
@@ -497,6 +566,10 @@ SECTIONS = {"kernel": kernel,
             "equivalent_N4000_1": lambda: protocol_estimates("protocol_N4000_a0.001_equiv.json"),
             "fire_first": fire_first,
             "full": full_runs, "agreement": full_agreement,
+            "full_ranges_epyc": lambda: full_ranges(
+                "protocol_N4000_a0.001_full_G10_converged:1e-6:fire_8eeb0a9_epyc.json"),
+            "full_ranges_epyc2": lambda: full_ranges(
+                "protocol_N4000_a0.001_full_G10_converged:1e-6:fire_epyc2.json"),
             "equivalent0": lambda: equivalent(0.0), "equivalent1": lambda: equivalent(0.001),
             "residual1": residual,
             "throughput": throughput, "profile": profile, "pause": pause,

@@ -69,7 +69,11 @@ def machine():
     except OSError:
         pass
     import numba
+    from datetime import datetime, timezone
+    from engine.driver import git_commit
     info["numba"] = numba.__version__
+    info["git_commit"] = git_commit()[:7]
+    info["date"] = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     return info
 
 
