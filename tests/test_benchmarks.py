@@ -32,3 +32,27 @@ def test_protocol_end_to_end_writes_its_estimate_with_G(bench_modules, tmp_path)
     assert est["cpu_s"] > 0 and est["G_cpu_s"] > 0
     assert est["with_G_cpu_s"] == pytest.approx(est["cpu_s"] + est["G_cpu_s"])
     assert d["windows"]["converged"], "no window was measured"
+
+
+def test_report_full_ranges_sums_each_range(bench_modules):
+    """report.py's breakdown of a full run: per range the states, the wall time and the steps
+    it sums are those of the states in that range only (a synthetic run with known values)."""
+    import _common
+    import report
+    phi = [0.01, 0.10, 0.20, 0.50, 0.65, 0.66, 0.55]
+    branch = ["compression"] * 5 + ["decompression"] * 2
+    wall = [1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0]
+    steps = [10, 20, 40, 80, 160, 320, 640]
+    G = [0.0, None, None, 0.01, None, 0.02, None]
+    run = {"phi": phi, "branch": branch, "state_wall": wall, "relax_steps": steps, "G": G}
+    _common.OUT.mkdir(parents=True, exist_ok=True)
+    (_common.OUT / "full.json").write_text(json.dumps({"full": {"m": run}}))
+    rows = {tuple(c.strip() for c in line.split("|")[2:5]): line.split("|")
+            for line in report.full_ranges("full.json").splitlines() if line.startswith("| m |")}
+    gas = rows[("compression", "0.05–0.3", "2")]  # phi 0.10 and 0.20
+    assert float(gas[5]) == pytest.approx((2.0 + 4.0) / 60, abs=0.005)
+    assert int(gas[6]) == 60
+    assert int(rows[("decompression", "0.6–0.69", "1")][6]) == 320
+    total = rows[("all", "", "7")]
+    assert int(total[6]) == sum(steps)
+    assert float(total[5]) == pytest.approx(sum(wall) / 60, abs=0.005)
