@@ -38,10 +38,9 @@ def _prov(d):
 
 
 def _cpu(d):
-    """', on <cpu>' for the machines since the Xeon VM of 2026-12-15 (whose JSON files are
-    the unmarked ones, docs/benchmarks.md)."""
+    """', on <cpu>' where the JSON records the machine's CPU."""
     cpu = d.get("machine", {}).get("cpu", "")
-    return f", on {cpu}" if cpu and "Xeon" not in cpu else ""
+    return f", on {cpu}" if cpu else ""
 
 
 def kernel(name="lammps_compare_1core.json"):
@@ -262,6 +261,11 @@ FULL_RANGES = (("compression", 0.0, 0.05), ("compression", 0.05, 0.3), ("compres
                ("decompression", 0.6, 0.69), ("decompression", 0.0, 0.6))
 
 
+def _range_row(mode, branch, span, wall, steps, g):
+    return (f"| {mode} | {branch} | {span} | {wall.size} | {wall.sum() / 60:.2f} | "
+            f"{int(steps.sum())} | {wall.sum() / max(steps.sum(), 1) * 1e6:.0f} | {g} |")
+
+
 def full_ranges(name):
     """Where a full run's time went: per range of phi, the states' wall time, MD+FIRE steps,
     wall per step, and the median wall time of the states with G and without (a median: the
@@ -278,16 +282,13 @@ def full_ranges(name):
         phi, br, w, s = (np.asarray(r[k]) for k in ("phi", "branch", "state_wall", "relax_steps"))
         has_G = np.array([g is not None and g == g for g in r["G"]])
         for b, lo, hi in FULL_RANGES:
-            m_ = (br == b) & (phi >= lo) & (phi < hi)
-            if not m_.any():
-                continue
-            g = (f"{np.median(w[m_ & has_G]):.3f} / {np.median(w[m_ & ~has_G]):.3f}"
-                 if (m_ & has_G).any() and (m_ & ~has_G).any() else "")
-            out.append(f"| {m} | {b} | {lo:g}–{hi:g} | {m_.sum()} | {w[m_].sum() / 60:.2f} | "
-                       f"{int(s[m_].sum())} | {w[m_].sum() / max(s[m_].sum(), 1) * 1e6:.0f} | "
-                       f"{g} |")
-        out.append(f"| {m} | all | | {len(w)} | {w.sum() / 60:.2f} | {int(s.sum())} | "
-                   f"{w.sum() / max(s.sum(), 1) * 1e6:.0f} | |")
+            sel = (br == b) & (phi >= lo) & (phi < hi)
+            if sel.any():
+                with_G, without = sel & has_G, sel & ~has_G
+                g = (f"{np.median(w[with_G]):.3f} / {np.median(w[without]):.3f}"
+                     if with_G.any() and without.any() else "")
+                out.append(_range_row(m, b, f"{lo:g}–{hi:g}", w[sel], s[sel], g))
+        out.append(_range_row(m, "all", "", w, s, ""))
     return "\n".join(out)
 
 
@@ -555,11 +556,11 @@ SECTIONS = {"kernel": kernel,
             "kernel_inner": lambda: kernel("lammps_compare_1core_inner.json"),
             "kernel_inner2": lambda: kernel("lammps_compare_1core_inner2.json"),
             "bench_epyc": lambda: bench("bench_epyc.json"),
+            "bench_epyc2": lambda: bench("bench_epyc2.json"),
             "scaling_epyc": lambda: scaling("scaling_epyc.json"),
             "throughput_epyc": lambda: throughput("sweep_throughput_epyc.json"),
             "throughput_epyc2": lambda: throughput("sweep_throughput_epyc2.json"),
             "throughput_epyc_N1024": lambda: throughput("sweep_throughput_epyc_N1024.json"),
-            "bench_epyc2": lambda: bench("bench_epyc2.json"),
             "kernel_epyc": lambda: kernel("lammps_compare_1core_epyc.json"),
             "kernel_epyc2": lambda: kernel("lammps_compare_1core_epyc2.json"),
             "kernel_epyc3": lambda: kernel("lammps_compare_1core_epyc3.json"),
