@@ -124,15 +124,21 @@ def single_thread_env():
 
 # --- configurations -----------------------------------------------------------------------------
 
+def bench_config_path(N=4000, phi=0.66, alpha=0.0, seed=1):
+    """Where ``bench_configuration`` caches its packing (``_eq``: relaxed to rest, since
+    2026-12-17; the files without it hold the earlier, time-capped relaxation)."""
+    return OUT / "configs" / f"bench_N{N}_phi{phi}_a{alpha}_s{seed}_eq.npz"
+
+
 def bench_configuration(N=4000, phi=0.66, alpha=0.0, seed=1):
     """The ``jamsweep bench`` configuration (``workflow.bench._configuration``), cached.
 
-    A random packing at phi = 0.3 rescaled to ``phi``, relaxed (max force < 1e-6 or 500 tau)
-    at eta = 1, dt = 0.05, then random velocities of rms 1e-4 per component so that the
-    damping terms are exercised. Returned as an ``engine.Packing``.
+    A random packing at phi = 0.3 rescaled to ``phi``, relaxed to rest (max |F_i| < 1e-6) at
+    eta = 1, dt = 0.05, then random velocities of rms 1e-4 per component so that the damping
+    terms are exercised. Returned as an ``engine.Packing``.
     """
     import engine
-    path = OUT / "configs" / f"bench_N{N}_phi{phi}_a{alpha}_s{seed}.npz"
+    path = bench_config_path(N, phi, alpha, seed)
     if path.exists():
         with np.load(path, allow_pickle=False) as z:
             return engine.Packing(z["x"], float(z["L"]), float(z["alpha"]), 0.0, z["v"])

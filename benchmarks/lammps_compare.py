@@ -490,7 +490,7 @@ def run_compare(N=4000, phi=0.66, alphas=(0.0, 0.001), steps=2000, repeats=3, ra
             entry["force_check"] = [force_check(pk, v) for v in vs]
         entry["timing"] = compare_timing(pk, steps, repeats, vs)
         if ranks and ranks > 1:
-            path = C.OUT / "configs" / f"bench_N{N}_phi{phi}_a{alpha}_s1.npz"
+            path = C.bench_config_path(N, phi, alpha)
             entry["lammps_ranks"] = lammps_ranks(pk, steps, ranks)
             entry["lammps_1rank_executable"] = lammps_ranks(pk, steps, 1)
             entry["engine_processes"] = engine_processes(path, steps, ranks)

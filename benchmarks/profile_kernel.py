@@ -583,7 +583,7 @@ def pyspy_profiles(N, alpha, states=6):
     here = str(Path(__file__).resolve().parent)
     out = {}
     C.bench_configuration(N, 0.66, alpha)
-    bench_path = C.OUT / "configs" / f"bench_N{N}_phi0.66_a{alpha}_s1.npz"
+    bench_path = C.bench_config_path(N, 0.66, alpha)
     with tempfile.TemporaryDirectory() as td:
         script = Path(td) / "bench.py"
         script.write_text(PYSPY_BENCH.format(here=here, path=str(bench_path), steps=2000))

@@ -56,3 +56,32 @@ def test_report_full_ranges_sums_each_range(bench_modules):
     total = rows[("all", "", "7")]
     assert int(total[6]) == sum(steps)
     assert float(total[5]) == pytest.approx(sum(wall) / 60, abs=0.005)
+
+
+def test_bench_configuration_is_at_rest_before_its_velocities():
+    """``jamsweep bench`` times MD on a packing at mechanical equilibrium: the net forces,
+    summed over every pair by brute force (not the engine's list), are below the relaxation's
+    tolerance; the velocities are the documented rms 1e-4 per component."""
+    import numpy as np
+    import engine
+    from workflow import bench
+    pk = bench._configuration(256, 0.66, 0.0)
+    assert pk.phi == pytest.approx(0.66, rel=1e-12)
+    x, L = pk.positions, pk.L
+    dx = x[:, None, :] - x[None, :, :]
+    dx -= L * np.rint(dx / L)
+    r = np.sqrt((dx**2).sum(-1))
+    np.fill_diagonal(r, 2.0)
+    f = np.where(r < 1.0, engine.pair_force(np.minimum(r, 1.0), pk.alpha), 0.0)
+    net = ((f / r)[:, :, None] * dx).sum(1)
+    assert np.abs(net).max() > 0  # a compressed packing: the check has forces to sum
+    assert np.sqrt((net**2).sum(1)).max() < bench.CONFIG_FORCE_TOL
+    assert pk.velocities.std() == pytest.approx(1e-4, rel=0.1)
+
+
+def test_bench_configuration_not_at_rest_is_an_error(monkeypatch):
+    """A configuration that FIRE did not bring to rest within its time is refused, not timed."""
+    from workflow import bench
+    monkeypatch.setattr(bench, "CONFIG_TIME_MAX", 501.0)
+    with pytest.raises(RuntimeError, match="not at rest"):
+        bench._configuration(256, 0.66, 0.0)

@@ -1,9 +1,10 @@
 """``jamsweep bench``: kernel throughput in atom-steps per second (issue: engine performance).
 
 The configuration: N spheres compressed from a random packing at phi = 0.3 to the target phi
-(0.66 by default) and relaxed (max force < 1e-6 or 500 tau), then small random velocities so that the damping terms
-are exercised; the timed part is ``Simulation.advance`` (forces, damping, leapfrog, list checks
-and rebuilds) at eta = 1, dt = 0.05. One thread: NUMBA_NUM_THREADS=1 (the kernels are serial;
+(0.66 by default) and relaxed to mechanical equilibrium (max |F_i| < 1e-6: 500 tau of the damped
+dynamics, then FIRE, ``CONFIG_FORCE_TOL`` and ``CONFIG_TIME_MAX``), then small random velocities
+so that the damping terms are exercised; the timed part is ``Simulation.advance`` (forces,
+damping, leapfrog, list checks and rebuilds) at eta = 1, dt = 0.05. One thread: NUMBA_NUM_THREADS=1 (the kernels are serial;
 "all threads" runs one independent simulation per core in separate processes and reports the
 aggregate). Output: JSON on stdout.
 
@@ -22,13 +23,26 @@ import sys
 import time
 
 
+# The configuration is a packing at rest before its velocities are drawn. Until 2026-12-17 FIRE
+# had at most 5000 tau (``relax``'s default time_max, 10 T): enough at alpha = 0.001, but at
+# alpha = 0 (N = 4000) it stopped at max |F_i| = 3e-4 and the timed steps were a rearrangement
+# in progress (kinetic energy rising, four list rebuilds in 2000 steps instead of one), not the
+# MD of a jammed packing; FIRE needs about 15000 tau there. The alpha = 0.001 configuration,
+# which converged before 5000 tau, is the same bit for bit.
+CONFIG_FORCE_TOL = 1e-6
+CONFIG_TIME_MAX = 1e5
+
+
 def _configuration(N, phi, alpha, seed=1):
     import numpy as np
     import engine
     from engine.simulation import Simulation
     pk = engine.random_packing(N, 0.3, seed, alpha).rescaled(phi)
     sim = Simulation(pk, eta=1.0, dt=0.05)
-    sim.relax(500.0, mode="converged", force_tol=1e-6)
+    r = sim.relax(500.0, mode="converged", force_tol=CONFIG_FORCE_TOL, time_max=CONFIG_TIME_MAX)
+    if not r.converged:
+        raise RuntimeError(f"bench configuration N={N} phi={phi} alpha={alpha}: not at rest after "
+                           f"{r.time:.0f} tau (max |F_i| = {r.max_force:.2e})")
     rng = np.random.default_rng(seed)
     pk = sim.packing()
     return pk.with_(velocities=1e-4 * rng.standard_normal(pk.positions.shape))
