@@ -232,6 +232,29 @@ def bench(name):
     return "\n".join(out)
 
 
+def bench_configuration(name="bench_configuration.json"):
+    """The A/B of ``bench_configuration.py``: the bench on the time-capped and on the at-rest
+    relaxation of the same packing."""
+    d = _load(name)
+    if d is None:
+        return ""
+    out = [f"From `{name}` ({_prov(d)}): N = {d['N']}, {d['steps']} steps, in one process and "
+           "alternately.", "",
+           "| α | relaxation | its residual max \\|F_i\\| (τ used) | atom-steps per CPU-s, best "
+           "(every repeat, M) | list builds | kinetic energy before → after | moved > 0.01 | "
+           "load 1-min |", "|---|---|---|---|---|---|---|---|"]
+    labels = {"capped": "FIRE cut off at 5000 τ (before)", "at_rest": "to rest (now)"}
+    for r in d["results"]:
+        for k, label in labels.items():
+            c = r[k]
+            reps = ", ".join(f"{x / 1e6:.1f}" for x in c["all"])
+            out.append(f"| {r['alpha']} | {label} | {c['relax_max_force']:.1e} "
+                       f"({c['relax_time']:.0f}) | {_M(c['atom_steps_per_cpu_s'])} ({reps}) | "
+                       f"{c['builds']} | {c['ke_before']:.1e} → {c['ke_after']:.1e} | "
+                       f"{c['moved_over_0.01']} | {_load_str(r)} |")
+    return "\n".join(out)
+
+
 def full_runs(N=4000):
     rows = []
     for p in sorted(C.OUT.glob(f"protocol_N{N}_a*_full*.json")):
@@ -564,6 +587,8 @@ SECTIONS = {"kernel": kernel,
             "kernel_epyc": lambda: kernel("lammps_compare_1core_epyc.json"),
             "kernel_epyc2": lambda: kernel("lammps_compare_1core_epyc2.json"),
             "kernel_epyc3": lambda: kernel("lammps_compare_1core_epyc3.json"),
+            "kernel_epyc_eq": lambda: kernel("lammps_compare_1core_epyc_eq.json"),
+            "bench_configuration": bench_configuration,
             "estimates_quick0": lambda: protocol_estimates("protocol_N500_a0.0.json"),
             "estimates_quick1": lambda: protocol_estimates("protocol_N500_a0.001.json"),
             "equivalent_quick0": lambda: protocol_estimates("protocol_N500_a0.0_equiv.json"),

@@ -1,0 +1,104 @@
+"""The ``jamsweep bench`` configuration: relaxed to rest, or FIRE cut off at 5000 tau (A/B).
+
+    python benchmarks/bench_configuration.py --json results/bench/bench_configuration.json
+
+The bench times MD on a packing at phi = 0.66 with velocities of rms 1e-4
+(``workflow.bench._configuration``). Until 2026-12-17 its relaxation gave FIRE at most 5000
+tau (``Simulation.relax``'s default time_max); at alpha = 0, N = 4000 that stopped at
+max |F_i| = 3e-4, so the timed steps were the continuation of a relaxation. Since then FIRE
+runs to max |F_i| < 1e-6 (``CONFIG_TIME_MAX``). For each alpha this script builds both
+configurations from the same random packing and velocities and reports, in one process and
+alternately (best and every repeat, thread CPU time, ``--steps`` steps of
+``Simulation.advance``): the relaxation's residual max |F_i| and time, the atom-steps per
+CPU-second, the Verlet-list rebuilds, and how the timed steps move the packing: the kinetic
+energy before and after, and the particles displaced by more than 0.01 (wrapped positions
+unwrapped by the minimum image).
+"""
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _common as C  # noqa: E402
+
+
+def configurations(N, alpha, seed=1):
+    """{"capped": ..., "at_rest": ...}: (Packing with the bench velocities, relaxation)."""
+    import engine
+    from engine.simulation import Simulation
+    from workflow import bench
+    out = {}
+    for name, time_max in (("capped", None), ("at_rest", bench.CONFIG_TIME_MAX)):
+        pk = engine.random_packing(N, 0.3, seed, alpha).rescaled(0.66)
+        sim = Simulation(pk, eta=1.0, dt=0.05)
+        r = sim.relax(500.0, mode="converged", force_tol=bench.CONFIG_FORCE_TOL, time_max=time_max)
+        rng = np.random.default_rng(seed)  # the velocities of workflow.bench._configuration
+        pk = sim.packing()
+        out[name] = (pk.with_(velocities=1e-4 * rng.standard_normal(pk.positions.shape)), r)
+    return out
+
+
+def motion(pk, steps):
+    """Kinetic energy before and after ``steps`` steps, particles moved by more than 0.01."""
+    from engine.simulation import Simulation
+    s = Simulation(pk, eta=1.0, dt=0.05)
+    ke0 = 0.5 * float((s.v**2).sum())
+    x0 = s.packing().positions
+    s.advance(steps)
+    d = s.packing().positions - x0
+    d -= pk.L * np.rint(d / pk.L)
+    moved = int((np.sqrt((d**2).sum(1)) > 0.01).sum())
+    return {"ke_before": ke0, "ke_after": 0.5 * float((s.v**2).sum()), "moved_over_0.01": moved}
+
+
+def ab(confs, steps, repeats):
+    from engine.simulation import Simulation
+    rates = {k: [] for k in confs}
+    builds = {}
+    Simulation(next(iter(confs.values()))[0], eta=1.0, dt=0.05).advance(10)  # compile
+    with C.Load() as ld:
+        for _ in range(repeats):
+            for name, (pk, _) in confs.items():
+                s = Simulation(pk, eta=1.0, dt=0.05)
+                c0 = time.thread_time()
+                done, _, _ = s.advance(steps)
+                rates[name].append(pk.N * done / (time.thread_time() - c0))
+                builds[name] = s.n_builds
+    return {name: {"atom_steps_per_cpu_s": max(r), "all": [round(x) for x in r],
+                   "builds": builds[name]} for name, r in rates.items()}, ld.record
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--N", type=int, default=4000)
+    ap.add_argument("--alpha", type=float, action="append", help="default 0 and 0.001")
+    ap.add_argument("--steps", type=int, default=2000)
+    ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--json", help="write the result here")
+    ns = ap.parse_args(argv)
+    out = {"machine": C.machine(), "provenance": C.provenance(), "N": ns.N, "steps": ns.steps,
+           "results": []}
+    for alpha in ns.alpha or [0.0, 0.001]:
+        confs = configurations(ns.N, alpha)
+        timing, load = ab(confs, ns.steps, ns.repeats)
+        res = {"alpha": alpha, **load}
+        for name, (pk, r) in confs.items():
+            res[name] = {"relax_time": r.time, "relax_converged": bool(r.converged),
+                         "relax_max_force": r.max_force, **timing[name], **motion(pk, ns.steps)}
+        out["results"].append(res)
+        print(f"alpha = {alpha}: " + "; ".join(
+            f"{k}: residual {res[k]['relax_max_force']:.1e}, "
+            f"{res[k]['atom_steps_per_cpu_s'] / 1e6:.2f} M, {res[k]['builds']} builds, "
+            f"{res[k]['moved_over_0.01']} moved" for k in confs), flush=True)
+    text = C.dump(out, ns.json)
+    if ns.json is None:
+        print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
