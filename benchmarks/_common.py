@@ -52,20 +52,15 @@ class Load:
 
 
 def machine():
-    info = {"python": platform.python_version(), "machine": platform.machine(),
-            "cores": os.cpu_count(), "host": platform.node()}
+    """``jamsweep bench``'s machine record (``workflow.bench.machine``: CPU, cores, Python,
+    Numba, commit) with the host, memory, numpy, the load at the start and the local time."""
+    from workflow.bench import machine as bench_machine
+    info = {**bench_machine(), "host": platform.node()}
     try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    info["cpu"] = line.split(":", 1)[1].strip()
-                    break
         with open("/proc/meminfo") as f:
             info["mem_GB"] = round(int(f.readline().split()[1]) / 2**20, 1)
     except OSError:
         pass
-    import numba
-    info["numba"] = numba.__version__
     info["numpy"] = np.__version__
     info["load_at_start"] = loadavg()
     info["date"] = time.strftime("%Y-%m-%d %H:%M:%S %Z")
