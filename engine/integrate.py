@@ -23,7 +23,11 @@ checks stay) and index the neighbour list with unsigned integers, which spares N
 negative-index wrap-around on every gather: together the bench kernel went from 502 to 399 us per
 step (N = 4000, alpha = 1e-3; docs/benchmarks.md, profile). Results change at round-off (the
 per-particle forces still agree with LAMMPS to 3e-15 at alpha = 0, docs/benchmarks.md) and stay
-bitwise reproducible for the same compiled kernel.
+bitwise reproducible for the same compiled kernel. They also index flat views of the (N, 3)
+arrays, x[i, c] as xf[3 i + c] with unsigned offsets: a 2-d index multiplies by each array's
+row stride, a run-time value to Numba, once per array and particle, where the flat index takes
+one multiply by the constant 3 for all of them. The arithmetic and its order are unchanged, so
+the results are bitwise the same (``benchmarks/ab_engine.py``, which also times the two).
 
 Without shear the kernels leave the positions unwrapped between list rebuilds (they drift less
 than half the skin out of the box) and take the minimum image only of a row's boundary pairs,
@@ -85,6 +89,15 @@ def _make(cohesive, damped, sheared, rated):
     @njit(cache=True, error_model="numpy", nogil=True, fastmath=set(KERNEL_FASTMATH))
     def run_steps(x, v, F, disp, start, nbr, mid, box, par, nsteps, check_every, out, kemask):
         N = x.shape[0]
+        # flat views of the (N, 3) C arrays: x[i, c] is xf[3 i + c] with a constant stride,
+        # where a 2-d index multiplies by each array's run-time row stride (module docstring)
+        xf = x.reshape(3 * N)
+        vf = v.reshape(3 * N)
+        Ff = F.reshape(3 * N)
+        df = disp.reshape(3 * N)
+        one = np.uint64(1)
+        two = np.uint64(2)
+        three = np.uint64(3)
         alpha = par[P_ALPHA]
         eta = par[P_ETA]
         dt = par[P_DT]
@@ -96,7 +109,8 @@ def _make(cohesive, damped, sheared, rated):
         ftol2 = par[P_FTOL] * par[P_FTOL]
         maxd2 = 0.0
         for i in range(N):
-            u2 = disp[i, 0] ** 2 + disp[i, 1] ** 2 + disp[i, 2] ** 2
+            b = three * np.uint64(i)
+            u2 = df[b] ** 2 + df[b + one] ** 2 + df[b + two] ** 2
             if u2 > maxd2:
                 maxd2 = u2
         for n in range(nsteps):
@@ -107,7 +121,7 @@ def _make(cohesive, damped, sheared, rated):
                 gdot = par[P_GDOT]
                 if par[P_OMEGA] != 0.0:
                     gdot *= np.cos(par[P_OMEGA] * box[B_T])
-            F[:, :] = 0.0
+            Ff[:] = 0.0
             virial = 0.0
             ninter = 0
             # the barostat needs edot before the damping forces: use the last step's value
@@ -118,17 +132,18 @@ def _make(cohesive, damped, sheared, rated):
                 if k0 == k1:
                     continue  # an empty row (most of them in a gas): F[i] gets only scatters
                 kb = np.uint64(mid[i])  # the row's boundary pairs (neighbours.split_rows)
-                xi0 = x[i, 0]
-                xi1 = x[i, 1]
-                xi2 = x[i, 2]
+                bi = three * np.uint64(i)
+                xi0 = xf[bi]
+                xi1 = xf[bi + one]
+                xi2 = xf[bi + two]
                 fx = 0.0
                 fy = 0.0
                 fz = 0.0
                 for k in range(k0, k1):
-                    j = np.uint64(nbr[k])  # unsigned: no wrap-around check per gather
-                    dx = xi0 - x[j, 0]
-                    dy = xi1 - x[j, 1]
-                    dz = xi2 - x[j, 2]
+                    bj = three * np.uint64(nbr[k])  # unsigned: no wrap-around check per gather
+                    dx = xi0 - xf[bj]
+                    dy = xi1 - xf[bj + one]
+                    dz = xi2 - xf[bj + two]
                     if sheared:
                         dx, dy, dz = min_image(dx, dy, dz, L, off)
                     elif k >= kb:  # a boundary pair: one conditional shift per axis
@@ -151,9 +166,9 @@ def _make(cohesive, damped, sheared, rated):
                     virial += f * r
                     if damped:
                         if r < d:
-                            rvx = v[i, 0] - v[j, 0]
-                            rvy = v[i, 1] - v[j, 1]
-                            rvz = v[i, 2] - v[j, 2]
+                            rvx = vf[bi] - vf[bj]
+                            rvy = vf[bi + one] - vf[bj + one]
+                            rvz = vf[bi + two] - vf[bj + two]
                             if sheared:
                                 rvx += gdot * dy
                             if rated:
@@ -167,12 +182,12 @@ def _make(cohesive, damped, sheared, rated):
                     fx += f * dx
                     fy += f * dy
                     fz += f * dz
-                    F[j, 0] -= f * dx
-                    F[j, 1] -= f * dy
-                    F[j, 2] -= f * dz
-                F[i, 0] += fx
-                F[i, 1] += fy
-                F[i, 2] += fz
+                    Ff[bj] -= f * dx
+                    Ff[bj + one] -= f * dy
+                    Ff[bj + two] -= f * dz
+                Ff[bi] += fx
+                Ff[bi + one] += fy
+                Ff[bi + two] += fz
             out[O_NINTER] = ninter
             out[O_VIRIAL] = virial
             if not np.isfinite(virial):
@@ -184,12 +199,13 @@ def _make(cohesive, damped, sheared, rated):
                 maxf2 = 0.0
                 maxv2 = 0.0
                 for i in range(N):
-                    v2 = v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2
+                    b = three * np.uint64(i)
+                    v2 = vf[b] ** 2 + vf[b + one] ** 2 + vf[b + two] ** 2
                     ke2 += v2
                     kew += kemask[i] * v2
                     if v2 > maxv2:
                         maxv2 = v2
-                    f2 = F[i, 0] ** 2 + F[i, 1] ** 2 + F[i, 2] ** 2
+                    f2 = Ff[b] ** 2 + Ff[b + one] ** 2 + Ff[b + two] ** 2
                     if f2 > maxf2:
                         maxf2 = f2
                 if not (np.isfinite(ke2) and np.isfinite(maxf2)):
@@ -217,39 +233,40 @@ def _make(cohesive, damped, sheared, rated):
             off_new = le_offset(L_new, gamma_new) if sheared else 0.0
             maxstep2 = 0.0
             for i in range(N):
-                vx = v[i, 0] + dt * F[i, 0]
-                vy = v[i, 1] + dt * F[i, 1]
-                vz = v[i, 2] + dt * F[i, 2]
+                b = three * np.uint64(i)
+                vx = vf[b] + dt * Ff[b]
+                vy = vf[b + one] + dt * Ff[b + one]
+                vz = vf[b + two] + dt * Ff[b + two]
                 if sheared:
-                    vx -= dt * gdot * v[i, 1]
+                    vx -= dt * gdot * vf[b + one]
                 if rated:
-                    vx -= dt * edot * v[i, 0]
-                    vy -= dt * edot * v[i, 1]
-                    vz -= dt * edot * v[i, 2]
-                v[i, 0] = vx
-                v[i, 1] = vy
-                v[i, 2] = vz
+                    vx -= dt * edot * vf[b]
+                    vy -= dt * edot * vf[b + one]
+                    vz -= dt * edot * vf[b + two]
+                vf[b] = vx
+                vf[b + one] = vy
+                vf[b + two] = vz
                 ux = dt * vx
                 uy = dt * vy
                 uz = dt * vz
                 step2 = ux * ux + uy * uy + uz * uz
                 if step2 > maxstep2:
                     maxstep2 = step2
-                disp[i, 0] += ux
-                disp[i, 1] += uy
-                disp[i, 2] += uz
-                u2 = disp[i, 0] ** 2 + disp[i, 1] ** 2 + disp[i, 2] ** 2
+                df[b] += ux
+                df[b + one] += uy
+                df[b + two] += uz
+                u2 = df[b] ** 2 + df[b + one] ** 2 + df[b + two] ** 2
                 if u2 > maxd2:
                     maxd2 = u2
                 if sheared:
-                    ux += dt * gdot * x[i, 1]
+                    ux += dt * gdot * xf[b + one]
                 if rated:
-                    ux += dt * edot * x[i, 0]
-                    uy += dt * edot * x[i, 1]
-                    uz += dt * edot * x[i, 2]
-                x[i, 0] += ux
-                x[i, 1] += uy
-                x[i, 2] += uz
+                    ux += dt * edot * xf[b]
+                    uy += dt * edot * xf[b + one]
+                    uz += dt * edot * xf[b + two]
+                xf[b] += ux
+                xf[b + one] += uy
+                xf[b + two] += uz
                 if sheared:  # unsheared positions stay unwrapped until the rebuild (above)
                     wrap_one(x, i, L_new, off_new)
             if maxstep2 > 0.25 * skin * skin or not np.isfinite(maxstep2):

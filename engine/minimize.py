@@ -31,18 +31,25 @@ def elastic_forces(x, start, nbr, mid, L, gamma, alpha, F):
     sheared = off != 0.0
     d = 1.0 - alpha
     sig = 1.0 - 2.0 * alpha
-    F[:, :] = 0.0
-    for i in range(x.shape[0]):
-        xi0, xi1, xi2 = x[i, 0], x[i, 1], x[i, 2]
+    N = x.shape[0]
+    xf = x.reshape(3 * N)  # flat views, as engine.integrate's kernels
+    Ff = F.reshape(3 * N)
+    one = np.uint64(1)
+    two = np.uint64(2)
+    three = np.uint64(3)
+    Ff[:] = 0.0
+    for i in range(N):
+        bi = three * np.uint64(i)
+        xi0, xi1, xi2 = xf[bi], xf[bi + one], xf[bi + two]
         fx = 0.0
         fy = 0.0
         fz = 0.0
         kb = np.uint64(mid[i])
         for k in range(np.uint64(start[i]), np.uint64(start[i + 1])):
-            j = np.uint64(nbr[k])  # unsigned indices, as engine.integrate's kernels
-            dx = xi0 - x[j, 0]
-            dy = xi1 - x[j, 1]
-            dz = xi2 - x[j, 2]
+            bj = three * np.uint64(nbr[k])  # unsigned indices, as engine.integrate's kernels
+            dx = xi0 - xf[bj]
+            dy = xi1 - xf[bj + one]
+            dz = xi2 - xf[bj + two]
             if sheared:
                 dx, dy, dz = min_image(dx, dy, dz, L, off)
             elif k >= kb:
@@ -55,15 +62,16 @@ def elastic_forces(x, start, nbr, mid, L, gamma, alpha, F):
             fx += f * dx
             fy += f * dy
             fz += f * dz
-            F[j, 0] -= f * dx
-            F[j, 1] -= f * dy
-            F[j, 2] -= f * dz
-        F[i, 0] += fx
-        F[i, 1] += fy
-        F[i, 2] += fz
+            Ff[bj] -= f * dx
+            Ff[bj + one] -= f * dy
+            Ff[bj + two] -= f * dz
+        Ff[bi] += fx
+        Ff[bi + one] += fy
+        Ff[bi + two] += fz
     m = 0.0
-    for i in range(x.shape[0]):
-        f2 = F[i, 0] ** 2 + F[i, 1] ** 2 + F[i, 2] ** 2
+    for i in range(N):
+        bi = three * np.uint64(i)
+        f2 = Ff[bi] ** 2 + Ff[bi + one] ** 2 + Ff[bi + two] ** 2
         if f2 > m:
             m = f2
         elif not f2 <= m:  # a NaN: return it, so that the caller sees it (a running maximum
@@ -81,10 +89,18 @@ def fire_steps(x, v, F, disp, start, nbr, mid, L, gamma, alpha, state, ftol, ski
     Verlet-list drift bound (rebuild requested when 2 max|disp| >= skin).
     """
     N = x.shape[0]
+    xf = x.reshape(3 * N)  # flat views (see elastic_forces); the same arithmetic per element
+    vf = v.reshape(3 * N)
+    Ff = F.reshape(3 * N)
+    df = disp.reshape(3 * N)
+    one = np.uint64(1)
+    two = np.uint64(2)
+    three = np.uint64(3)
     dt, dt_max, a, npos = state[0], state[1], state[2], state[3]
     maxd2 = 0.0
     for i in range(N):
-        u2 = disp[i, 0] ** 2 + disp[i, 1] ** 2 + disp[i, 2] ** 2
+        b = three * np.uint64(i)
+        u2 = df[b] ** 2 + df[b + one] ** 2 + df[b + two] ** 2
         if u2 > maxd2:
             maxd2 = u2
     for n in range(nsteps):
@@ -97,7 +113,8 @@ def fire_steps(x, v, F, disp, start, nbr, mid, L, gamma, alpha, state, ftol, ski
             return n, FIRE_CONVERGED
         P = 0.0
         for i in range(N):
-            P += F[i, 0] * v[i, 0] + F[i, 1] * v[i, 1] + F[i, 2] * v[i, 2]
+            b = three * np.uint64(i)
+            P += Ff[b] * vf[b] + Ff[b + one] * vf[b + one] + Ff[b + two] * vf[b + two]
         if P > 0.0:
             npos += 1
             if npos > 5:
@@ -107,26 +124,25 @@ def fire_steps(x, v, F, disp, start, nbr, mid, L, gamma, alpha, state, ftol, ski
             npos = 0
             dt = max(0.5 * dt, 1e-3 * dt_max)
             a = 0.1
-            for i in range(N):  # FIRE 2.0: step back half a step, stop
-                for c in range(3):
-                    x[i, c] -= 0.5 * dt * v[i, c]
-                    disp[i, c] -= 0.5 * dt * v[i, c]
-                    v[i, c] = 0.0
+            for q in range(3 * N):  # FIRE 2.0: step back half a step, stop
+                xf[q] -= 0.5 * dt * vf[q]
+                df[q] -= 0.5 * dt * vf[q]
+                vf[q] = 0.0
         vv = 0.0
         ff = 0.0
-        for i in range(N):  # semi-implicit Euler velocity update, then the FIRE mixing
-            for c in range(3):
-                v[i, c] += dt * F[i, c]
-                vv += v[i, c] * v[i, c]
-                ff += F[i, c] * F[i, c]
+        for q in range(3 * N):  # semi-implicit Euler velocity update, then the FIRE mixing
+            vf[q] += dt * Ff[q]
+            vv += vf[q] * vf[q]
+            ff += Ff[q] * Ff[q]
         mix = a * np.sqrt(vv / ff) if ff > 0 else 0.0
         for i in range(N):  # the mixing and the position update in one pass
-            for c in range(3):
-                v[i, c] = (1.0 - a) * v[i, c] + mix * F[i, c]
-                u = dt * v[i, c]
-                x[i, c] += u
-                disp[i, c] += u
-            u2 = disp[i, 0] ** 2 + disp[i, 1] ** 2 + disp[i, 2] ** 2
+            b = three * np.uint64(i)
+            for q in range(b, b + three):
+                vf[q] = (1.0 - a) * vf[q] + mix * Ff[q]
+                u = dt * vf[q]
+                xf[q] += u
+                df[q] += u
+            u2 = df[b] ** 2 + df[b + one] ** 2 + df[b + two] ** 2
             if u2 > maxd2:
                 maxd2 = u2
         state[4] += dt
