@@ -255,6 +255,27 @@ def bench_configuration(name="bench_configuration.json"):
     return "\n".join(out)
 
 
+def ab_engine(name):
+    """``ab_engine.py``: the working tree's engine against an earlier commit's, per case."""
+    d = _load(name)
+    if d is None:
+        return ""
+    out = [f"From `{name}` ({_prov(d)}): against {d['against']}, alternately in one process, "
+           "thread CPU per step.", "",
+           "| case | steps | reference: median (best), µs | working tree: median (best), µs | "
+           "paired ratio reference / working tree, median (range) | bitwise the same end | "
+           "load 1-min |", "|---|---|---|---|---|---|---|"]
+    labels = {"md": "MD, bench configuration (φ = 0.66, α = 0.001)",
+              "gas": "MD, dilute gas (φ = 0.05)", "fire": "FIRE after a step of 1e-4 in φ"}
+    for k, r in d["results"].items():
+        a, b = r["reference_us_per_step"], r["working tree_us_per_step"]
+        out.append(f"| {labels.get(k, k)} | {r['steps']} | {a['median']:.1f} ({a['best']:.1f}) | "
+                   f"{b['median']:.1f} ({b['best']:.1f}) | {r['ratio_median']:.3f} "
+                   f"({r['ratio_range'][0]:.3f}–{r['ratio_range'][1]:.3f}) | "
+                   f"{'yes' if r['bitwise_same_end'] else 'no'} | {_load_str(r)} |")
+    return "\n".join(out)
+
+
 def full_runs(N=4000):
     rows = []
     for p in sorted(C.OUT.glob(f"protocol_N{N}_a*_full*.json")):
@@ -594,6 +615,8 @@ SECTIONS = {"kernel": kernel,
             "bench_epyc_eq": lambda: bench("bench_epyc_eq.json"),
             "bench_epyc_eq2": lambda: bench("bench_epyc_eq2.json"),
             "bench_configuration": bench_configuration,
+            "ab_flat": lambda: ab_engine("ab_engine_flat.json"),
+            "ab_flat2": lambda: ab_engine("ab_engine_flat2.json"),
             "estimates_quick0": lambda: protocol_estimates("protocol_N500_a0.0.json"),
             "estimates_quick1": lambda: protocol_estimates("protocol_N500_a0.001.json"),
             "equivalent_quick0": lambda: protocol_estimates("protocol_N500_a0.0_equiv.json"),
