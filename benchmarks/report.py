@@ -632,6 +632,10 @@ SECTIONS = {"kernel": kernel,
                 "protocol_N4000_a0.001_full_G10_converged:1e-6:fire_epyc3.json"),
             "full_ranges_epyc4": lambda: full_ranges(
                 "protocol_N4000_a0.001_full_G10_converged:1e-6:fire_epyc4.json"),
+            "full_ranges_flat_epyc": lambda: full_ranges(
+                "protocol_N4000_a0.001_full_G10_converged:1e-6:fire_flat_epyc.json"),
+            "full_ranges_ref76bcc58_epyc": lambda: full_ranges(
+                "protocol_N4000_a0.001_full_G10_converged:1e-6:fire_ref76bcc58_epyc.json"),
             "equivalent0": lambda: equivalent(0.0), "equivalent1": lambda: equivalent(0.001),
             "residual1": residual,
             "throughput": throughput, "profile": profile, "pause": pause,
