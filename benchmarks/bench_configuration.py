@@ -28,18 +28,9 @@ import _common as C  # noqa: E402
 
 def configurations(N, alpha, seed=1):
     """{"capped": ..., "at_rest": ...}: (Packing with the bench velocities, relaxation)."""
-    import engine
-    from engine.simulation import Simulation
     from workflow import bench
-    out = {}
-    for name, time_max in (("capped", None), ("at_rest", bench.CONFIG_TIME_MAX)):
-        pk = engine.random_packing(N, 0.3, seed, alpha).rescaled(0.66)
-        sim = Simulation(pk, eta=1.0, dt=0.05)
-        r = sim.relax(500.0, mode="converged", force_tol=bench.CONFIG_FORCE_TOL, time_max=time_max)
-        rng = np.random.default_rng(seed)  # the velocities of workflow.bench._configuration
-        pk = sim.packing()
-        out[name] = (pk.with_(velocities=1e-4 * rng.standard_normal(pk.positions.shape)), r)
-    return out
+    return {name: bench.relaxed_configuration(N, 0.66, alpha, seed, time_max)
+            for name, time_max in (("capped", None), ("at_rest", bench.CONFIG_TIME_MAX))}
 
 
 def motion(pk, steps):

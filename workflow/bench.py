@@ -4,9 +4,9 @@ The configuration: N spheres compressed from a random packing at phi = 0.3 to th
 (0.66 by default) and relaxed to mechanical equilibrium (max |F_i| < 1e-6: 500 tau of the damped
 dynamics, then FIRE, ``CONFIG_FORCE_TOL`` and ``CONFIG_TIME_MAX``), then small random velocities
 so that the damping terms are exercised; the timed part is ``Simulation.advance`` (forces,
-damping, leapfrog, list checks and rebuilds) at eta = 1, dt = 0.05. One thread: NUMBA_NUM_THREADS=1 (the kernels are serial;
-"all threads" runs one independent simulation per core in separate processes and reports the
-aggregate). Output: JSON on stdout.
+damping, leapfrog, list checks and rebuilds) at eta = 1, dt = 0.05. One thread:
+NUMBA_NUM_THREADS=1 (the kernels are serial; "all threads" runs one independent simulation
+per core in separate processes and reports the aggregate). Output: JSON on stdout.
 
 ``--compare`` adds the side-by-side with LAMMPS on the same configuration and model
 (``benchmarks/lammps_compare.py``: pair_style granular hooke with velocity damping, plus a
@@ -33,19 +33,27 @@ CONFIG_FORCE_TOL = 1e-6
 CONFIG_TIME_MAX = 1e5
 
 
-def _configuration(N, phi, alpha, seed=1):
+def relaxed_configuration(N, phi, alpha, seed, time_max):
+    """(packing with the bench's velocities, ``Relaxation``): a random packing at phi = 0.3
+    rescaled to ``phi``, relaxed with FIRE time at most ``time_max`` (None: ``relax``'s
+    default, the cap of the bench before 2026-12-17), then velocities of rms 1e-4."""
     import numpy as np
     import engine
     from engine.simulation import Simulation
     pk = engine.random_packing(N, 0.3, seed, alpha).rescaled(phi)
     sim = Simulation(pk, eta=1.0, dt=0.05)
-    r = sim.relax(500.0, mode="converged", force_tol=CONFIG_FORCE_TOL, time_max=CONFIG_TIME_MAX)
+    r = sim.relax(500.0, mode="converged", force_tol=CONFIG_FORCE_TOL, time_max=time_max)
+    rng = np.random.default_rng(seed)
+    pk = sim.packing()
+    return pk.with_(velocities=1e-4 * rng.standard_normal(pk.positions.shape)), r
+
+
+def _configuration(N, phi, alpha, seed=1):
+    pk, r = relaxed_configuration(N, phi, alpha, seed, CONFIG_TIME_MAX)
     if not r.converged:
         raise RuntimeError(f"bench configuration N={N} phi={phi} alpha={alpha}: not at rest after "
                            f"{r.time:.0f} tau (max |F_i| = {r.max_force:.2e})")
-    rng = np.random.default_rng(seed)
-    pk = sim.packing()
-    return pk.with_(velocities=1e-4 * rng.standard_normal(pk.positions.shape))
+    return pk
 
 
 def kernel_rate(N=4000, phi=0.66, alpha=0.001, steps=2000, repeats=5):
