@@ -71,6 +71,9 @@ NPAR = 14
 # layout of the float64 ``out`` array (written by the kernel)
 O_MAXF2, O_KE, O_VIRIAL, O_PRESSURE, O_NINTER, O_EDOT, O_DRIFT, O_MAXV2 = range(8)
 NOUT = 8
+# unsigned offsets of the flat (3 N) views the kernels index (module docstring); Numba freezes
+# these globals as uint64 constants (a signed 1 added to a uint64 index would give a float)
+ONE, TWO, THREE = np.uint64(1), np.uint64(2), np.uint64(3)
 # LLVM fast-math flags of the hot kernels: no 'nnan'/'ninf', which would fold isfinite to True
 KERNEL_FASTMATH = frozenset({"contract", "reassoc", "arcp", "afn", "nsz"})
 
@@ -95,9 +98,6 @@ def _make(cohesive, damped, sheared, rated):
         vf = v.reshape(3 * N)
         Ff = F.reshape(3 * N)
         df = disp.reshape(3 * N)
-        one = np.uint64(1)
-        two = np.uint64(2)
-        three = np.uint64(3)
         alpha = par[P_ALPHA]
         eta = par[P_ETA]
         dt = par[P_DT]
@@ -109,8 +109,8 @@ def _make(cohesive, damped, sheared, rated):
         ftol2 = par[P_FTOL] * par[P_FTOL]
         maxd2 = 0.0
         for i in range(N):
-            b = three * np.uint64(i)
-            u2 = df[b] ** 2 + df[b + one] ** 2 + df[b + two] ** 2
+            b = THREE * np.uint64(i)
+            u2 = df[b] ** 2 + df[b + ONE] ** 2 + df[b + TWO] ** 2
             if u2 > maxd2:
                 maxd2 = u2
         for n in range(nsteps):
@@ -132,18 +132,18 @@ def _make(cohesive, damped, sheared, rated):
                 if k0 == k1:
                     continue  # an empty row (most of them in a gas): F[i] gets only scatters
                 kb = np.uint64(mid[i])  # the row's boundary pairs (neighbours.split_rows)
-                bi = three * np.uint64(i)
+                bi = THREE * np.uint64(i)
                 xi0 = xf[bi]
-                xi1 = xf[bi + one]
-                xi2 = xf[bi + two]
+                xi1 = xf[bi + ONE]
+                xi2 = xf[bi + TWO]
                 fx = 0.0
                 fy = 0.0
                 fz = 0.0
                 for k in range(k0, k1):
-                    bj = three * np.uint64(nbr[k])  # unsigned: no wrap-around check per gather
+                    bj = THREE * np.uint64(nbr[k])  # unsigned: no wrap-around check per gather
                     dx = xi0 - xf[bj]
-                    dy = xi1 - xf[bj + one]
-                    dz = xi2 - xf[bj + two]
+                    dy = xi1 - xf[bj + ONE]
+                    dz = xi2 - xf[bj + TWO]
                     if sheared:
                         dx, dy, dz = min_image(dx, dy, dz, L, off)
                     elif k >= kb:  # a boundary pair: one conditional shift per axis
@@ -167,8 +167,8 @@ def _make(cohesive, damped, sheared, rated):
                     if damped:
                         if r < d:
                             rvx = vf[bi] - vf[bj]
-                            rvy = vf[bi + one] - vf[bj + one]
-                            rvz = vf[bi + two] - vf[bj + two]
+                            rvy = vf[bi + ONE] - vf[bj + ONE]
+                            rvz = vf[bi + TWO] - vf[bj + TWO]
                             if sheared:
                                 rvx += gdot * dy
                             if rated:
@@ -183,11 +183,11 @@ def _make(cohesive, damped, sheared, rated):
                     fy += f * dy
                     fz += f * dz
                     Ff[bj] -= f * dx
-                    Ff[bj + one] -= f * dy
-                    Ff[bj + two] -= f * dz
+                    Ff[bj + ONE] -= f * dy
+                    Ff[bj + TWO] -= f * dz
                 Ff[bi] += fx
-                Ff[bi + one] += fy
-                Ff[bi + two] += fz
+                Ff[bi + ONE] += fy
+                Ff[bi + TWO] += fz
             out[O_NINTER] = ninter
             out[O_VIRIAL] = virial
             if not np.isfinite(virial):
@@ -199,13 +199,13 @@ def _make(cohesive, damped, sheared, rated):
                 maxf2 = 0.0
                 maxv2 = 0.0
                 for i in range(N):
-                    b = three * np.uint64(i)
-                    v2 = vf[b] ** 2 + vf[b + one] ** 2 + vf[b + two] ** 2
+                    b = THREE * np.uint64(i)
+                    v2 = vf[b] ** 2 + vf[b + ONE] ** 2 + vf[b + TWO] ** 2
                     ke2 += v2
                     kew += kemask[i] * v2
                     if v2 > maxv2:
                         maxv2 = v2
-                    f2 = Ff[b] ** 2 + Ff[b + one] ** 2 + Ff[b + two] ** 2
+                    f2 = Ff[b] ** 2 + Ff[b + ONE] ** 2 + Ff[b + TWO] ** 2
                     if f2 > maxf2:
                         maxf2 = f2
                 if not (np.isfinite(ke2) and np.isfinite(maxf2)):
@@ -233,19 +233,19 @@ def _make(cohesive, damped, sheared, rated):
             off_new = le_offset(L_new, gamma_new) if sheared else 0.0
             maxstep2 = 0.0
             for i in range(N):
-                b = three * np.uint64(i)
+                b = THREE * np.uint64(i)
                 vx = vf[b] + dt * Ff[b]
-                vy = vf[b + one] + dt * Ff[b + one]
-                vz = vf[b + two] + dt * Ff[b + two]
+                vy = vf[b + ONE] + dt * Ff[b + ONE]
+                vz = vf[b + TWO] + dt * Ff[b + TWO]
                 if sheared:
-                    vx -= dt * gdot * vf[b + one]
+                    vx -= dt * gdot * vf[b + ONE]
                 if rated:
                     vx -= dt * edot * vf[b]
-                    vy -= dt * edot * vf[b + one]
-                    vz -= dt * edot * vf[b + two]
+                    vy -= dt * edot * vf[b + ONE]
+                    vz -= dt * edot * vf[b + TWO]
                 vf[b] = vx
-                vf[b + one] = vy
-                vf[b + two] = vz
+                vf[b + ONE] = vy
+                vf[b + TWO] = vz
                 ux = dt * vx
                 uy = dt * vy
                 uz = dt * vz
@@ -253,20 +253,20 @@ def _make(cohesive, damped, sheared, rated):
                 if step2 > maxstep2:
                     maxstep2 = step2
                 df[b] += ux
-                df[b + one] += uy
-                df[b + two] += uz
-                u2 = df[b] ** 2 + df[b + one] ** 2 + df[b + two] ** 2
+                df[b + ONE] += uy
+                df[b + TWO] += uz
+                u2 = df[b] ** 2 + df[b + ONE] ** 2 + df[b + TWO] ** 2
                 if u2 > maxd2:
                     maxd2 = u2
                 if sheared:
-                    ux += dt * gdot * xf[b + one]
+                    ux += dt * gdot * xf[b + ONE]
                 if rated:
                     ux += dt * edot * xf[b]
-                    uy += dt * edot * xf[b + one]
-                    uz += dt * edot * xf[b + two]
+                    uy += dt * edot * xf[b + ONE]
+                    uz += dt * edot * xf[b + TWO]
                 xf[b] += ux
-                xf[b + one] += uy
-                xf[b + two] += uz
+                xf[b + ONE] += uy
+                xf[b + TWO] += uz
                 if sheared:  # unsheared positions stay unwrapped until the rebuild (above)
                     wrap_one(x, i, L_new, off_new)
             if maxstep2 > 0.25 * skin * skin or not np.isfinite(maxstep2):

@@ -13,7 +13,7 @@ import numpy as np
 from numba import njit
 
 from .box import le_offset, min_image, min_image_wrapped
-from .integrate import KERNEL_FASTMATH
+from .integrate import KERNEL_FASTMATH, ONE, THREE, TWO
 
 FIRE_DONE, FIRE_CONVERGED, FIRE_REBUILD, FIRE_NONFINITE = 0, 1, 2, 3
 
@@ -34,22 +34,19 @@ def elastic_forces(x, start, nbr, mid, L, gamma, alpha, F):
     N = x.shape[0]
     xf = x.reshape(3 * N)  # flat views, as engine.integrate's kernels
     Ff = F.reshape(3 * N)
-    one = np.uint64(1)
-    two = np.uint64(2)
-    three = np.uint64(3)
     Ff[:] = 0.0
     for i in range(N):
-        bi = three * np.uint64(i)
-        xi0, xi1, xi2 = xf[bi], xf[bi + one], xf[bi + two]
+        bi = THREE * np.uint64(i)
+        xi0, xi1, xi2 = xf[bi], xf[bi + ONE], xf[bi + TWO]
         fx = 0.0
         fy = 0.0
         fz = 0.0
         kb = np.uint64(mid[i])
         for k in range(np.uint64(start[i]), np.uint64(start[i + 1])):
-            bj = three * np.uint64(nbr[k])  # unsigned indices, as engine.integrate's kernels
+            bj = THREE * np.uint64(nbr[k])  # unsigned indices, as engine.integrate's kernels
             dx = xi0 - xf[bj]
-            dy = xi1 - xf[bj + one]
-            dz = xi2 - xf[bj + two]
+            dy = xi1 - xf[bj + ONE]
+            dz = xi2 - xf[bj + TWO]
             if sheared:
                 dx, dy, dz = min_image(dx, dy, dz, L, off)
             elif k >= kb:
@@ -63,15 +60,15 @@ def elastic_forces(x, start, nbr, mid, L, gamma, alpha, F):
             fy += f * dy
             fz += f * dz
             Ff[bj] -= f * dx
-            Ff[bj + one] -= f * dy
-            Ff[bj + two] -= f * dz
+            Ff[bj + ONE] -= f * dy
+            Ff[bj + TWO] -= f * dz
         Ff[bi] += fx
-        Ff[bi + one] += fy
-        Ff[bi + two] += fz
+        Ff[bi + ONE] += fy
+        Ff[bi + TWO] += fz
     m = 0.0
     for i in range(N):
-        bi = three * np.uint64(i)
-        f2 = Ff[bi] ** 2 + Ff[bi + one] ** 2 + Ff[bi + two] ** 2
+        bi = THREE * np.uint64(i)
+        f2 = Ff[bi] ** 2 + Ff[bi + ONE] ** 2 + Ff[bi + TWO] ** 2
         if f2 > m:
             m = f2
         elif not f2 <= m:  # a NaN: return it, so that the caller sees it (a running maximum
@@ -93,14 +90,11 @@ def fire_steps(x, v, F, disp, start, nbr, mid, L, gamma, alpha, state, ftol, ski
     vf = v.reshape(3 * N)
     Ff = F.reshape(3 * N)
     df = disp.reshape(3 * N)
-    one = np.uint64(1)
-    two = np.uint64(2)
-    three = np.uint64(3)
     dt, dt_max, a, npos = state[0], state[1], state[2], state[3]
     maxd2 = 0.0
     for i in range(N):
-        b = three * np.uint64(i)
-        u2 = df[b] ** 2 + df[b + one] ** 2 + df[b + two] ** 2
+        b = THREE * np.uint64(i)
+        u2 = df[b] ** 2 + df[b + ONE] ** 2 + df[b + TWO] ** 2
         if u2 > maxd2:
             maxd2 = u2
     for n in range(nsteps):
@@ -113,8 +107,8 @@ def fire_steps(x, v, F, disp, start, nbr, mid, L, gamma, alpha, state, ftol, ski
             return n, FIRE_CONVERGED
         P = 0.0
         for i in range(N):
-            b = three * np.uint64(i)
-            P += Ff[b] * vf[b] + Ff[b + one] * vf[b + one] + Ff[b + two] * vf[b + two]
+            b = THREE * np.uint64(i)
+            P += Ff[b] * vf[b] + Ff[b + ONE] * vf[b + ONE] + Ff[b + TWO] * vf[b + TWO]
         if P > 0.0:
             npos += 1
             if npos > 5:
@@ -136,13 +130,13 @@ def fire_steps(x, v, F, disp, start, nbr, mid, L, gamma, alpha, state, ftol, ski
             ff += Ff[q] * Ff[q]
         mix = a * np.sqrt(vv / ff) if ff > 0 else 0.0
         for i in range(N):  # the mixing and the position update in one pass
-            b = three * np.uint64(i)
-            for q in range(b, b + three):
+            b = THREE * np.uint64(i)
+            for q in range(b, b + THREE):
                 vf[q] = (1.0 - a) * vf[q] + mix * Ff[q]
                 u = dt * vf[q]
                 xf[q] += u
                 df[q] += u
-            u2 = df[b] ** 2 + df[b + one] ** 2 + df[b + two] ** 2
+            u2 = df[b] ** 2 + df[b + ONE] ** 2 + df[b + TWO] ** 2
             if u2 > maxd2:
                 maxd2 = u2
         state[4] += dt
