@@ -437,3 +437,32 @@ def test_checkpoint_of_another_engine_is_not_resumed(tmp_path):
     assert (store.checkpoints / f"{rid}.npz.stale-engine").exists()
     assert not store.engine_stamp_path(rid).exists()
     assert physics(store.nc_path(rid)).sizes["state"] == 23
+
+
+def test_display_reports_a_restart_it_saw_only_at_completion():
+    """A run seen starting, then killed and resumed elsewhere between two polls (a fast run):
+    its completion still reports the restart from the checkpoint, once; a restart the poll
+    saw is not reported twice."""
+    from types import SimpleNamespace as NS
+    progress = {}
+    store = NS(read_progress=lambda rid: progress.get(rid))
+    out = io.StringIO()
+    d = runner.Display(out, NS(varying=["alpha"]))
+    d.store = store
+    d.runs = {"fast": NS(params={"alpha": 0.0}), "slow": NS(params={"alpha": 0.001})}
+
+    def prog(pid, resumed=None):
+        return {"_mtime": time.time(), "state": 10, "n_states": 105, "host": "h", "pid": pid,
+                "started": pid, "resumed_from": resumed}
+
+    progress = {"fast": prog(1), "slow": prog(2)}
+    d._poll(["fast", "slow"])
+    progress["slow"] = prog(3, resumed=30)  # the poll sees this restart
+    d._poll(["fast", "slow"])
+    d.done("fast", {"resumed_from": 30, "n_states": 105, "seconds": 0.8})
+    d.done("slow", {"resumed_from": 30, "n_states": 105, "seconds": 0.8})
+    text = out.getvalue()
+    fast = [line for line in text.splitlines() if "restarted fast" in line]
+    assert len(fast) == 1 and "resuming from checkpoint at state 30/105" in fast[0]
+    assert text.index("restarted fast") < text.index("complete fast")
+    assert text.count("restarted slow") == 1

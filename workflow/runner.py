@@ -476,6 +476,7 @@ class Display:
         self.runs = {}
         self.weights, self.frac, self.frac0 = {}, {}, {}
         self.started, self.running = {}, {}
+        self.resume_seen = set()  # runs whose resumption from a checkpoint a poll announced
         self.n_done = self.n_failed = 0
         self.timed = []          # (weight, seconds) of runs computed from scratch here
         self.parallel = 1        # most runs seen running at once
@@ -510,6 +511,12 @@ class Display:
             self.timed.append((self.weights.get(rid, 1.0), res["seconds"]))
         self.frac[rid] = 1.0
         self.running.pop(rid, None)
+        if res.get("resumed_from") and rid in self.started and rid not in self.resume_seen:
+            # it was seen starting here, then resumed on another worker, all between two polls
+            n_states = res.get("n_states", "?")
+            self.event(f"restarted {rid} {self.label(self.runs[rid])}, resuming from checkpoint "
+                       f"at state {res['resumed_from']}/{n_states} (its previous worker was "
+                       "lost; seen at its completion)")
         how = "computed" if res.get("computed", True) else "found complete"
         extra = ""
         if res.get("resumed_from"):
@@ -541,6 +548,8 @@ class Display:
                 again = rid in self.started
                 self.started[rid] = where
                 resumed = p.get("resumed_from")
+                if resumed:
+                    self.resume_seen.add(rid)
                 note = f", resuming from checkpoint at state {resumed}/{n}" if resumed else ""
                 verb = "restarted" if again else "started "
                 self.event(f"{verb} {rid} {self.label(self.runs[rid])} on {where[0]} "
