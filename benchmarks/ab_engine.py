@@ -9,8 +9,9 @@ both versions alternately in one process. The engine package of ``--against`` is
 each other relatively, so the two engines do not mix; its kernels compile into that directory).
 Cases, each from the same initial state in both engines:
 
-- ``md``: the ``jamsweep bench`` configuration (N = 4000, phi = 0.66), ``--steps`` steps of
-  ``Simulation.advance`` at eta = 1, dt = 0.05 (forces with damping, leapfrog, list checks);
+- ``md``: the ``jamsweep bench`` configuration (N = 4000, phi = 0.66, alpha = 0.001),
+  ``--steps`` steps of ``Simulation.advance`` at eta = 1, dt = 0.05 (forces with damping,
+  leapfrog, list checks); ``md0``: the same at alpha = 0 (the repulsive kernel);
 - ``gas``: a dilute gas (``profile_kernel.gas_configuration``: phi = 0.05, velocities of rms
   1e-4), the same steps;
 - ``fire``: the bench configuration at rest, rescaled to phi + 1e-4 and relaxed by FIRE
@@ -67,8 +68,8 @@ def cases(steps):
 
     bench = C.bench_configuration(4000, 0.66, 0.001)
     rest = bench.with_(velocities=np.zeros_like(bench.velocities))
-    return {"md": (bench, md), "gas": (profile_kernel.gas_configuration(4000), md),
-            "fire": (rest, fire)}
+    return {"md": (bench, md), "md0": (C.bench_configuration(4000, 0.66, 0.0), md),
+            "gas": (profile_kernel.gas_configuration(4000), md), "fire": (rest, fire)}
 
 
 def ab(engines, pk, fn, repeats):
@@ -97,7 +98,7 @@ def ab(engines, pk, fn, repeats):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--against", required=True, help="git commit of the reference engine")
-    ap.add_argument("--case", action="append", choices=("md", "gas", "fire"))
+    ap.add_argument("--case", action="append", choices=("md", "md0", "gas", "fire"))
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--repeats", type=int, default=12)
     ap.add_argument("--json", help="write the result here")

@@ -266,6 +266,7 @@ def ab_engine(name):
            "paired ratio reference / working tree, median (range) | bitwise the same end | "
            "load 1-min |", "|---|---|---|---|---|---|---|"]
     labels = {"md": "MD, bench configuration (φ = 0.66, α = 0.001)",
+              "md0": "MD, bench configuration at α = 0",
               "gas": "MD, dilute gas (φ = 0.05)", "fire": "FIRE after a step of 1e-4 in φ"}
     for k, r in d["results"].items():
         a, b = r["reference_us_per_step"], r["working tree_us_per_step"]
@@ -619,6 +620,7 @@ SECTIONS = {"kernel": kernel,
             "bench_configuration": bench_configuration,
             "ab_flat": lambda: ab_engine("ab_engine_flat.json"),
             "ab_flat2": lambda: ab_engine("ab_engine_flat2.json"),
+            "ab_seg": lambda: ab_engine("ab_engine_seg.json"),
             "estimates_quick0": lambda: protocol_estimates("protocol_N500_a0.0.json"),
             "estimates_quick1": lambda: protocol_estimates("protocol_N500_a0.001.json"),
             "equivalent_quick0": lambda: protocol_estimates("protocol_N500_a0.0_equiv.json"),

@@ -36,6 +36,20 @@ pair's raw difference stays its minimum image until the rebuild, which wraps the
 (``Simulation.rebuild``). About 10 % of the pairs are boundary pairs at N = 4000, and the bench
 kernel runs 7-13 % more atom-steps per second than with the minimum image of every pair
 (docs/benchmarks.md). The Lees–Edwards kernels wrap at every step and take it for every pair.
+A row's interior and boundary pairs are two loops, the first without the minimum image and
+without a per-pair test of which part the pair is in.
+
+Only the box-rate (barostat) kernels sum the virial: the others have no use for the pressure,
+and the sum was a chain through every pair (LLVM kept it in memory), one fused multiply-add
+after another. Without it, a non-finite force is caught where it first shows, as a NaN or
+infinite step in the drift loop (status NONFINITE). And the unsheared, unrated kernels kick and
+drift in one loop over the flat arrays, which LLVM vectorises, then take the largest step and
+displacement in a second, read-only pass. These three (2026-12-17) leave the arithmetic of
+each pair and particle as written. The cohesive unrated kernels, which run the bench and the
+phi protocol at alpha > 0, give bitwise the same results as before; the repulsive damped and
+the box-rate kernels differ at round-off, since the fast-math flags let LLVM schedule the
+pair's arithmetic differently once the virial's use of it is gone. The bench kernel runs
+about 10 % faster (``benchmarks/ab_engine.py``, docs/benchmarks.md).
 
 Two loops skip work that cannot change anything: the pair loop passes over a particle whose row
 of the half list is empty (its force is what the rows of other particles scatter to it; in a
@@ -68,7 +82,8 @@ B_L, B_GAMMA, B_T, B_L0, B_GAMMA0 = 0, 1, 2, 3, 4
 (P_ALPHA, P_ETA, P_DT, P_GDOT, P_OMEGA, P_PTARGET, P_A, P_EDOTMAX, P_FTOL, P_KETOL, P_SKIN,
  P_RLIST, P_PTOL, P_LSKIN) = range(14)
 NPAR = 14
-# layout of the float64 ``out`` array (written by the kernel)
+# layout of the float64 ``out`` array (written by the kernel; O_VIRIAL and O_PRESSURE by the
+# box-rate kernels only, module docstring)
 O_MAXF2, O_KE, O_VIRIAL, O_PRESSURE, O_NINTER, O_EDOT, O_DRIFT, O_MAXV2 = range(8)
 NOUT = 8
 # unsigned offsets of the flat (3 N) views the kernels index (module docstring); Numba freezes
@@ -131,7 +146,9 @@ def _make(cohesive, damped, sheared, rated):
                 k1 = np.uint64(start[i + 1])
                 if k0 == k1:
                     continue  # an empty row (most of them in a gas): F[i] gets only scatters
-                kb = np.uint64(mid[i])  # the row's boundary pairs (neighbours.split_rows)
+                # the row's interior pairs [k0, kb), then its boundary pairs [kb, k1)
+                # (``neighbours.split_rows``); with shear one segment of all of them
+                kb = k1 if sheared else np.uint64(mid[i])
                 bi = THREE * np.uint64(i)
                 xi0 = xf[bi]
                 xi1 = xf[bi + ONE]
@@ -139,59 +156,63 @@ def _make(cohesive, damped, sheared, rated):
                 fx = 0.0
                 fy = 0.0
                 fz = 0.0
-                for k in range(k0, k1):
-                    bj = THREE * np.uint64(nbr[k])  # unsigned: no wrap-around check per gather
-                    dx = xi0 - xf[bj]
-                    dy = xi1 - xf[bj + ONE]
-                    dz = xi2 - xf[bj + TWO]
-                    if sheared:
-                        dx, dy, dz = min_image(dx, dy, dz, L, off)
-                    elif k >= kb:  # a boundary pair: one conditional shift per axis
-                        dx, dy, dz = min_image_wrapped(dx, dy, dz, L)
-                    # (an interior pair's raw difference is its minimum image until the rebuild)
-                    r2 = dx * dx + dy * dy + dz * dz
-                    if cohesive:
-                        if r2 >= 1.0:
-                            continue
-                    else:
-                        if r2 >= d * d:
-                            continue
-                    r = np.sqrt(r2)
-                    inv_r = 1.0 / r
-                    ninter += 1
-                    if cohesive:
-                        f = sig - r if r < d else r - 1.0
-                    else:
-                        f = sig - r
-                    virial += f * r
-                    if damped:
-                        if r < d:
-                            rvx = vf[bi] - vf[bj]
-                            rvy = vf[bi + ONE] - vf[bj + ONE]
-                            rvz = vf[bi + TWO] - vf[bj + TWO]
-                            if sheared:
-                                rvx += gdot * dy
-                            if rated:
-                                rvx += edot * dx
-                                rvy += edot * dy
-                                rvz += edot * dz
-                            fd = -eta * (rvx * dx + rvy * dy + rvz * dz) * inv_r
-                            virial += fd * r
-                            f += fd
-                    f *= inv_r
-                    fx += f * dx
-                    fy += f * dy
-                    fz += f * dz
-                    Ff[bj] -= f * dx
-                    Ff[bj + ONE] -= f * dy
-                    Ff[bj + TWO] -= f * dz
+                for seg in range(1 if sheared else 2):
+                    for k in range(k0 if seg == 0 else kb, kb if seg == 0 else k1):
+                        bj = THREE * np.uint64(nbr[k])  # unsigned: no wrap-around check per gather
+                        dx = xi0 - xf[bj]
+                        dy = xi1 - xf[bj + ONE]
+                        dz = xi2 - xf[bj + TWO]
+                        if sheared:
+                            dx, dy, dz = min_image(dx, dy, dz, L, off)
+                        elif seg == 1:  # a boundary pair: one conditional shift per axis
+                            dx, dy, dz = min_image_wrapped(dx, dy, dz, L)
+                        # (an interior pair's raw difference is its minimum image until the rebuild)
+                        r2 = dx * dx + dy * dy + dz * dz
+                        if cohesive:
+                            if r2 >= 1.0:
+                                continue
+                        else:
+                            if r2 >= d * d:
+                                continue
+                        r = np.sqrt(r2)
+                        inv_r = 1.0 / r
+                        ninter += 1
+                        if cohesive:
+                            f = sig - r if r < d else r - 1.0
+                        else:
+                            f = sig - r
+                        if rated:  # the barostat's pressure (module docstring)
+                            virial += f * r
+                        if damped:
+                            if r < d:
+                                rvx = vf[bi] - vf[bj]
+                                rvy = vf[bi + ONE] - vf[bj + ONE]
+                                rvz = vf[bi + TWO] - vf[bj + TWO]
+                                if sheared:
+                                    rvx += gdot * dy
+                                if rated:
+                                    rvx += edot * dx
+                                    rvy += edot * dy
+                                    rvz += edot * dz
+                                fd = -eta * (rvx * dx + rvy * dy + rvz * dz) * inv_r
+                                if rated:
+                                    virial += fd * r
+                                f += fd
+                        f *= inv_r
+                        fx += f * dx
+                        fy += f * dy
+                        fz += f * dz
+                        Ff[bj] -= f * dx
+                        Ff[bj + ONE] -= f * dy
+                        Ff[bj + TWO] -= f * dz
                 Ff[bi] += fx
                 Ff[bi + ONE] += fy
                 Ff[bi + TWO] += fz
             out[O_NINTER] = ninter
-            out[O_VIRIAL] = virial
-            if not np.isfinite(virial):
-                return n, NONFINITE
+            if rated:
+                out[O_VIRIAL] = virial
+                if not np.isfinite(virial):
+                    return n, NONFINITE
             check = check_every > 0 and n % check_every == 0
             if check or rated or ninter == 0:
                 ke2 = 0.0
@@ -213,7 +234,8 @@ def _make(cohesive, damped, sheared, rated):
                 out[O_KE] = 0.5 * ke2
                 out[O_MAXF2] = maxf2
                 out[O_MAXV2] = maxv2
-                out[O_PRESSURE] = (ke2 + virial) / (3.0 * L * L * L)
+                if rated:
+                    out[O_PRESSURE] = (ke2 + virial) / (3.0 * L * L * L)
                 if check and maxf2 < ftol2 and 0.5 * kew < par[P_KETOL] * N:
                     if not rated or abs(out[O_PRESSURE] - par[P_PTARGET]) < par[P_PTOL]:
                         return n, CONVERGED
@@ -232,44 +254,73 @@ def _make(cohesive, damped, sheared, rated):
             gamma_new = box[B_GAMMA] + gdot * dt
             off_new = le_offset(L_new, gamma_new) if sheared else 0.0
             maxstep2 = 0.0
-            for i in range(N):
-                b = THREE * np.uint64(i)
-                vx = vf[b] + dt * Ff[b]
-                vy = vf[b + ONE] + dt * Ff[b + ONE]
-                vz = vf[b + TWO] + dt * Ff[b + TWO]
-                if sheared:
-                    vx -= dt * gdot * vf[b + ONE]
-                if rated:
-                    vx -= dt * edot * vf[b]
-                    vy -= dt * edot * vf[b + ONE]
-                    vz -= dt * edot * vf[b + TWO]
-                vf[b] = vx
-                vf[b + ONE] = vy
-                vf[b + TWO] = vz
-                ux = dt * vx
-                uy = dt * vy
-                uz = dt * vz
-                step2 = ux * ux + uy * uy + uz * uz
-                if step2 > maxstep2:
-                    maxstep2 = step2
-                df[b] += ux
-                df[b + ONE] += uy
-                df[b + TWO] += uz
-                u2 = df[b] ** 2 + df[b + ONE] ** 2 + df[b + TWO] ** 2
-                if u2 > maxd2:
-                    maxd2 = u2
-                if sheared:
-                    ux += dt * gdot * xf[b + ONE]
-                if rated:
-                    ux += dt * edot * xf[b]
-                    uy += dt * edot * xf[b + ONE]
-                    uz += dt * edot * xf[b + TWO]
-                xf[b] += ux
-                xf[b + ONE] += uy
-                xf[b + TWO] += uz
-                if sheared:  # unsheared positions stay unwrapped until the rebuild (above)
-                    wrap_one(x, i, L_new, off_new)
-            if maxstep2 > 0.25 * skin * skin or not np.isfinite(maxstep2):
+            nan = False  # a NaN step: non-finite forces (the unrated kernels sum no virial)
+            if not sheared and not rated:
+                # the kick and drift as one loop over the flat arrays, which LLVM vectorises;
+                # then the largest step and displacement from what it stored, by the same
+                # arithmetic as the general loop below (bitwise the same results)
+                for q in range(3 * N):
+                    vq = vf[q] + dt * Ff[q]
+                    vf[q] = vq
+                    uq = dt * vq
+                    df[q] += uq
+                    xf[q] += uq
+                for i in range(N):
+                    b = THREE * np.uint64(i)
+                    ux = dt * vf[b]
+                    uy = dt * vf[b + ONE]
+                    uz = dt * vf[b + TWO]
+                    step2 = ux * ux + uy * uy + uz * uz
+                    if step2 > maxstep2:
+                        maxstep2 = step2
+                    elif not step2 <= maxstep2:
+                        nan = True
+                    u2 = df[b] ** 2 + df[b + ONE] ** 2 + df[b + TWO] ** 2
+                    if u2 > maxd2:
+                        maxd2 = u2
+            else:
+                for i in range(N):
+                    b = THREE * np.uint64(i)
+                    vx = vf[b] + dt * Ff[b]
+                    vy = vf[b + ONE] + dt * Ff[b + ONE]
+                    vz = vf[b + TWO] + dt * Ff[b + TWO]
+                    if sheared:
+                        vx -= dt * gdot * vf[b + ONE]
+                    if rated:
+                        vx -= dt * edot * vf[b]
+                        vy -= dt * edot * vf[b + ONE]
+                        vz -= dt * edot * vf[b + TWO]
+                    vf[b] = vx
+                    vf[b + ONE] = vy
+                    vf[b + TWO] = vz
+                    ux = dt * vx
+                    uy = dt * vy
+                    uz = dt * vz
+                    step2 = ux * ux + uy * uy + uz * uz
+                    if step2 > maxstep2:
+                        maxstep2 = step2
+                    elif not step2 <= maxstep2:
+                        nan = True
+                    df[b] += ux
+                    df[b + ONE] += uy
+                    df[b + TWO] += uz
+                    u2 = df[b] ** 2 + df[b + ONE] ** 2 + df[b + TWO] ** 2
+                    if u2 > maxd2:
+                        maxd2 = u2
+                    if sheared:
+                        ux += dt * gdot * xf[b + ONE]
+                    if rated:
+                        ux += dt * edot * xf[b]
+                        uy += dt * edot * xf[b + ONE]
+                        uz += dt * edot * xf[b + TWO]
+                    xf[b] += ux
+                    xf[b + ONE] += uy
+                    xf[b + TWO] += uz
+                    if sheared:  # unsheared positions stay unwrapped until the rebuild (above)
+                        wrap_one(x, i, L_new, off_new)
+            if nan or not np.isfinite(maxstep2):
+                return n + 1, NONFINITE
+            if maxstep2 > 0.25 * skin * skin:
                 return n + 1, UNSTABLE
             box[B_L] = L_new
             box[B_GAMMA] = gamma_new

@@ -41,27 +41,31 @@ def elastic_forces(x, start, nbr, mid, L, gamma, alpha, F):
         fx = 0.0
         fy = 0.0
         fz = 0.0
-        kb = np.uint64(mid[i])
-        for k in range(np.uint64(start[i]), np.uint64(start[i + 1])):
-            bj = THREE * np.uint64(nbr[k])  # unsigned indices, as engine.integrate's kernels
-            dx = xi0 - xf[bj]
-            dy = xi1 - xf[bj + ONE]
-            dz = xi2 - xf[bj + TWO]
-            if sheared:
-                dx, dy, dz = min_image(dx, dy, dz, L, off)
-            elif k >= kb:
-                dx, dy, dz = min_image_wrapped(dx, dy, dz, L)
-            r2 = dx * dx + dy * dy + dz * dz
-            if r2 >= 1.0:
-                continue
-            r = np.sqrt(r2)
-            f = (sig - r if r < d else r - 1.0) / r
-            fx += f * dx
-            fy += f * dy
-            fz += f * dz
-            Ff[bj] -= f * dx
-            Ff[bj + ONE] -= f * dy
-            Ff[bj + TWO] -= f * dz
+        # the row's interior pairs [k0, kb), then its boundary pairs [kb, k1), as in
+        # engine.integrate's kernels; with shear one segment of all of them
+        k0, k1 = np.uint64(start[i]), np.uint64(start[i + 1])
+        kb = k1 if sheared else np.uint64(mid[i])
+        for seg in range(2):
+            for k in range(k0 if seg == 0 else kb, kb if seg == 0 else k1):
+                bj = THREE * np.uint64(nbr[k])  # unsigned indices, as engine.integrate's kernels
+                dx = xi0 - xf[bj]
+                dy = xi1 - xf[bj + ONE]
+                dz = xi2 - xf[bj + TWO]
+                if sheared:
+                    dx, dy, dz = min_image(dx, dy, dz, L, off)
+                elif seg == 1:  # a boundary pair
+                    dx, dy, dz = min_image_wrapped(dx, dy, dz, L)
+                r2 = dx * dx + dy * dy + dz * dz
+                if r2 >= 1.0:
+                    continue
+                r = np.sqrt(r2)
+                f = (sig - r if r < d else r - 1.0) / r
+                fx += f * dx
+                fy += f * dy
+                fz += f * dz
+                Ff[bj] -= f * dx
+                Ff[bj + ONE] -= f * dy
+                Ff[bj + TWO] -= f * dz
         Ff[bi] += fx
         Ff[bi + ONE] += fy
         Ff[bi + TWO] += fz

@@ -157,6 +157,39 @@ def test_blow_up_raises_engine_error(jammed):
     assert "step=" in str(e.value)
 
 
+@pytest.mark.parametrize("cohesive", [False, True])
+@pytest.mark.parametrize("damped", [False, True])
+@pytest.mark.parametrize("sheared", [False, True])
+@pytest.mark.parametrize("rated", [False, True])
+def test_every_kernel_reports_a_non_finite_force_at_once(jammed, cohesive, damped, sheared,
+                                                         rated):
+    """A NaN position gives NaN forces: every specialised kernel stops within the step with
+    NONFINITE. (Only the box-rate kernels sum the virial, whose finiteness they check; the others
+    see the NaN as the step in the drift loop, ``engine.integrate``.)"""
+    pk = jammed(alpha=0.001 if cohesive else 0.0)
+    sim = Simulation(pk.with_(velocities=1e-4 * np.ones_like(pk.positions)), eta=1.0, dt=0.05)
+    par = sim._par(gdot=1e-3 if sheared else 0.0, p_target=1e-3, A=1.0,
+                   edot_max=1e-3 if rated else 0.0)
+    i = int(np.argmax(np.diff(sim.start)))  # a particle with listed pairs of its own
+    sim.x[i, 0] = np.nan
+    run = ig.kernel(cohesive, damped, sheared, rated)
+    n, status = run(sim.x, sim.v, sim.F, sim.disp, sim.start, sim.nbr, sim.mid, sim.box, par,
+                    100, 0, sim.out, sim.kemask)
+    assert status == ig.NONFINITE and n <= 1
+
+
+def test_advance_raises_on_a_non_finite_force(jammed):
+    """A NaN velocity (NaN damping forces) in a sheared run, whose kernel sums no virial and
+    runs no energy monitor, which would see it first: EngineError with the step and phi."""
+    pk = jammed(alpha=0.001)
+    sim = Simulation(pk, eta=1.0, dt=0.05)
+    sim.phi_label = 0.7
+    sim.v[int(np.argmax(np.diff(sim.start))), 1] = np.nan
+    with pytest.raises(engine.EngineError, match="non-finite force") as e:
+        sim.advance(100, gdot=1e-3)
+    assert e.value.step is not None and e.value.phi == 0.7
+
+
 def test_pause_only_before_long_kernel_calls(monkeypatch):
     """``simulation.pause_before`` sleeps PAUSE_S before calls of >= PAUSE_ATOM_STEPS
     atom-steps only, and never when PAUSE_S is 0 (the A/B of benchmarks/pause_before_kernel)."""
