@@ -43,9 +43,14 @@ Only the box-rate (barostat) kernels sum the virial: the others have no use for 
 and the sum was a chain through every pair (LLVM kept it in memory), one fused multiply-add
 after another. Without it, a non-finite force is caught where it first shows, as a NaN or
 infinite step in the drift loop (status NONFINITE). And the unsheared, unrated kernels kick and
-drift in one loop over the flat arrays, which LLVM vectorises, then take the largest step and
-displacement in a second, read-only pass. These three (2026-12-17) leave the arithmetic of
-each pair and particle as written. The cohesive unrated kernels, which run the bench and the
+drift in one loop over the flat arrays, which LLVM vectorises, summing the squared moves su on
+the way. su bounds every particle's step squared, and a running bound on the displacements
+grows by sqrt(su) per step (triangle inequality); the exact largest step and displacement,
+a pass over the particles each, are taken only when a bound reaches its limit (half the
+skin for a step, the list's skin for the drift). The kernel therefore stops (UNSTABLE,
+REBUILD) at the same step as with the exact maxima at every step, and in a slowly moving gas
+or packing it takes them every few tens of steps instead of every step. These four
+(2026-12-17) leave the arithmetic of each pair and particle as written. The cohesive unrated kernels, which run the bench and the
 phi protocol at alpha > 0, give bitwise the same results as before; the repulsive damped and
 the box-rate kernels differ at round-off, since the fast-math flags let LLVM schedule the
 pair's arithmetic differently once the virial's use of it is gone. The bench kernel runs
@@ -83,7 +88,7 @@ B_L, B_GAMMA, B_T, B_L0, B_GAMMA0 = 0, 1, 2, 3, 4
  P_RLIST, P_PTOL, P_LSKIN) = range(14)
 NPAR = 14
 # layout of the float64 ``out`` array (written by the kernel; O_VIRIAL and O_PRESSURE by the
-# box-rate kernels only, module docstring)
+# box-rate kernels only; O_DRIFT from the last exact displacement maximum, module docstring)
 O_MAXF2, O_KE, O_VIRIAL, O_PRESSURE, O_NINTER, O_EDOT, O_DRIFT, O_MAXV2 = range(8)
 NOUT = 8
 # unsigned offsets of the flat (3 N) views the kernels index (module docstring); Numba freezes
@@ -91,6 +96,9 @@ NOUT = 8
 ONE, TWO, THREE = np.uint64(1), np.uint64(2), np.uint64(3)
 # LLVM fast-math flags of the hot kernels: no 'nnan'/'ninf', which would fold isfinite to True
 KERNEL_FASTMATH = frozenset({"contract", "reassoc", "arcp", "afn", "nsz"})
+# the unsheared, unrated kernels' bound on the largest displacement grows by this factor per
+# step on top of the step itself, so that round-off cannot take it below the exact maximum
+BOUND_SLACK = 1.0 + 1e-9
 
 _cache = {}
 
@@ -128,6 +136,7 @@ def _make(cohesive, damped, sheared, rated):
             u2 = df[b] ** 2 + df[b + ONE] ** 2 + df[b + TWO] ** 2
             if u2 > maxd2:
                 maxd2 = u2
+        dbound = np.sqrt(maxd2)  # (the unsheared, unrated drift loop's bound)
         for n in range(nsteps):
             L = box[B_L]
             off = le_offset(L, box[B_GAMMA]) if sheared else 0.0
@@ -254,30 +263,43 @@ def _make(cohesive, damped, sheared, rated):
             gamma_new = box[B_GAMMA] + gdot * dt
             off_new = le_offset(L_new, gamma_new) if sheared else 0.0
             maxstep2 = 0.0
-            nan = False  # a NaN step: non-finite forces (the unrated kernels sum no virial)
+            nan = False  # a NaN step: non-finite forces (the unrated kernels sum no virial;
+            # the unsheared, unrated drift loop sees it in su)
             if not sheared and not rated:
-                # the kick and drift as one loop over the flat arrays, which LLVM vectorises;
-                # then the largest step and displacement from what it stored, by the same
-                # arithmetic as the general loop below (bitwise the same results)
+                # the kick and drift as one loop over the flat arrays, which LLVM vectorises,
+                # with su, the sum of the squared moves: it bounds every particle's step
+                # squared, and dbound + sqrt(su) every displacement. The exact maxima (by
+                # the general loop's arithmetic) are taken only when a bound reaches its
+                # limit, so the kernel decides as the general loop does (module docstring)
+                su = 0.0
                 for q in range(3 * N):
                     vq = vf[q] + dt * Ff[q]
                     vf[q] = vq
                     uq = dt * vq
                     df[q] += uq
                     xf[q] += uq
-                for i in range(N):
-                    b = THREE * np.uint64(i)
-                    ux = dt * vf[b]
-                    uy = dt * vf[b + ONE]
-                    uz = dt * vf[b + TWO]
-                    step2 = ux * ux + uy * uy + uz * uz
-                    if step2 > maxstep2:
-                        maxstep2 = step2
-                    elif not step2 <= maxstep2:
-                        nan = True
-                    u2 = df[b] ** 2 + df[b + ONE] ** 2 + df[b + TWO] ** 2
-                    if u2 > maxd2:
-                        maxd2 = u2
+                    su += uq * uq
+                if not np.isfinite(su):
+                    return n + 1, NONFINITE
+                if su > 0.25 * skin * skin:
+                    for i in range(N):
+                        b = THREE * np.uint64(i)
+                        ux = dt * vf[b]
+                        uy = dt * vf[b + ONE]
+                        uz = dt * vf[b + TWO]
+                        step2 = ux * ux + uy * uy + uz * uz
+                        if step2 > maxstep2:
+                            maxstep2 = step2
+                dbound = (dbound + np.sqrt(su)) * BOUND_SLACK
+                lam = L / box[B_L0]
+                box_drift = (abs(lam - 1.0) + lam * abs(box[B_GAMMA] - box[B_GAMMA0])) * r_list
+                if 2.0 * dbound + box_drift >= list_skin:
+                    for i in range(N):  # the running maximum, as the general loop keeps it
+                        b = THREE * np.uint64(i)
+                        u2 = df[b] ** 2 + df[b + ONE] ** 2 + df[b + TWO] ** 2
+                        if u2 > maxd2:
+                            maxd2 = u2
+                    dbound = np.sqrt(maxd2)
             else:
                 for i in range(N):
                     b = THREE * np.uint64(i)

@@ -178,6 +178,49 @@ def test_every_kernel_reports_a_non_finite_force_at_once(jammed, cohesive, dampe
     assert status == ig.NONFINITE and n <= 1
 
 
+@pytest.mark.parametrize("sheared", [False, True])
+def test_kernel_stops_at_the_first_step_the_list_may_miss_a_contact(sheared):
+    """A moving gas: the kernel returns REBUILD at the first step where twice the largest
+    displacement since the build reaches the skin, not a step later or earlier. (The unsheared
+    kernel tests a bound on the displacements, and the exact maximum only once the bound
+    reaches the limit; the sheared one takes the exact maximum at every step.)"""
+    pk = engine.random_packing(300, 0.05, 4, 0.001)
+    v = np.random.default_rng(5).normal(0.0, 0.02, pk.positions.shape)
+    sim = Simulation(pk.with_(velocities=v), eta=1.0, dt=0.05)
+    par = sim._par(gdot=1e-12 if sheared else 0.0)
+    run = ig.kernel(True, True, sheared, False)
+
+    def steps(n):  # check_every = -1: no FREE status when no pair interacts
+        x, v, F, disp, box, out = (a.copy() for a in (sim.x, sim.v, sim.F, sim.disp, sim.box,
+                                                       sim.out))
+        done, status = run(x, v, F, disp, sim.start, sim.nbr, sim.mid, box, par, n, -1, out,
+                           sim.kemask)
+        return done, status, 2.0 * np.sqrt(np.max(np.sum(disp * disp, axis=1)))
+
+    n, status, drift = steps(10_000)
+    assert status == ig.REBUILD and n > 5
+    assert drift >= sim.skin  # (the box term is 0: no rescale, no strain worth the name)
+    done, status, drift = steps(n - 1)
+    assert (done, status) == (n - 1, ig.DONE) and drift < sim.skin
+
+
+def test_kernel_reports_a_step_longer_than_half_the_skin():
+    """UNSTABLE exactly when one particle's step exceeds half the skin (the unsheared kernel
+    takes the exact steps only when the sum of all of them squared exceeds that)."""
+    pk = engine.random_packing(300, 0.05, 4, 0.001)
+    sim = Simulation(pk, eta=1.0, dt=0.05)
+    run = ig.kernel(True, True, False, False)
+    for speed, expected in ((0.99, ig.DONE), (1.01, ig.UNSTABLE)):
+        v = np.zeros_like(pk.positions)
+        v[:100] = 0.03 * sim.skin / sim.dt  # many small steps: their sum exceeds the limit
+        v[7] = [0.0, speed * 0.5 * sim.skin / sim.dt, 0.0]
+        x, F, disp, box, out = (a.copy() for a in (sim.x, sim.F, sim.disp, sim.box, sim.out))
+        # (check_every = -1: no FREE status when no pair interacts)
+        n, status = run(x, v, F, disp, sim.start, sim.nbr, sim.mid, box, sim._par(), 1, -1, out,
+                        sim.kemask)
+        assert (n, status) == (1, expected), speed
+
+
 def test_advance_raises_on_a_non_finite_force(jammed):
     """A NaN velocity (NaN damping forces) in a sheared run, whose kernel sums no virial and
     runs no energy monitor, which would see it first: EngineError with the step and phi."""
