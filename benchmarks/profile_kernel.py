@@ -5,11 +5,14 @@
                                                       # of protocol windows (Python-level split)
 
 Numba kernels cannot be profiled line by line, so the step is split into its phases by timing
-copies of the kernel's loops (``_zero``, ``_pairs``, ``_pairs_geometry``, ``_integrate``; the
-same arithmetic as ``engine.integrate`` for the unsheared, unrated kernel, whose drift loop
-wraps each particle into the box), each over the same number of repetitions as the full kernel,
-on the same configuration and neighbour list. Their sum is compared with the full kernel. The
-same split is made for a dilute gas (``gas_configuration``).
+copies of the kernel's loops (``_zero``, ``_pairs``, ``_pairs_geometry``, ``_integrate``), each
+over the same number of repetitions as the full kernel, on the same configuration and neighbour
+list. Their sum is compared with the full kernel. The same split is made for a dilute gas
+(``gas_configuration``). The copies are the unsheared, unrated kernel's loops as of commit
+ab74467 (2-d indices, one loop per row with the virial sum, a drift loop that wraps each
+particle); the kernel has changed since (flat indices in 7a26110; no virial, split rows and
+a vectorised drift in 6dce949 and e5bb400), so the phases price that older kernel, while
+"full kernel" and ``Simulation.advance`` time the current one (docs/benchmarks.md).
 
 Also timed: the full kernel called directly vs ``Simulation.advance`` (the Python wrapper with
 its energy-drift monitor), the fixed cost of one kernel call (dispatch, N = 2), a Verlet-list
