@@ -49,12 +49,13 @@ grows by sqrt(su) per step (triangle inequality); the exact largest step and dis
 a pass over the particles each, are taken only when a bound reaches its limit (half the
 skin for a step, the list's skin for the drift). The kernel therefore stops (UNSTABLE,
 REBUILD) at the same step as with the exact maxima at every step, and in a slowly moving gas
-or packing it takes them every few tens of steps instead of every step. These four
-(2026-12-17) leave the arithmetic of each pair and particle as written. The cohesive unrated kernels, which run the bench and the
-phi protocol at alpha > 0, give bitwise the same results as before; the repulsive damped and
-the box-rate kernels differ at round-off, since the fast-math flags let LLVM schedule the
-pair's arithmetic differently once the virial's use of it is gone. The bench kernel runs
-about 10 % faster (``benchmarks/ab_engine.py``, docs/benchmarks.md).
+or packing it takes them every few tens of steps instead of every step. These changes
+(2026-12-17) leave the arithmetic of each pair and particle as written. The cohesive unrated
+kernels, which run the bench and the phi protocol at alpha > 0, give bitwise the same results
+as before them; the repulsive damped and the box-rate kernels differ at round-off, since the
+fast-math flags let LLVM schedule the pair's arithmetic differently once the virial's use of
+it is gone. The bench kernel runs about 15 % faster and a dilute gas 1.5x
+(``benchmarks/ab_engine.py``, docs/benchmarks.md).
 
 Two loops skip work that cannot change anything: the pair loop passes over a particle whose row
 of the half list is empty (its force is what the rows of other particles scatter to it; in a
