@@ -292,15 +292,6 @@ def _make(cohesive, damped, sheared, rated):
                         if step2 > maxstep2:
                             maxstep2 = step2
                 dbound = (dbound + np.sqrt(su)) * BOUND_SLACK
-                lam = L / box[B_L0]
-                box_drift = (abs(lam - 1.0) + lam * abs(box[B_GAMMA] - box[B_GAMMA0])) * r_list
-                if 2.0 * dbound + box_drift >= list_skin:
-                    for i in range(N):  # the running maximum, as the general loop keeps it
-                        b = THREE * np.uint64(i)
-                        u2 = df[b] ** 2 + df[b + ONE] ** 2 + df[b + TWO] ** 2
-                        if u2 > maxd2:
-                            maxd2 = u2
-                    dbound = np.sqrt(maxd2)
             else:
                 for i in range(N):
                     b = THREE * np.uint64(i)
@@ -349,7 +340,15 @@ def _make(cohesive, damped, sheared, rated):
             box[B_GAMMA] = gamma_new
             box[B_T] += dt
             lam = box[B_L] / box[B_L0]
-            drift = 2.0 * np.sqrt(maxd2) + (abs(lam - 1.0) + lam * abs(box[B_GAMMA] - box[B_GAMMA0])) * r_list
+            box_drift = (abs(lam - 1.0) + lam * abs(box[B_GAMMA] - box[B_GAMMA0])) * r_list
+            if not sheared and not rated and 2.0 * dbound + box_drift >= list_skin:
+                for i in range(N):  # the running maximum, as the general loop keeps it
+                    b = THREE * np.uint64(i)
+                    u2 = df[b] ** 2 + df[b + ONE] ** 2 + df[b + TWO] ** 2
+                    if u2 > maxd2:
+                        maxd2 = u2
+                dbound = np.sqrt(maxd2)
+            drift = 2.0 * np.sqrt(maxd2) + box_drift
             out[O_DRIFT] = drift
             if drift >= list_skin:
                 return n + 1, REBUILD
