@@ -131,16 +131,34 @@ def test_oscillatory_storage_modulus_tends_to_linear_response(jammed):
     assert errs[-1] < 0.02
 
 
+def test_quasistatic_residual_flags_a_contact_change(jammed):
+    """The alpha = 0.001 packing changes a contact inside the strain window +-1e-4 (the seed's
+    gamma0), not inside +-1e-5: the stress-strain curvature (``residual``) is O(1) there, and
+    the finite-strain G is not the linear modulus; in the linear window both agree."""
+    pk = jammed(alpha=0.001)
+    G = shear_modulus_details(pk).value
+    wide = dynamic_moduli.measure(pk, "quasistatic", gamma0=1e-4, force_tol=1e-12)
+    narrow = dynamic_moduli.measure(pk, "quasistatic", gamma0=1e-5, force_tol=1e-12)
+    assert wide.residual > 0.1 and abs(wide.value / G - 1) > 0.1
+    assert narrow.residual < 1e-3 and narrow.value == pytest.approx(G, rel=1e-5)
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("alpha", [0.0, 0.001])
-def test_oscillatory_seed_parameters_match_linear_response(jammed, alpha):
-    """gamma0 = 1e-4, Omega = 1e-4, four cycles (seed): 5e6 MD steps, ~80 s each."""
+@pytest.mark.parametrize("alpha, gamma0", [(0.0, 1e-4), (0.001, 1e-5)])
+def test_oscillatory_seed_parameters_match_linear_response(jammed, alpha, gamma0):
+    """Omega = 1e-4, four cycles (seed): 5e6 MD steps, ~80 s each. gamma0 is the seed's 1e-4
+    where the packing responds linearly over +-gamma0; the alpha = 0.001 packing changes a
+    contact inside +-1e-4 (``test_quasistatic_residual_flags_a_contact_change``; G' is then
+    3.4 % below G, the finite strain's physics), so it is sheared by 1e-5. In the linear
+    window G' is the linear-response G to within the loss tangent's O(Omega^2) correction."""
     pk = jammed(alpha=alpha)
     G = shear_modulus_details(pk).value
-    m = engine.elasticity.shear_modulus_details(pk, "oscillatory", gamma0=1e-4, omega=1e-4,
+    assert dynamic_moduli.measure(pk, "quasistatic", gamma0=gamma0,
+                                  force_tol=1e-12).residual < 1e-3   # the window is linear
+    m = engine.elasticity.shear_modulus_details(pk, "oscillatory", gamma0=gamma0, omega=1e-4,
                                                 cycles=4)
     assert m.method == "oscillatory"
-    assert m.value == pytest.approx(G, rel=0.02)
+    assert m.value == pytest.approx(G, rel=1e-4)
     assert m.residual < 1e-3
 
 
