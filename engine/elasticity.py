@@ -12,6 +12,16 @@ solution solves M u = Xi exactly and Xi^T u is unchanged by translations. One sp
 deformation: SuperLU in symmetric mode up to ``DIRECT_MAX_DOF`` degrees of freedom, block-Jacobi
 preconditioned conjugate gradients above, matrix-free on the pair blocks (``cg``), with the
 direct solve as fallback (``_solve``); each solution is checked by its residual.
+
+G can be negative, also for a repulsive packing at rest. M is positive semi-definite at a
+stable minimum, but G is the Schur complement of the Hessian in positions *and* strain: near a
+shear instability (a soft mode of M whose stiffness vanishes at the next plastic event) the
+non-affine term Xi^T M^+ Xi exceeds the affine one, and the stress falls with the strain, as it
+does before a plastic event in quasistatic shear. The protocol meets such states near
+rearrangements (the demo sweep's alpha = 0, seed 2 run at phi = 0.638 on compression). Their G
+is the exact quasistatic modulus of the configuration, not a failed solve:
+``tests/test_elasticity.py::test_negative_G_near_a_shear_instability_is_the_quasistatic_modulus``
+shears them quasistatically and checks that M has no negative mode. Seed means keep them.
 """
 
 from dataclasses import dataclass, field

@@ -378,3 +378,36 @@ def test_pair_hessian_rejects_bad_input():
     B[0, 0, 1] = 1.0
     with pytest.raises(ValueError, match="symmetric"):
         PairHessian(10, [0], [1], B)
+
+
+@pytest.mark.slow
+def test_negative_G_near_a_shear_instability_is_the_quasistatic_modulus():
+    """The linear-response G of a repulsive packing at rest can be negative: near a shear
+    instability (a soft mode of M) the non-affine relaxation exceeds the affine modulus, as the
+    stress-strain slope does before a plastic event. The demo sweep's alpha = 0, seed 2 run has
+    such states on compression near phi = 0.638; shearing each stored configuration
+    quasistatically by +-1e-7 gives the same negative G, and M has no negative mode there."""
+    phis = [round(0.630 + 0.001 * k, 3) for k in range(11)]
+    spec = engine.RunSpec(N=256, alpha=0.0, seed=2,
+                          phi=dict(phi_initial=0.3, phi_max=0.64, phi_min=0.63, dphi=0.001),
+                          relax=dict(mode="converged", time=100.0, time_max=2000.0,
+                                     force_tol=1e-9),
+                          measure=dict(G=dict(method="linear_response", every=1),
+                                       snapshot=dict(phi=phis, branch="compression")))
+    ds = engine.run(spec)
+    checked = 0
+    for s in range(ds.sizes["snapshot"]):
+        k = int(ds.snapshot_index[s])
+        G = float(ds.G[k])
+        if not (G < 0 and bool(ds.converged[k])):
+            continue
+        pk = engine.Packing(ds.positions[s].values, float(ds.L[k]), alpha=0.0)
+        qs = dynamic_moduli.measure(pk, "quasistatic", gamma0=1e-7, force_tol=1e-13,
+                                    time_max=1e6)
+        assert qs.value == pytest.approx(G, rel=1e-3)
+        from engine.hessian import hessian
+        H = hessian(pk, stressed=True, remove_rattlers=True)
+        w = np.linalg.eigvalsh(H.toarray() if hasattr(H, "toarray") else H)
+        assert w[0] > -1e-10                 # a stable minimum: the negative G is not a saddle
+        checked += 1
+    assert checked >= 1, "no converged state with G < 0 in the window (the premise moved)"

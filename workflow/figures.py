@@ -38,7 +38,8 @@ caption states the opposite of its Fig. 1; one convention is kept here). Black p
 mark phi_{p=0} (seed mean, error bar = standard error over seeds). "Cohesive" is alpha > 0,
 "repulsive" alpha = 0. For the phi protocol each alpha is shown at one system size: ``--N``
 or else the largest N stored for that alpha. Zero-pressure states (|p| < p_tol) are left out
-of Fig. 1(a) as in the seed (kept in its CSV, ``plotted`` = False). Curves of unjammed states
+of Fig. 1(a) as in the seed (kept in its CSV, ``plotted`` = False). G < 0 at a few states
+near rearrangements is the exact linear-response modulus there (``engine.elasticity``). Curves of unjammed states
 (Z = 0: no contact network) are left out of the Z - Z_iso and vDOS-area plots.
 
 EMT (Fig. 3, S9): Pi0 and E0 are fitted on the repulsive compression states with
@@ -375,7 +376,7 @@ def _draw_pentagons(ax, table, panel):
     pentagons(ax, t["phi_p0_mean"], t["y"], xerr=t["phi_p0_sem"])
 
 
-def _inset(ax, bounds=(0.1, 0.55, 0.4, 0.41)):
+def _inset(ax, bounds=(0.2, 0.56, 0.38, 0.36)):
     ins = ax.inset_axes(list(bounds))
     ins.tick_params(which="both", labelsize=5)
     return ins
@@ -603,7 +604,7 @@ def fig3a(ctx):
         ctx.notes.append(f"fig3a_p_dZ: {msg}")
     else:
         key, branch, phi, rows = choice
-        ins = _inset(ax, (0.1, 0.55, 0.36, 0.4))
+        ins = _inset(ax, (0.2, 0.56, 0.34, 0.36))
         _vdos_axes(ins, rows, alpha=key[0], small=True)
         ins.tick_params(which="both", labelsize=5)
         ins.set_title(rf"{alpha_label(key[0])}, $\phi = {phi:.3f}$, {branch}", fontsize=5)
