@@ -55,7 +55,11 @@ kernels, which run the bench and the phi protocol at alpha > 0, give bitwise the
 as before them; the repulsive damped and the box-rate kernels differ at round-off, since the
 fast-math flags let LLVM schedule the pair's arithmetic differently once the virial's use of
 it is gone. The bench kernel runs about 15 % faster and a dilute gas 1.5x
-(``benchmarks/ab_engine.py``, docs/benchmarks.md).
+(``benchmarks/ab_engine.py``, docs/benchmarks.md). Since 2026-12-20 the damping takes the
+normal relative velocity (v_i - v_j) . r_ij as v_i . r_ij - v_j . r_ij (plus the flow's
+terms), which needs fewer instructions and live registers in the pair loop: every damped
+kernel changed at round-off; the bench kernel (alpha = 1e-3) ran 4-5 % faster in two A/B runs,
+at alpha = 0 0-7 % (docs/benchmarks.md).
 
 Two loops skip work that cannot change anything: the pair loop passes over a particle whose row
 of the half list is empty (its force is what the rows of other particles scatter to it; in a
@@ -195,16 +199,15 @@ def _make(cohesive, damped, sheared, rated):
                             virial += f * r
                         if damped:
                             if r < d:
-                                rvx = vf[bi] - vf[bj]
-                                rvy = vf[bi + ONE] - vf[bj + ONE]
-                                rvz = vf[bi + TWO] - vf[bj + TWO]
+                                # (v_i - v_j) . r_ij as v_i . r_ij - v_j . r_ij: fewer
+                                # instructions and live registers than the difference first
+                                rvd = ((vf[bi] * dx + vf[bi + ONE] * dy + vf[bi + TWO] * dz)
+                                       - (vf[bj] * dx + vf[bj + ONE] * dy + vf[bj + TWO] * dz))
                                 if sheared:
-                                    rvx += gdot * dy
+                                    rvd += gdot * dy * dx
                                 if rated:
-                                    rvx += edot * dx
-                                    rvy += edot * dy
-                                    rvz += edot * dz
-                                fd = -eta * (rvx * dx + rvy * dy + rvz * dz) * inv_r
+                                    rvd += edot * r2
+                                fd = -eta * rvd * inv_r
                                 if rated:
                                     virial += fd * r
                                 f += fd

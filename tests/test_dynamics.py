@@ -91,6 +91,31 @@ def test_box_rate_scales_affinely():
     np.testing.assert_allclose(sim.x, x0 * lam, rtol=1e-10)
 
 
+@pytest.mark.parametrize("sheared, rated", [(True, False), (False, True), (True, True)])
+def test_damping_uses_the_lab_frame_relative_velocity(sheared, rated):
+    """Seed Eq. S5: the damping force acts on the normal component of the lab-frame relative
+    velocity v_i - v_j + gdot y_ij e_x + edot r_ij. Two overlapping particles at rest (zero
+    peculiar velocities) in a flow: the step's force is f(r) n minus eta times the flow's
+    normal relative velocity, (gdot y_ij x_ij / r + edot r) n."""
+    alpha, eta, gdot, edot = 0.001, 0.7, 3e-3, -2e-3
+    rij = np.array([0.5, 0.6, 0.2]) * 0.9 / np.sqrt(0.65)   # |r_ij| = 0.9 < d
+    x = np.array([[2.0, 2.0, 2.0], [2.0, 2.0, 2.0]]) - np.array([np.zeros(3), rij])
+    sim = Simulation(engine.Packing(x, 5.0, alpha=alpha), eta=eta, dt=0.05)
+    par = sim._par(gdot=gdot if sheared else 0.0, p_target=0.0, A=1.0, edot_max=1.0)
+    out = sim.out.copy()
+    out[ig.O_EDOT] = edot if rated else 0.0  # the box rate the step's damping uses
+    F, v, box = np.zeros_like(sim.x), np.zeros_like(sim.x), sim.box.copy()
+    run = ig.kernel(True, True, sheared, rated)
+    n, status = run(sim.x.copy(), v, F, sim.disp.copy(), sim.start, sim.nbr, sim.mid, box, par,
+                    1, 0, out, sim.kemask)
+    assert (n, status) == (1, ig.DONE)
+    r = np.linalg.norm(rij)
+    vn = (gdot * rij[1] * rij[0] / r if sheared else 0.0) + (edot * r if rated else 0.0)
+    expected = ((1 - 2 * alpha - r) - eta * vn) * rij / r
+    np.testing.assert_allclose(F[0], expected, rtol=1e-12)
+    np.testing.assert_allclose(F[1], -expected, rtol=1e-12)
+
+
 @pytest.mark.parametrize("alpha", [0.0, 0.001])
 def test_specialised_and_general_kernels_agree(jammed, alpha):
     pk = jammed(alpha=alpha)
