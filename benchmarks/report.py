@@ -665,6 +665,12 @@ SECTIONS = {"kernel": kernel,
                 "protocol_N4000_a0.001_full_G10_converged:1e-6:fire_bound_epyc.json"),
             "full_ranges_ref119213f_epyc": lambda: full_ranges(
                 "protocol_N4000_a0.001_full_G10_converged:1e-6:fire_ref119213f_epyc.json"),
+            "full_ranges_dot2_epyc": lambda: full_ranges(
+                "protocol_N4000_a0.001_full_G10_converged:1e-6:fire_dot2_epyc.json"),
+            "full_ranges_ref85bf8ff_epyc": lambda: full_ranges(
+                "protocol_N4000_a0.001_full_G10_converged:1e-6:fire_ref85bf8ff_epyc.json"),
+            "full_ranges_dot2b_epyc": lambda: full_ranges(
+                "protocol_N4000_a0.001_full_G10_converged:1e-6:fire_dot2b_epyc.json"),
             "full_ranges_bound2_epyc": lambda: full_ranges(
                 "protocol_N4000_a0.001_full_G10_converged:1e-6:fire_bound2_epyc.json"),
             "equivalent0": lambda: equivalent(0.0), "equivalent1": lambda: equivalent(0.001),
