@@ -18,8 +18,8 @@ stable minimum, but G is the Schur complement of the Hessian in positions *and* 
 shear instability (a soft mode of M whose stiffness vanishes at the next plastic event) the
 non-affine term Xi^T M^+ Xi exceeds the affine one, and the stress falls with the strain, as it
 does before a plastic event in quasistatic shear. The protocol meets such states near
-rearrangements (the demo sweep's alpha = 0, seed 2 run at phi = 0.638 on compression). Their G
-is the exact quasistatic modulus of the configuration, not a failed solve:
+rearrangements (the demo sweep's alpha = 0 runs, near and above jamming). Their G is the
+exact quasistatic modulus of the configuration, not a failed solve:
 ``tests/test_elasticity.py::test_negative_G_near_a_shear_instability_is_the_quasistatic_modulus``
 shears them quasistatically and checks that M has no negative mode. Seed means keep them.
 """

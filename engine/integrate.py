@@ -58,8 +58,8 @@ it is gone. The bench kernel runs about 15 % faster and a dilute gas 1.5x
 (``benchmarks/ab_engine.py``, docs/benchmarks.md). Since 2026-12-20 the damping takes the
 normal relative velocity (v_i - v_j) . r_ij as v_i . r_ij - v_j . r_ij (plus the flow's
 terms), which needs fewer instructions and live registers in the pair loop: every damped
-kernel changed at round-off; the bench kernel (alpha = 1e-3) ran 4-5 % faster in two A/B runs,
-at alpha = 0 0-7 % (docs/benchmarks.md).
+kernel changed at round-off; the bench kernel (alpha = 1e-3) ran 4-6 % faster in three A/B
+runs, at alpha = 0 0-7 % (docs/benchmarks.md).
 
 Two loops skip work that cannot change anything: the pair loop passes over a particle whose row
 of the half list is empty (its force is what the rows of other particles scatter to it; in a

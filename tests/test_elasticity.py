@@ -6,6 +6,7 @@ import pytest
 import engine
 from engine import dynamic_moduli
 from engine.elasticity import shear_modulus_details
+from engine.hessian import hessian
 
 FCC_PHI_CLOSE = np.pi / (3 * np.sqrt(2))  # FCC at contact: r0 = d
 
@@ -384,9 +385,10 @@ def test_pair_hessian_rejects_bad_input():
 def test_negative_G_near_a_shear_instability_is_the_quasistatic_modulus():
     """The linear-response G of a repulsive packing at rest can be negative: near a shear
     instability (a soft mode of M) the non-affine relaxation exceeds the affine modulus, as the
-    stress-strain slope does before a plastic event. The demo sweep's alpha = 0, seed 2 run has
-    such states on compression near phi = 0.638; shearing each stored configuration
-    quasistatically by +-1e-7 gives the same negative G, and M has no negative mode there."""
+    stress-strain slope does before a plastic event. The demo sweep's alpha = 0, seed 2 run
+    meets such states on compression at phi = 0.630-0.640 (which ones, depends on the run's
+    round-off); shearing each stored configuration quasistatically by +-1e-7 gives the same
+    negative G, and M has no negative mode there."""
     phis = [round(0.630 + 0.001 * k, 3) for k in range(11)]
     spec = engine.RunSpec(N=256, alpha=0.0, seed=2,
                           phi=dict(phi_initial=0.3, phi_max=0.64, phi_min=0.63, dphi=0.001),
@@ -405,9 +407,7 @@ def test_negative_G_near_a_shear_instability_is_the_quasistatic_modulus():
         qs = dynamic_moduli.measure(pk, "quasistatic", gamma0=1e-7, force_tol=1e-13,
                                     time_max=1e6)
         assert qs.value == pytest.approx(G, rel=1e-3)
-        from engine.hessian import hessian
-        H = hessian(pk, stressed=True, remove_rattlers=True)
-        w = np.linalg.eigvalsh(H.toarray() if hasattr(H, "toarray") else H)
+        w = np.linalg.eigvalsh(hessian(pk, stressed=True, remove_rattlers=True).toarray())
         assert w[0] > -1e-10                 # a stable minimum: the negative G is not a saddle
         checked += 1
     assert checked >= 1, "no converged state with G < 0 in the window (the premise moved)"

@@ -39,8 +39,9 @@ mark phi_{p=0} (seed mean, error bar = standard error over seeds). "Cohesive" is
 "repulsive" alpha = 0. For the phi protocol each alpha is shown at one system size: ``--N``
 or else the largest N stored for that alpha. Zero-pressure states (|p| < p_tol) are left out
 of Fig. 1(a) as in the seed (kept in its CSV, ``plotted`` = False). G < 0 at a few states
-near rearrangements is the exact linear-response modulus there (``engine.elasticity``). Curves of unjammed states
-(Z = 0: no contact network) are left out of the Z - Z_iso and vDOS-area plots.
+near rearrangements is the exact linear-response modulus there (``engine.elasticity``).
+Curves of unjammed states (Z = 0: no contact network) are left out of the Z - Z_iso and
+vDOS-area plots.
 
 EMT (Fig. 3, S9): Pi0 and E0 are fitted on the repulsive compression states with
 0 < Z - Z_iso < 1 (``workflow.analysis.figures_data.emt_fit``); p_c(Z) = Pi0 (Z - Z_iso)^2 and
