@@ -311,6 +311,25 @@ def _range_row(mode, branch, span, wall, steps, g):
             f"{int(steps.sum())} | {wall.sum() / max(steps.sum(), 1) * 1e6:.0f} | {g} |")
 
 
+def full_same(a, b):
+    """Whether two full runs' per-state p, Z and G are bit for bit the same, and their steps."""
+    da, db = _load(a), _load(b)
+    if da is None or db is None:
+        return ""
+    rows = [f"Full runs `{a}` ({_prov(da)}) and `{b}` ({_prov(db)}).", "",
+            "| mode | states | MD+FIRE steps | p, Z, G the same bit for bit |", "|---|---|---|---|"]
+    for m, ra in da["full"].items():
+        rb = db["full"].get(m)
+        if m == "agreement" or rb is None or "p" not in ra:
+            continue
+        same = all(np.array_equal(np.asarray(ra[k], float), np.asarray(rb[k], float),
+                                  equal_nan=True) for k in ("p", "Z", "G"))
+        steps = [int(np.sum(r["relax_steps"])) for r in (ra, rb)]
+        rows.append(f"| {m} | {ra['states']} / {rb['states']} | {steps[0]:,} / {steps[1]:,} | "
+                    f"{'yes' if same else 'no'} |")
+    return "\n".join(rows)
+
+
 def full_ranges(name):
     """Where a full run's time went: per range of phi, the states' wall time, MD+FIRE steps,
     wall per step, and the median wall time of the states with G and without (a median: the
@@ -671,6 +690,10 @@ SECTIONS = {"kernel": kernel,
                 "protocol_N4000_a0.001_full_G10_converged:1e-6:fire_ref85bf8ff_epyc.json"),
             "full_ranges_dot2b_epyc": lambda: full_ranges(
                 "protocol_N4000_a0.001_full_G10_converged:1e-6:fire_dot2b_epyc.json"),
+            "same_dot2": lambda: full_same("protocol_N4000_a0.001_full_G10_converged:1e-6:fire_dot2_epyc.json",
+                                           "protocol_N4000_a0.001_full_G10_converged:1e-6:fire_dot2b_epyc.json"),
+            "same_dot2_ref": lambda: full_same("protocol_N4000_a0.001_full_G10_converged:1e-6:fire_dot2b_epyc.json",
+                                               "protocol_N4000_a0.001_full_G10_converged:1e-6:fire_ref85bf8ff_epyc.json"),
             "full_ranges_bound2_epyc": lambda: full_ranges(
                 "protocol_N4000_a0.001_full_G10_converged:1e-6:fire_bound2_epyc.json"),
             "equivalent0": lambda: equivalent(0.0), "equivalent1": lambda: equivalent(0.001),
