@@ -6,6 +6,7 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 BENCH = Path(__file__).resolve().parent.parent / "benchmarks"
@@ -85,3 +86,19 @@ def test_bench_configuration_not_at_rest_is_an_error(monkeypatch):
     monkeypatch.setattr(bench, "CONFIG_TIME_MAX", 501.0)
     with pytest.raises(RuntimeError, match="not at rest"):
         bench._configuration(256, 0.66, 0.0)
+
+
+def test_report_full_same_tells_bitwise_equal_runs_apart(bench_modules):
+    """report.py's bit-for-bit comparison of two full runs (the docs quote it): equal where p,
+    Z and G (with G's unmeasured states as NaN) are identical, not equal where one G differs
+    in its last bit."""
+    import _common
+    import report
+    run = {"states": 3, "p": [0.0, 1e-3, 2e-3], "Z": [0.0, 6.1, 6.4], "G": [0.0, None, 0.05],
+           "relax_steps": [10, 20, 30]}
+    other = dict(run, G=[0.0, None, float(np.nextafter(0.05, 1.0))])
+    _common.OUT.mkdir(parents=True, exist_ok=True)
+    for name, r in (("a.json", run), ("b.json", dict(run)), ("c.json", other)):
+        (_common.OUT / name).write_text(json.dumps({"full": {"m": r}}))
+    assert report.full_same("a.json", "b.json").splitlines()[-1].endswith("| 60 / 60 | yes |")
+    assert report.full_same("a.json", "c.json").splitlines()[-1].endswith("| no |")
