@@ -141,7 +141,8 @@ def ladder_state(N, alpha, dphi, branch, phi0, seed=1):
 
 
 def ladder(N, alpha, comp_windows, decomp_windows, dphi, seed=1, log=print):
-    """Coarse converged-mode protocol; the (x, v, L) state at each window start (``Packing``)."""
+    """Coarse converged-mode protocol; the (x, v, L) state at each window start (``Packing``),
+    cached; it stops once every wanted state is saved."""
     import engine
     from engine.simulation import Simulation
     spec = make_spec(N, alpha, "converged", dphi=dphi, seed=seed)
@@ -162,11 +163,15 @@ def ladder(N, alpha, comp_windows, decomp_windows, dphi, seed=1, log=print):
         run_state(sim, spec, float(phi), "compression")
         while todo and todo[0] <= phi + 1e-12:
             C.save_packing(sim.packing(), paths[("compression", todo.pop(0))])
+        if not todo and not decomp_windows:
+            break  # (every wanted state saved)
     todo = sorted(decomp_windows, reverse=True)
-    for phi in down:
+    for phi in down if todo else ():
         run_state(sim, spec, float(phi), "decompression")
         while todo and todo[0] >= phi - 1e-12:
             C.save_packing(sim.packing(), paths[("decompression", todo.pop(0))])
+        if not todo:
+            break
     log(f"ladder N={N} alpha={alpha}: {time.perf_counter() - t0:.0f} s")
     return {w: C.load_packing(p) for w, p in paths.items()}
 

@@ -578,17 +578,23 @@ def pause(name="pause_before_kernel.json"):
     d = _load(name)
     if d is None:
         return ""
+    every = "every_call_summary" in d  # (since 2026-12-20; before, "pause" was every call)
     out = [f"From `{name}` ({_prov(d)}): N = {d['N']}, α = {d['alpha']}, from "
            f"{d.get('start', 'the bench configuration, phi = 0.66')}, {d['rounds']} rounds of "
            f"{d['states_per_round']} states per variant, alternately.", "",
            "| kernel calls start | relaxation CPU per MD+FIRE step, median (range) | wall per "
-           "state, median |", "|---|---|---|"]
-    for k, label in (("pause", f"after a {d['pause_s'] * 1e3:.0f} ms sleep (shipped)"),
-                     ("no_pause", "straight after the Python work")):
+           "state, median |" + (" pauses per state |" if every else ""),
+           "|---|---|---|" + ("---|" if every else "")]
+    ms = f"{d['pause_s'] * 1e3:.0f} ms"
+    rows = ((("pause", f"the first long call of an advance after a {ms} sleep (shipped)"),
+             ("every_call", f"every long call after a {ms} sleep"))
+            if every else (("pause", f"after a {ms} sleep (shipped)"),))
+    for k, label in rows + (("no_pause", "straight after the Python work"),):
         r = d[k + "_summary"]
         lo, hi = r["relax_cpu_us_per_step_range"]
         out.append(f"| {label} | {r['relax_cpu_us_per_step_median']:.0f} µs ({lo:.0f}–{hi:.0f}) | "
-                   f"{r['wall_s_per_state_median']:.2f} s |")
+                   f"{r['wall_s_per_state_median']:.3g} s |"
+                   + (f" {r['pauses_per_state_mean']:.1f} |" if every else ""))
     return "\n".join(out)
 
 
@@ -701,6 +707,8 @@ SECTIONS = {"kernel": kernel,
             "throughput": throughput, "profile": profile, "pause": pause,
             "G_solve": G_solve,
             "pause_gas": lambda: pause("pause_before_kernel_gas.json"),
+            "pause_s14": lambda: pause("pause_before_kernel_s14.json"),
+            "pause_gas_s14": lambda: pause("pause_before_kernel_gas_s14.json"),
             "profile_before": lambda: profile("profile_N4000_before.json"),
             "profile_ab74467": lambda: profile("profile_N4000_ab74467.json"),
             "pyspy0": lambda: pyspy(0.0), "pyspy1": lambda: pyspy(0.001)}

@@ -23,21 +23,26 @@ from .packing import Packing, box_length
 DEFAULT_SKIN = 0.1  # measured: 0.1 gives 24% more atom-steps/s than 0.2 at phi = 0.66 (docs/benchmarks.md)
 MONITOR_EVERY = 2000   # steps between energy-drift checks of undriven runs
 DRIFT_TOL = 1e-4       # allowed growth of U + K between checks, relative to max(|U + K|, 1e-12 N)
-# A kernel call of at least PAUSE_ATOM_STEPS atom-steps starts with a PAUSE_S sleep. Measured on
-# the project's VM (benchmarks/pause_before_kernel.py, docs/benchmarks.md): a long kernel call
-# that starts straight after Python work runs slower for its whole length than one that starts
-# after the thread slept >= 1 ms; a likely cause is the host placing a waking vCPU on an idle
-# core. The pause costs no CPU and PAUSE_S of wall per call: 2 ms per ~50 ms of kernel work in
-# a packing, per ~12 ms in a moving gas (a call ends at the next list rebuild), where it still
-# lowers the wall time per state (docs/benchmarks.md, the pause tables).
+# The first kernel call of at least PAUSE_ATOM_STEPS atom-steps in an ``advance()`` starts with a
+# PAUSE_S sleep. Measured on the project's Xeon VM (benchmarks/pause_before_kernel.py,
+# docs/benchmarks.md): a long kernel call that starts straight after the caller's Python work
+# (rescale, measurements) runs slower for its whole length than one that starts after the thread
+# slept >= 1 ms; a likely cause is the host placing a waking vCPU on an idle core. The pause costs
+# no CPU and PAUSE_S of wall. Only the first call of an advance() pauses: the later ones follow
+# the engine's own list work, and on the AMD EPYC VM a pause before each of them (a moving gas
+# rebuilds its list every ~170 steps) lowered no call's CPU time and cost a fifth of the gas's
+# wall time per state (docs/benchmarks.md, the pause tables).
 PAUSE_ATOM_STEPS = 500_000
 PAUSE_S = 0.002
 
 
 def pause_before(atom_steps):
-    """Sleep PAUSE_S before a kernel call of ``atom_steps`` >= PAUSE_ATOM_STEPS (see above)."""
+    """Sleep PAUSE_S before a kernel call of ``atom_steps`` >= PAUSE_ATOM_STEPS (see above);
+    returns whether it slept."""
     if PAUSE_S > 0 and atom_steps >= PAUSE_ATOM_STEPS:
         time.sleep(PAUSE_S)
+        return True
+    return False
 
 
 def max_stable_dt(eta, m=1.0, k=1.0, lam_max=16.0):
@@ -294,6 +299,7 @@ class Simulation:
         self._refresh_split(raw_kernel)
         inner = raw_kernel and not rated  # the sub-list (``_call``)
         self._inner_ok = True
+        self._pause_due = True  # before the first long kernel call (see PAUSE_S)
         done = skipped = 0
         converged = False
         monitor = not sheared and not rated
@@ -368,7 +374,8 @@ class Simulation:
         does. A call on the sub-list that ends because the particles moved half its skin
         returns RECUT instead of REBUILD: the next call cuts a new one."""
         cut = self._cut(md=True) if inner and self._inner_ok else None
-        pause_before(nsteps * self.N)  # right before the kernel (see PAUSE_S)
+        if self._pause_due and pause_before(nsteps * self.N):  # right before the kernel
+            self._pause_due = False  # (the first long call of an advance(), see PAUSE_S)
         if cut is None:
             return run(self.x, self.v, self.F, self.disp, self.start, self.nbr, self.mid,
                        self.box, par, nsteps, check_every, self.out, self.kemask)

@@ -273,6 +273,24 @@ def test_pause_only_before_long_kernel_calls(monkeypatch):
     assert len(slept) == 1
 
 
+def test_one_pause_per_advance_however_many_kernel_calls(monkeypatch):
+    """An ``advance`` pauses before its first long kernel call only, not before the calls that
+    follow its own list rebuilds (a moving gas here: many rebuilds in one advance)."""
+    from engine import simulation
+    slept = []
+    monkeypatch.setattr(simulation.time, "sleep", slept.append)
+    pk = engine.random_packing(500, 0.3, 3, 0.001)
+    v = 0.01 * np.random.default_rng(3).standard_normal(pk.positions.shape)
+    sim = simulation.Simulation(pk.with_(velocities=v), eta=1.0, dt=0.05)
+    builds = sim.n_builds
+    steps = 2 * simulation.PAUSE_ATOM_STEPS // pk.N
+    assert sim.advance(steps)[0] == steps
+    assert sim.n_builds - builds >= 3  # several kernel calls, each after a rebuild
+    assert slept == [simulation.PAUSE_S]
+    sim.advance(steps)
+    assert slept == [simulation.PAUSE_S] * 2
+
+
 @pytest.mark.parametrize("alpha", [0.0, 0.001])
 def test_md_on_the_sublist_moves_exactly_as_on_the_verlet_list(jammed, alpha, monkeypatch):
     """The unsheared MD kernels run on the Verlet list's pairs within 1 + INNER_SKIN
