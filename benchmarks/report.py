@@ -700,6 +700,10 @@ SECTIONS = {"kernel": kernel,
                                            "protocol_N4000_a0.001_full_G10_converged:1e-6:fire_dot2b_epyc.json"),
             "same_dot2_ref": lambda: full_same("protocol_N4000_a0.001_full_G10_converged:1e-6:fire_dot2b_epyc.json",
                                                "protocol_N4000_a0.001_full_G10_converged:1e-6:fire_ref85bf8ff_epyc.json"),
+            "full_ranges_pause1_epyc": lambda: full_ranges(
+                "protocol_N4000_a0.001_full_G10_converged:1e-6:fire_pause1_epyc.json"),
+            "same_pause1": lambda: full_same("protocol_N4000_a0.001_full_G10_converged:1e-6:fire_dot2b_epyc.json",
+                                             "protocol_N4000_a0.001_full_G10_converged:1e-6:fire_pause1_epyc.json"),
             "full_ranges_bound2_epyc": lambda: full_ranges(
                 "protocol_N4000_a0.001_full_G10_converged:1e-6:fire_bound2_epyc.json"),
             "equivalent0": lambda: equivalent(0.0), "equivalent1": lambda: equivalent(0.001),
