@@ -120,9 +120,10 @@ def single_thread_env():
 # --- configurations -----------------------------------------------------------------------------
 
 def bench_config_path(N=4000, phi=0.66, alpha=0.0, seed=1):
-    """Where ``bench_configuration`` caches its packing (``_eq``: relaxed to rest, since
-    2026-12-17; the files without it hold the earlier, time-capped relaxation)."""
-    return OUT / "configs" / f"bench_N{N}_phi{phi}_a{alpha}_s{seed}_eq.npz"
+    """Where ``bench_configuration`` caches its packing (``_stable``: relaxed to rest and stable
+    under its velocities, since 2026-12-20; ``_eq``: relaxed to rest, 2026-12-17 to 20; the
+    files without either hold the earlier, time-capped relaxation)."""
+    return OUT / "configs" / f"bench_N{N}_phi{phi}_a{alpha}_s{seed}_stable.npz"
 
 
 def bench_configuration(N=4000, phi=0.66, alpha=0.0, seed=1):
@@ -130,7 +131,8 @@ def bench_configuration(N=4000, phi=0.66, alpha=0.0, seed=1):
 
     A random packing at phi = 0.3 rescaled to ``phi``, relaxed to rest (max |F_i| < 1e-6) at
     eta = 1, dt = 0.05, then random velocities of rms 1e-4 per component so that the damping
-    terms are exercised. Returned as an ``engine.Packing``.
+    terms are exercised (relaxed again while they set off a rearrangement,
+    ``workflow.bench.CONFIG_PROBE_STEPS``). Returned as an ``engine.Packing``.
     """
     import engine
     path = bench_config_path(N, phi, alpha, seed)

@@ -1,4 +1,5 @@
-"""The ``jamsweep bench`` configuration: relaxed to rest, or FIRE cut off at 5000 tau (A/B).
+"""The ``jamsweep bench`` configuration: FIRE cut off at 5000 tau, at rest, or at rest and stable
+under its velocities (A/B).
 
     python benchmarks/bench_configuration.py --json results/bench/bench_configuration.json
 
@@ -6,13 +7,15 @@ The bench times MD on a packing at phi = 0.66 with velocities of rms 1e-4
 (``workflow.bench._configuration``). Until 2026-12-17 its relaxation gave FIRE at most 5000
 tau (``Simulation.relax``'s default time_max); at alpha = 0, N = 4000 that stopped at
 max |F_i| = 3e-4, so the timed steps were the continuation of a relaxation. Since then FIRE
-runs to max |F_i| < 1e-6 (``CONFIG_TIME_MAX``). For each alpha this script builds both
-configurations from the same random packing and velocities and reports, in one process and
-alternately (best and every repeat, thread CPU time, ``--steps`` steps of
-``Simulation.advance``): the relaxation's residual max |F_i| and time, the atom-steps per
-CPU-second, the Verlet-list rebuilds, and how the timed steps move the packing: the kinetic
-energy before and after, and the particles displaced by more than 0.01 (wrapped positions
-unwrapped by the minimum image).
+runs to max |F_i| < 1e-6 (``CONFIG_TIME_MAX``), and since 2026-12-20 the packing is relaxed
+again while its velocities set off a rearrangement (``CONFIG_PROBE_STEPS``). For each alpha this
+script builds the three configurations ("capped", "at_rest", "stable": the bench's) from the
+same random packing and velocities and reports, in one process and alternately (best and every
+repeat, thread CPU time, ``--steps`` steps of ``Simulation.advance``): the relaxation's
+residual max |F_i|, time and attempts, the atom-steps per CPU-second, the Verlet-list
+rebuilds, and how the timed steps move the packing: the kinetic and potential energy before and
+after, and the particles displaced by more than 0.01 (wrapped positions unwrapped by the
+minimum image).
 """
 
 import argparse
@@ -27,23 +30,30 @@ import _common as C  # noqa: E402
 
 
 def configurations(N, alpha, seed=1):
-    """{"capped": ..., "at_rest": ...}: (Packing with the bench velocities, relaxation)."""
+    """{"capped": ..., "at_rest": ..., "stable": ...}: (Packing with the bench velocities,
+    relaxation, attempts)."""
     from workflow import bench
-    return {name: bench.relaxed_configuration(N, 0.66, alpha, seed, time_max)
-            for name, time_max in (("capped", None), ("at_rest", bench.CONFIG_TIME_MAX))}
+    return {name: bench.relaxed_configuration(N, 0.66, alpha, seed, time_max, probe)
+            for name, time_max, probe in (("capped", None, False),
+                                          ("at_rest", bench.CONFIG_TIME_MAX, False),
+                                          ("stable", bench.CONFIG_TIME_MAX, True))}
 
 
 def motion(pk, steps):
-    """Kinetic energy before and after ``steps`` steps, particles moved by more than 0.01."""
+    """Kinetic and potential energy before and after ``steps`` steps, particles moved by more
+    than 0.01."""
     from engine.simulation import Simulation
     s = Simulation(pk, eta=1.0, dt=0.05)
     ke0 = 0.5 * float((s.v**2).sum())
+    u0 = s.energy() - ke0
     x0 = s.packing().positions
     s.advance(steps)
     d = s.packing().positions - x0
     d -= pk.L * np.rint(d / pk.L)
     moved = int((np.sqrt((d**2).sum(1)) > 0.01).sum())
-    return {"ke_before": ke0, "ke_after": 0.5 * float((s.v**2).sum()), "moved_over_0.01": moved}
+    ke1 = 0.5 * float((s.v**2).sum())
+    return {"ke_before": ke0, "ke_after": ke1, "u_before": u0, "u_after": s.energy() - ke1,
+            "moved_over_0.01": moved}
 
 
 def ab(confs, steps, repeats):
@@ -53,7 +63,7 @@ def ab(confs, steps, repeats):
     Simulation(next(iter(confs.values()))[0], eta=1.0, dt=0.05).advance(10)  # compile
     with C.Load() as ld:
         for _ in range(repeats):
-            for name, (pk, _) in confs.items():
+            for name, (pk, *_) in confs.items():
                 s = Simulation(pk, eta=1.0, dt=0.05)
                 c0 = time.thread_time()
                 done, _, _ = s.advance(steps)
@@ -77,9 +87,10 @@ def main(argv=None):
         confs = configurations(ns.N, alpha)
         timing, load = ab(confs, ns.steps, ns.repeats)
         res = {"alpha": alpha, **load}
-        for name, (pk, r) in confs.items():
+        for name, (pk, r, attempts) in confs.items():
             res[name] = {"relax_time": r.time, "relax_converged": bool(r.converged),
-                         "relax_max_force": r.max_force, **timing[name], **motion(pk, ns.steps)}
+                         "relax_max_force": r.max_force, "relax_attempts": attempts,
+                         **timing[name], **motion(pk, ns.steps)}
         out["results"].append(res)
         print(f"alpha = {alpha}: " + "; ".join(
             f"{k}: residual {res[k]['relax_max_force']:.1e}, "

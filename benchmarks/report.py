@@ -233,24 +233,32 @@ def bench(name):
 
 
 def bench_configuration(name="bench_configuration.json"):
-    """The A/B of ``bench_configuration.py``: the bench on the time-capped and on the at-rest
-    relaxation of the same packing."""
+    """The A/B of ``bench_configuration.py``: the bench on the time-capped, the at-rest and
+    (since 2026-12-20) the at-rest-and-stable relaxation of the same packing."""
     d = _load(name)
     if d is None:
         return ""
+    stable = "stable" in d["results"][0]
     out = [f"From `{name}` ({_prov(d)}): N = {d['N']}, {d['steps']} steps, in one process and "
            "alternately.", "",
            "| α | relaxation | its residual max \\|F_i\\| (τ used) | atom-steps per CPU-s, best "
-           "(every repeat, M) | list builds | kinetic energy before → after | moved > 0.01 | "
-           "load 1-min |", "|---|---|---|---|---|---|---|---|"]
-    labels = {"capped": "FIRE cut off at 5000 τ (before)", "at_rest": "to rest (now)"}
+           "(every repeat, M) | list builds | kinetic energy before → after | "
+           + ("potential energy before → after | " if stable else "")
+           + "moved > 0.01 | load 1-min |", "|---|---|---|---|---|---|---|" + ("---|" if stable
+                                                                              else "") + "---|"]
+    labels = ({"capped": "FIRE cut off at 5000 τ", "at_rest": "to rest (before 2026-12-20)",
+               "stable": "to rest, stable under its velocities (now)"} if stable else
+              {"capped": "FIRE cut off at 5000 τ (before)", "at_rest": "to rest (now)"})
     for r in d["results"]:
         for k, label in labels.items():
             c = r[k]
             reps = ", ".join(f"{x / 1e6:.1f}" for x in c["all"])
+            if stable and c["relax_attempts"] > 1:
+                label += f", {c['relax_attempts']} relaxations"
+            u = f"{c['u_before']:.4f} → {c['u_after']:.4f} | " if stable else ""
             out.append(f"| {r['alpha']} | {label} | {c['relax_max_force']:.1e} "
                        f"({c['relax_time']:.0f}) | {_M(c['atom_steps_per_cpu_s'])} ({reps}) | "
-                       f"{c['builds']} | {c['ke_before']:.1e} → {c['ke_after']:.1e} | "
+                       f"{c['builds']} | {c['ke_before']:.1e} → {c['ke_after']:.1e} | {u}"
                        f"{c['moved_over_0.01']} | {_load_str(r)} |")
     return "\n".join(out)
 
@@ -654,6 +662,7 @@ SECTIONS = {"kernel": kernel,
             "bench_s13_2": lambda: bench("bench_s13_2.json"),
             "kernel_s13": lambda: kernel("lammps_compare_1core_s13.json"),
             "bench_configuration": bench_configuration,
+            "bench_configuration_s14": lambda: bench_configuration("bench_configuration_s14.json"),
             "ab_flat": lambda: ab_engine("ab_engine_flat.json"),
             "ab_flat2": lambda: ab_engine("ab_engine_flat2.json"),
             "ab_seg": lambda: ab_engine("ab_engine_seg.json"),

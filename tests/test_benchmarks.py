@@ -80,6 +80,42 @@ def test_bench_configuration_is_at_rest_before_its_velocities():
     assert pk.velocities.std() == pytest.approx(1e-4, rel=0.1)
 
 
+@pytest.mark.parametrize("alpha", [0.0, 0.001])
+def test_bench_configuration_is_stable_under_its_velocities(alpha):
+    """The bench's velocities do not set off a rearrangement: over the bench's steps their
+    kinetic energy decays instead of growing (``workflow.bench.CONFIG_PROBE_STEPS``)."""
+    import numpy as np
+    from engine.simulation import Simulation
+    from workflow import bench
+    pk = bench._configuration(256, 0.66, alpha)
+    sim = Simulation(pk, eta=1.0, dt=0.05)
+    sim.advance(bench.CONFIG_PROBE_STEPS)
+    assert np.sum(sim.v**2) < 0.1 * np.sum(pk.velocities**2)
+
+
+def test_bench_configuration_relaxes_again_after_an_avalanche(monkeypatch):
+    """When the velocities' probe ends with more kinetic energy than it started with (here
+    faked: the probe's velocities multiplied by 10), the packing is relaxed again from there
+    and probed again; the velocities handed out are the bench's."""
+    import numpy as np
+    from engine.simulation import Simulation
+    from workflow import bench
+    advance, probes = Simulation.advance, []
+
+    def faked(self, nsteps, **kw):
+        out = advance(self, nsteps, **kw)
+        if not kw:  # the probe (``relax`` passes its tolerances)
+            probes.append(nsteps)
+            if len(probes) == 1:
+                self.v *= 10.0
+        return out
+    monkeypatch.setattr(Simulation, "advance", faked)
+    pk, r, attempts = bench.relaxed_configuration(256, 0.66, 0.0, 1, bench.CONFIG_TIME_MAX)
+    assert attempts == 2 and probes == [bench.CONFIG_PROBE_STEPS] * 2 and r.converged
+    v = bench.CONFIG_V_RMS * np.random.default_rng(1).standard_normal((256, 3))
+    assert np.array_equal(pk.velocities, v)
+
+
 def test_bench_configuration_not_at_rest_is_an_error(monkeypatch):
     """A configuration that FIRE did not bring to rest within its time is refused, not timed."""
     from workflow import bench

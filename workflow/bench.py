@@ -3,7 +3,8 @@
 The configuration: N spheres compressed from a random packing at phi = 0.3 to the target phi
 (0.66 by default) and relaxed to mechanical equilibrium (max |F_i| < 1e-6: 500 tau of the damped
 dynamics, then FIRE, ``CONFIG_FORCE_TOL`` and ``CONFIG_TIME_MAX``), then small random velocities
-so that the damping terms are exercised; the timed part is ``Simulation.advance`` (forces,
+so that the damping terms are exercised (relaxed again if they set off a rearrangement,
+``CONFIG_PROBE_STEPS``); the timed part is ``Simulation.advance`` (forces,
 damping, leapfrog, list checks and rebuilds) at eta = 1, dt = 0.05. One thread:
 NUMBA_NUM_THREADS=1 (the kernels are serial; "all threads" runs one independent simulation
 per core in separate processes and reports the aggregate). Output: JSON on stdout.
@@ -31,25 +32,46 @@ import time
 # which converged before 5000 tau, is the same bit for bit.
 CONFIG_FORCE_TOL = 1e-6
 CONFIG_TIME_MAX = 1e5
+# ... and, since 2026-12-20, a packing the velocities do not set off: a minimum at rest can be
+# so shallow that the kick of rms 1e-4 starts an avalanche. The damping's new round-off of
+# b4136aa led the alpha = 0.001 relaxation (N = 4000) into such a minimum (U = 0.3775 against
+# 0.3701 before): its timed steps released potential energy, the kinetic energy rose fourfold
+# and the list was rebuilt 5 times in 2000 steps instead of once (docs/benchmarks.md). So the
+# velocities are tried for CONFIG_PROBE_STEPS (the bench's steps) first; if the kinetic energy
+# grew, the relaxation goes on from where the avalanche got to, at most CONFIG_ATTEMPTS times.
+CONFIG_PROBE_STEPS = 2000
+CONFIG_ATTEMPTS = 5
+CONFIG_V_RMS = 1e-4
 
 
-def relaxed_configuration(N, phi, alpha, seed, time_max):
-    """(packing with the bench's velocities, ``Relaxation``): a random packing at phi = 0.3
-    rescaled to ``phi``, relaxed with FIRE time at most ``time_max`` (None: ``relax``'s
-    default, the cap of the bench before 2026-12-17), then velocities of rms 1e-4."""
+def relaxed_configuration(N, phi, alpha, seed, time_max, probe=True):
+    """(packing with the bench's velocities, ``Relaxation``, attempts): a random packing at
+    phi = 0.3 rescaled to ``phi``, relaxed with FIRE time at most ``time_max`` (None:
+    ``relax``'s default, the cap of the bench before 2026-12-17), then velocities of rms
+    CONFIG_V_RMS; with ``probe``, relaxed again until those velocities do not set off a
+    rearrangement (see CONFIG_PROBE_STEPS; attempts = the relaxations it took)."""
     import numpy as np
     import engine
     from engine.simulation import Simulation
     pk = engine.random_packing(N, 0.3, seed, alpha).rescaled(phi)
+    v = CONFIG_V_RMS * np.random.default_rng(seed).standard_normal(pk.positions.shape)
     sim = Simulation(pk, eta=1.0, dt=0.05)
-    r = sim.relax(500.0, mode="converged", force_tol=CONFIG_FORCE_TOL, time_max=time_max)
-    rng = np.random.default_rng(seed)
-    pk = sim.packing()
-    return pk.with_(velocities=1e-4 * rng.standard_normal(pk.positions.shape)), r
+    for attempt in range(1, CONFIG_ATTEMPTS + 1):
+        r = sim.relax(500.0, mode="converged", force_tol=CONFIG_FORCE_TOL, time_max=time_max)
+        pk = sim.packing().with_(velocities=v)
+        if not (probe and r.converged):
+            return pk, r, attempt
+        sim = Simulation(pk, eta=1.0, dt=0.05)
+        sim.advance(CONFIG_PROBE_STEPS)
+        if np.sum(sim.v**2) < np.sum(v**2):  # the kick decays: a jammed packing near rest
+            return pk, r, attempt
+    raise RuntimeError(f"bench configuration N={N} phi={phi} alpha={alpha}: the velocities of "
+                       f"rms {CONFIG_V_RMS} still set off a rearrangement after "
+                       f"{CONFIG_ATTEMPTS} relaxations")
 
 
 def _configuration(N, phi, alpha, seed=1):
-    pk, r = relaxed_configuration(N, phi, alpha, seed, CONFIG_TIME_MAX)
+    pk, r, _ = relaxed_configuration(N, phi, alpha, seed, CONFIG_TIME_MAX)
     if not r.converged:
         raise RuntimeError(f"bench configuration N={N} phi={phi} alpha={alpha}: not at rest after "
                            f"{r.time:.0f} tau (max |F_i| = {r.max_force:.2e})")
