@@ -45,12 +45,14 @@ def states(pk, spec, n, variant, branch="compression", phi0=None):
             self._pause_due = True  # the rule before 2026-12-20: pause before every long call
             return super()._call(*args, **kw)
 
-    shipped, sleep, pauses = simulation.PAUSE_S, simulation.time.sleep, []
+    shipped, pause_before, pauses = simulation.PAUSE_S, simulation.pause_before, []
 
-    def counted(t):
-        pauses.append(t)
-        sleep(t)
-    simulation.time.sleep = counted
+    def counted(atom_steps):
+        slept = pause_before(atom_steps)
+        if slept:
+            pauses.append(atom_steps)
+        return slept
+    simulation.pause_before = counted
     simulation.PAUSE_S = 0.0 if variant == "no_pause" else shipped
     try:
         cls = EveryCall if variant == "every_call" else Simulation
@@ -64,7 +66,7 @@ def states(pk, spec, n, variant, branch="compression", phi0=None):
             rows.append({**{q: r[q] for q in ("phi", "wall", "relax_cpu", "steps")},
                          "pauses": len(pauses) - before})
     finally:
-        simulation.PAUSE_S, simulation.time.sleep = shipped, sleep
+        simulation.PAUSE_S, simulation.pause_before = shipped, pause_before
     return rows
 
 

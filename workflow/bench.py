@@ -34,9 +34,10 @@ CONFIG_FORCE_TOL = 1e-6
 CONFIG_TIME_MAX = 1e5
 # ... and, since 2026-12-20, a packing the velocities do not set off: a minimum at rest can be
 # so shallow that the kick of rms 1e-4 starts an avalanche. The damping's new round-off of
-# b4136aa led the alpha = 0.001 relaxation (N = 4000) into such a minimum (U = 0.3775 against
-# 0.3701 before): its timed steps released potential energy, the kinetic energy rose fourfold
-# and the list was rebuilt 5 times in 2000 steps instead of once (docs/benchmarks.md). So the
+# b4136aa led the alpha = 0.001 relaxation (N = 4000) into such a minimum (U = 0.3775): its
+# timed steps released potential energy, the kinetic energy rose fourfold and the list was
+# rebuilt 5 times in 2000 steps instead of once; relaxed again after that, the packing sits at
+# U = 0.3550 and the kick decays (docs/benchmarks.md, bench_configuration.py). So the
 # velocities are tried for CONFIG_PROBE_STEPS (the bench's steps) first; if the kinetic energy
 # grew, the relaxation goes on from where the avalanche got to, at most CONFIG_ATTEMPTS times.
 CONFIG_PROBE_STEPS = 2000
