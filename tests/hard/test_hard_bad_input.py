@@ -12,7 +12,7 @@ import math
 import re
 
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 
 import engine
 from engine import protocols
@@ -158,10 +158,14 @@ def test_invalid_field_rejected_naming_the_field(case, flat):
        block=st.sampled_from([(), ("phi",), ("pressure",), ("relax",), ("measure",),
                               ("measure", "G"), ("measure", "vdos"), ("engine",)]),
        flat=st.booleans())
+@example(key="seed", block=("phi",), flat=True)  # a known flat name drawn with a block
 def test_unknown_keys_rejected_naming_the_key(key, block, flat):
     known = {p[len(block)] for p in FIELDS if p[:len(block)] == block and len(p) > len(block)}
-    if key in known or (not block and key in FLAT.values()) or key in ("phi", "pressure", "relax",
-                                                                       "measure", "engine"):
+    if flat:
+        if key in FLAT.values():
+            return  # a known flat name: the flat form has no blocks
+    elif key in known or (not block and key in FLAT.values()) or key in (
+            "phi", "pressure", "relax", "measure", "engine"):
         return
     with pytest.raises(ValueError) as err:
         if flat:
