@@ -1,9 +1,18 @@
 import functools
+import os
 
 import numpy as np
 import pytest
+from hypothesis import settings
 
 import engine
+
+# Property tests draw fresh random examples on every run, except where CI is set (.ci/run sets
+# it; most CI services do): there each test's examples are derived from the test itself, so a
+# CI result is reproducible, and a failure found locally can be pinned with @example.
+settings.register_profile("ci", derandomize=True)
+if os.environ.get("CI"):
+    settings.load_profile("ci")
 
 
 @functools.lru_cache(maxsize=None)
