@@ -606,6 +606,12 @@ def pause(name="pause_before_kernel.json"):
     return "\n".join(out)
 
 
+def _full1(tag):
+    """The JSON of ``protocol_end_to_end.py --full --alpha 0.001 --G 10 --modes
+    converged:1e-6:fire``, renamed with ``tag`` after the run."""
+    return f"protocol_N4000_a0.001_full_G10_converged:1e-6:fire_{tag}.json"
+
+
 SECTIONS = {"kernel": kernel,
             "kernel_skin005": lambda: kernel("lammps_compare_1core_skin0.05.json"),
             "checks": checks, "two_cores": two_cores, "scaling": scaling,
@@ -697,38 +703,22 @@ SECTIONS = {"kernel": kernel,
             "equivalent_N4000_1": lambda: protocol_estimates("protocol_N4000_a0.001_equiv.json"),
             "fire_first": fire_first,
             "full": full_runs, "agreement": full_agreement,
-            "full_ranges_epyc": lambda: full_ranges(
-                "protocol_N4000_a0.001_full_G10_converged:1e-6:fire_8eeb0a9_epyc.json"),
-            "full_ranges_epyc2": lambda: full_ranges(
-                "protocol_N4000_a0.001_full_G10_converged:1e-6:fire_epyc2.json"),
-            "full_ranges_epyc3": lambda: full_ranges(
-                "protocol_N4000_a0.001_full_G10_converged:1e-6:fire_epyc3.json"),
-            "full_ranges_epyc4": lambda: full_ranges(
-                "protocol_N4000_a0.001_full_G10_converged:1e-6:fire_epyc4.json"),
-            "full_ranges_flat_epyc": lambda: full_ranges(
-                "protocol_N4000_a0.001_full_G10_converged:1e-6:fire_flat_epyc.json"),
-            "full_ranges_ref76bcc58_epyc": lambda: full_ranges(
-                "protocol_N4000_a0.001_full_G10_converged:1e-6:fire_ref76bcc58_epyc.json"),
-            "full_ranges_bound_epyc": lambda: full_ranges(
-                "protocol_N4000_a0.001_full_G10_converged:1e-6:fire_bound_epyc.json"),
-            "full_ranges_ref119213f_epyc": lambda: full_ranges(
-                "protocol_N4000_a0.001_full_G10_converged:1e-6:fire_ref119213f_epyc.json"),
-            "full_ranges_dot2_epyc": lambda: full_ranges(
-                "protocol_N4000_a0.001_full_G10_converged:1e-6:fire_dot2_epyc.json"),
-            "full_ranges_ref85bf8ff_epyc": lambda: full_ranges(
-                "protocol_N4000_a0.001_full_G10_converged:1e-6:fire_ref85bf8ff_epyc.json"),
-            "full_ranges_dot2b_epyc": lambda: full_ranges(
-                "protocol_N4000_a0.001_full_G10_converged:1e-6:fire_dot2b_epyc.json"),
-            "same_dot2": lambda: full_same("protocol_N4000_a0.001_full_G10_converged:1e-6:fire_dot2_epyc.json",
-                                           "protocol_N4000_a0.001_full_G10_converged:1e-6:fire_dot2b_epyc.json"),
-            "same_dot2_ref": lambda: full_same("protocol_N4000_a0.001_full_G10_converged:1e-6:fire_dot2b_epyc.json",
-                                               "protocol_N4000_a0.001_full_G10_converged:1e-6:fire_ref85bf8ff_epyc.json"),
-            "full_ranges_pause1_epyc": lambda: full_ranges(
-                "protocol_N4000_a0.001_full_G10_converged:1e-6:fire_pause1_epyc.json"),
-            "same_pause1": lambda: full_same("protocol_N4000_a0.001_full_G10_converged:1e-6:fire_dot2b_epyc.json",
-                                             "protocol_N4000_a0.001_full_G10_converged:1e-6:fire_pause1_epyc.json"),
-            "full_ranges_bound2_epyc": lambda: full_ranges(
-                "protocol_N4000_a0.001_full_G10_converged:1e-6:fire_bound2_epyc.json"),
+            "full_ranges_epyc": lambda: full_ranges(_full1("8eeb0a9_epyc")),
+            "full_ranges_epyc2": lambda: full_ranges(_full1("epyc2")),
+            "full_ranges_epyc3": lambda: full_ranges(_full1("epyc3")),
+            "full_ranges_epyc4": lambda: full_ranges(_full1("epyc4")),
+            "full_ranges_flat_epyc": lambda: full_ranges(_full1("flat_epyc")),
+            "full_ranges_ref76bcc58_epyc": lambda: full_ranges(_full1("ref76bcc58_epyc")),
+            "full_ranges_bound_epyc": lambda: full_ranges(_full1("bound_epyc")),
+            "full_ranges_ref119213f_epyc": lambda: full_ranges(_full1("ref119213f_epyc")),
+            "full_ranges_dot2_epyc": lambda: full_ranges(_full1("dot2_epyc")),
+            "full_ranges_ref85bf8ff_epyc": lambda: full_ranges(_full1("ref85bf8ff_epyc")),
+            "full_ranges_dot2b_epyc": lambda: full_ranges(_full1("dot2b_epyc")),
+            "same_dot2": lambda: full_same(_full1("dot2_epyc"), _full1("dot2b_epyc")),
+            "same_dot2_ref": lambda: full_same(_full1("dot2b_epyc"), _full1("ref85bf8ff_epyc")),
+            "full_ranges_pause1_epyc": lambda: full_ranges(_full1("pause1_epyc")),
+            "same_pause1": lambda: full_same(_full1("dot2b_epyc"), _full1("pause1_epyc")),
+            "full_ranges_bound2_epyc": lambda: full_ranges(_full1("bound2_epyc")),
             "equivalent0": lambda: equivalent(0.0), "equivalent1": lambda: equivalent(0.001),
             "residual1": residual,
             "throughput": throughput, "profile": profile, "pause": pause,

@@ -63,7 +63,6 @@ def test_bench_configuration_is_at_rest_before_its_velocities():
     """``jamsweep bench`` times MD on a packing at mechanical equilibrium: the net forces,
     summed over every pair by brute force (not the engine's list), are below the relaxation's
     tolerance; the velocities are the documented rms 1e-4 per component."""
-    import numpy as np
     import engine
     from workflow import bench
     pk = bench._configuration(256, 0.66, 0.0)
@@ -84,7 +83,6 @@ def test_bench_configuration_is_at_rest_before_its_velocities():
 def test_bench_configuration_is_stable_under_its_velocities(alpha):
     """The bench's velocities do not set off a rearrangement: over the bench's steps their
     kinetic energy decays instead of growing (``workflow.bench.CONFIG_PROBE_STEPS``)."""
-    import numpy as np
     from engine.simulation import Simulation
     from workflow import bench
     pk = bench._configuration(256, 0.66, alpha)
@@ -97,7 +95,6 @@ def test_bench_configuration_relaxes_again_after_an_avalanche(monkeypatch):
     """When the velocities' probe ends with more kinetic energy than it started with (here
     faked: the probe's velocities multiplied by 10), the packing is relaxed again from there
     and probed again; the velocities handed out are the bench's."""
-    import numpy as np
     from engine.simulation import Simulation
     from workflow import bench
     advance, probes = Simulation.advance, []

@@ -38,9 +38,11 @@ CONFIG_TIME_MAX = 1e5
 # timed steps released potential energy, the kinetic energy rose fourfold and the list was
 # rebuilt 5 times in 2000 steps instead of once; relaxed again after that, the packing sits at
 # U = 0.3550 and the kick decays (docs/benchmarks.md, bench_configuration.py). So the
-# velocities are tried for CONFIG_PROBE_STEPS (the bench's steps) first; if the kinetic energy
-# grew, the relaxation goes on from where the avalanche got to, at most CONFIG_ATTEMPTS times.
-CONFIG_PROBE_STEPS = 2000
+# velocities are tried for the bench's steps first; if the kinetic energy grew, the relaxation
+# goes on from where the avalanche got to, at most CONFIG_ATTEMPTS times.
+BENCH_STEPS = 2000  # the timed MD steps (``--quick``: QUICK_STEPS)
+QUICK_STEPS = 500
+CONFIG_PROBE_STEPS = BENCH_STEPS
 CONFIG_ATTEMPTS = 5
 CONFIG_V_RMS = 1e-4
 
@@ -79,7 +81,7 @@ def _configuration(N, phi, alpha, seed=1):
     return pk
 
 
-def kernel_rate(N=4000, phi=0.66, alpha=0.001, steps=2000, repeats=5):
+def kernel_rate(N=4000, phi=0.66, alpha=0.001, steps=BENCH_STEPS, repeats=5):
     """Best-of-``repeats`` atom-steps per second of ``steps`` MD steps (every repeat's rate in
     ``all_atom_steps_per_s``: on a shared VM they spread by tens of per cent)."""
     from engine.simulation import Simulation
@@ -123,7 +125,7 @@ def machine():
 
 
 def run_bench(quick=False, alphas=(0.001,)):
-    N, steps = (500, 500) if quick else (4000, 2000)
+    N, steps = (500, QUICK_STEPS) if quick else (4000, BENCH_STEPS)
     out = {"machine": machine(), "results": []}
     for alpha in alphas:
         args = {"N": N, "phi": 0.66, "alpha": alpha, "steps": steps}
@@ -155,7 +157,7 @@ def compare(quick=False, alphas=(0.0, 0.001)):
     ok, detail = _common.lammps_status()
     if not ok:
         return {"error": detail}
-    N, steps = (500, 500) if quick else (4000, 2000)
+    N, steps = (500, QUICK_STEPS) if quick else (4000, BENCH_STEPS)
     return lammps_compare.run_compare(N, 0.66, alphas, steps, repeats=3,
                                       ranks=0 if quick else 2, checks=True)
 
