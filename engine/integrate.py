@@ -61,6 +61,19 @@ terms), which needs fewer instructions and live registers in the pair loop: ever
 kernel changed at round-off; the bench kernel (alpha = 1e-3) ran 4-6 % faster in three A/B
 runs, at alpha = 0 0-7 % (docs/benchmarks.md).
 
+The unsheared, unrated kernels also come padded (``kernel(..., padded=True)``): the same
+steps on (N, 4) arrays whose fourth column is zero, with each pair's operations written for
+all four lanes alike ((v_i - v_j) . r_ij as a difference first), and compiled with LLVM's
+superword-level-parallelism (SLP) vectoriser, which Numba leaves off by default: a pair's
+separation, its squared length, the damping's relative velocity and the scatter to j become
+one AVX2 vector operation each instead of three scalar ones. ``Simulation._call`` runs them
+for the MD calls on the sub-list (a packing), on padded copies of x, v and F. The padding
+adds 0 to every sum, but r^2 and the damping sum their terms in another order, so results
+differ from the (N, 3) kernels at round-off (tests/test_dynamics.py); the bench kernel ran
+7-11 % faster (``benchmarks/ab_engine.py``, docs/benchmarks.md). The (N, 3) layout stays for
+everything else: with SLP the padded layout is what makes the vectors, and without it the
+padded kernel is slower than the (N, 3) one (docs/benchmarks.md).
+
 Two loops skip work that cannot change anything: the pair loop passes over a particle whose row
 of the half list is empty (its force is what the rows of other particles scatter to it; in a
 dilute gas most rows are empty), and the drift loop of the Lees–Edwards kernels wraps each
@@ -73,8 +86,10 @@ each particle's kinetic energy by ``kemask``: the caller excludes rattlers of a 
 which fly freely inside their cages and carry no force (see ``Simulation.relax``).
 """
 
+from contextlib import contextmanager
+
 import numpy as np
-from numba import njit
+from numba import njit, types
 
 from .box import le_offset, min_image, min_image_wrapped, wrap_one
 
@@ -108,24 +123,55 @@ BOUND_SLACK = 1.0 + 1e-9
 _cache = {}
 
 
-def kernel(cohesive, damped, sheared, rated):
-    """The step kernel specialised to the given effects (see module docstring)."""
-    key = (bool(cohesive), bool(damped), bool(sheared), bool(rated))
+def kernel(cohesive, damped, sheared, rated, padded=False):
+    """The step kernel specialised to the given effects (see module docstring); ``padded``:
+    the variant for (N, 4) arrays whose fourth column is zero, compiled with LLVM's SLP
+    vectoriser (unsheared, unrated kernels only; module docstring, PADDED_SIGNATURE)."""
+    if padded and (sheared or rated):
+        raise ValueError("padded: only the unsheared, unrated kernels have a padded variant")
+    key = (bool(cohesive), bool(damped), bool(sheared), bool(rated), bool(padded))
     if key not in _cache:
         _cache[key] = _make(*key)
     return _cache[key]
 
 
-def _make(cohesive, damped, sheared, rated):
-    @njit(cache=True, error_model="numpy", nogil=True, fastmath=set(KERNEL_FASTMATH))
+@contextmanager
+def _slp_vectorize():
+    """Compile with LLVM's superword-level-parallelism vectoriser, which Numba leaves off by
+    default (``NUMBA_SLP_VECTORIZE``); under Numba's compiler lock, so that no other thread
+    compiles while the setting is changed, and restored afterwards."""
+    from numba.core import config
+    from numba.core.compiler_lock import global_compiler_lock
+    with global_compiler_lock:
+        before = config.SLP_VECTORIZE
+        config.SLP_VECTORIZE = 1
+        try:
+            yield
+        finally:
+            config.SLP_VECTORIZE = before
+
+
+_F2, _F1, _I1 = types.float64[:, ::1], types.float64[::1], types.int64[::1]
+# the one signature of a padded kernel, compiled eagerly (the vectoriser's setting must hold
+# while it compiles; a call with other types raises instead of compiling a slower variant)
+PADDED_SIGNATURE = (_F2, _F2, _F2, _F2, _I1, _I1, _I1, _F1, _F1, types.int64, types.int64,
+                    _F1, _F1)
+
+
+def _make(cohesive, damped, sheared, rated, padded):
+    lanes = 4 if padded else 3  # components per particle in the arrays
+    W = np.uint64(lanes)
+    options = dict(cache=True, error_model="numpy", nogil=True, fastmath=set(KERNEL_FASTMATH))
+
     def run_steps(x, v, F, disp, start, nbr, mid, box, par, nsteps, check_every, out, kemask):
         N = x.shape[0]
-        # flat views of the (N, 3) C arrays: x[i, c] is xf[3 i + c] with a constant stride,
-        # where a 2-d index multiplies by each array's run-time row stride (module docstring)
-        xf = x.reshape(3 * N)
-        vf = v.reshape(3 * N)
-        Ff = F.reshape(3 * N)
-        df = disp.reshape(3 * N)
+        # flat views of the (N, lanes) C arrays: x[i, c] is xf[lanes i + c] with a constant
+        # stride, where a 2-d index multiplies by each array's run-time row stride (module
+        # docstring)
+        xf = x.reshape(lanes * N)
+        vf = v.reshape(lanes * N)
+        Ff = F.reshape(lanes * N)
+        df = disp.reshape(lanes * N)
         alpha = par[P_ALPHA]
         eta = par[P_ETA]
         dt = par[P_DT]
@@ -137,7 +183,7 @@ def _make(cohesive, damped, sheared, rated):
         ftol2 = par[P_FTOL] * par[P_FTOL]
         maxd2 = 0.0
         for i in range(N):
-            b = THREE * np.uint64(i)
+            b = W * np.uint64(i)
             u2 = df[b] ** 2 + df[b + ONE] ** 2 + df[b + TWO] ** 2
             if u2 > maxd2:
                 maxd2 = u2
@@ -163,16 +209,18 @@ def _make(cohesive, damped, sheared, rated):
                 # the row's interior pairs [k0, kb), then its boundary pairs [kb, k1)
                 # (``neighbours.split_rows``); with shear one segment of all of them
                 kb = k1 if sheared else np.uint64(mid[i])
-                bi = THREE * np.uint64(i)
+                bi = W * np.uint64(i)
                 xi0 = xf[bi]
                 xi1 = xf[bi + ONE]
                 xi2 = xf[bi + TWO]
+                xi3 = xf[bi + THREE] if padded else 0.0  # (the padding: zero)
                 fx = 0.0
                 fy = 0.0
                 fz = 0.0
+                fw = 0.0
                 for seg in range(1 if sheared else 2):
                     for k in range(k0 if seg == 0 else kb, kb if seg == 0 else k1):
-                        bj = THREE * np.uint64(nbr[k])  # unsigned: no wrap-around check per gather
+                        bj = W * np.uint64(nbr[k])  # unsigned: no wrap-around check per gather
                         dx = xi0 - xf[bj]
                         dy = xi1 - xf[bj + ONE]
                         dz = xi2 - xf[bj + TWO]
@@ -181,7 +229,11 @@ def _make(cohesive, damped, sheared, rated):
                         elif seg == 1:  # a boundary pair: one conditional shift per axis
                             dx, dy, dz = min_image_wrapped(dx, dy, dz, L)
                         # (an interior pair's raw difference is its minimum image until the rebuild)
-                        r2 = dx * dx + dy * dy + dz * dz
+                        if padded:  # four lanes alike, which the SLP vectoriser packs
+                            dw = xi3 - xf[bj + THREE]
+                            r2 = (dx * dx + dy * dy) + (dz * dz + dw * dw)
+                        else:
+                            r2 = dx * dx + dy * dy + dz * dz
                         if cohesive:
                             if r2 >= 1.0:
                                 continue
@@ -199,10 +251,17 @@ def _make(cohesive, damped, sheared, rated):
                             virial += f * r
                         if damped:
                             if r < d:
-                                # (v_i - v_j) . r_ij as v_i . r_ij - v_j . r_ij: fewer
-                                # instructions and live registers than the difference first
-                                rvd = ((vf[bi] * dx + vf[bi + ONE] * dy + vf[bi + TWO] * dz)
-                                       - (vf[bj] * dx + vf[bj + ONE] * dy + vf[bj + TWO] * dz))
+                                # (v_i - v_j) . r_ij as v_i . r_ij - v_j . r_ij: fewer scalar
+                                # instructions and live registers than the difference first;
+                                # padded, the difference first, one vector subtraction
+                                if padded:
+                                    rvd = (((vf[bi] - vf[bj]) * dx
+                                            + (vf[bi + ONE] - vf[bj + ONE]) * dy)
+                                           + ((vf[bi + TWO] - vf[bj + TWO]) * dz
+                                              + (vf[bi + THREE] - vf[bj + THREE]) * dw))
+                                else:
+                                    rvd = ((vf[bi] * dx + vf[bi + ONE] * dy + vf[bi + TWO] * dz)
+                                           - (vf[bj] * dx + vf[bj + ONE] * dy + vf[bj + TWO] * dz))
                                 if sheared:
                                     rvd += gdot * dy * dx
                                 if rated:
@@ -218,9 +277,14 @@ def _make(cohesive, damped, sheared, rated):
                         Ff[bj] -= f * dx
                         Ff[bj + ONE] -= f * dy
                         Ff[bj + TWO] -= f * dz
+                        if padded:
+                            fw += f * dw
+                            Ff[bj + THREE] -= f * dw
                 Ff[bi] += fx
                 Ff[bi + ONE] += fy
                 Ff[bi + TWO] += fz
+                if padded:
+                    Ff[bi + THREE] += fw
             out[O_NINTER] = ninter
             if rated:
                 out[O_VIRIAL] = virial
@@ -233,7 +297,7 @@ def _make(cohesive, damped, sheared, rated):
                 maxf2 = 0.0
                 maxv2 = 0.0
                 for i in range(N):
-                    b = THREE * np.uint64(i)
+                    b = W * np.uint64(i)
                     v2 = vf[b] ** 2 + vf[b + ONE] ** 2 + vf[b + TWO] ** 2
                     ke2 += v2
                     kew += kemask[i] * v2
@@ -276,7 +340,7 @@ def _make(cohesive, damped, sheared, rated):
                 # the general loop's arithmetic) are taken only when a bound reaches its
                 # limit, so the kernel decides as the general loop does (module docstring)
                 su = 0.0
-                for q in range(3 * N):
+                for q in range(lanes * N):
                     vq = vf[q] + dt * Ff[q]
                     vf[q] = vq
                     uq = dt * vq
@@ -287,7 +351,7 @@ def _make(cohesive, damped, sheared, rated):
                     return n + 1, NONFINITE
                 if su > 0.25 * skin * skin:
                     for i in range(N):
-                        b = THREE * np.uint64(i)
+                        b = W * np.uint64(i)
                         ux = dt * vf[b]
                         uy = dt * vf[b + ONE]
                         uz = dt * vf[b + TWO]
@@ -297,7 +361,7 @@ def _make(cohesive, damped, sheared, rated):
                 dbound = (dbound + np.sqrt(su)) * BOUND_SLACK
             else:
                 for i in range(N):
-                    b = THREE * np.uint64(i)
+                    b = W * np.uint64(i)
                     vx = vf[b] + dt * Ff[b]
                     vy = vf[b + ONE] + dt * Ff[b + ONE]
                     vz = vf[b + TWO] + dt * Ff[b + TWO]
@@ -346,7 +410,7 @@ def _make(cohesive, damped, sheared, rated):
             box_drift = (abs(lam - 1.0) + lam * abs(box[B_GAMMA] - box[B_GAMMA0])) * r_list
             if not sheared and not rated and 2.0 * dbound + box_drift >= list_skin:
                 for i in range(N):  # the running maximum, as the general loop keeps it
-                    b = THREE * np.uint64(i)
+                    b = W * np.uint64(i)
                     u2 = df[b] ** 2 + df[b + ONE] ** 2 + df[b + TWO] ** 2
                     if u2 > maxd2:
                         maxd2 = u2
@@ -357,7 +421,10 @@ def _make(cohesive, damped, sheared, rated):
                 return n + 1, REBUILD
         return nsteps, DONE
 
-    return run_steps
+    if not padded:
+        return njit(**options)(run_steps)
+    with _slp_vectorize():
+        return njit(PADDED_SIGNATURE, **options)(run_steps)
 
 
 @njit(cache=True, nogil=True)

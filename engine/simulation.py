@@ -370,9 +370,10 @@ class Simulation:
 
     def _call(self, run, par, nsteps, check_every, inner=False):
         """One call of the step kernel ``run`` on this simulation's arrays: on the Verlet list,
-        or (``inner``: an unsheared, unrated kernel) on the sub-list ``_cut`` gives, when it
-        does. A call on the sub-list that ends because the particles moved half its skin
-        returns RECUT instead of REBUILD: the next call cuts a new one."""
+        or (``inner``: the unsheared, unrated kernel of this run's effects) on the sub-list
+        ``_cut`` gives, when it does, by that kernel's padded variant on (N, 4) copies of the
+        arrays (``_padded``). A call on the sub-list that ends because the particles moved
+        half its skin returns RECUT instead of REBUILD: the next call cuts a new one."""
         cut = self._cut(md=True) if inner and self._inner_ok else None
         if self._pause_due and pause_before(nsteps * self.N):  # right before the kernel
             self._pause_due = False  # (the first long call of an advance(), see PAUSE_S)
@@ -380,17 +381,30 @@ class Simulation:
             return run(self.x, self.v, self.F, self.disp, self.start, self.nbr, self.mid,
                        self.box, par, nsteps, check_every, self.out, self.kemask)
         start, nbr, mid, skin_i = cut
-        moved = np.zeros_like(self.disp)
         p = par.copy()  # the kernel's drift bound adds the box change since the build
         p[ig.P_LSKIN] = skin_i + neighbours.drift_bound(0.0, self.L, self.box[ig.B_L0], self.gamma,
                                                         self.box[ig.B_GAMMA0], self.r_list)
-        n, status = run(self.x, self.v, self.F, moved, start, nbr, mid, self.box, p, nsteps,
-                        check_every, self.out, self.kemask)
-        self.disp += moved
+        x, v, F, moved = self._padded()
+        n, status = ig.kernel(self.alpha > 0, self.eta > 0, False, False, padded=True)(
+            x, v, F, moved, start, nbr, mid, self.box, p, nsteps, check_every, self.out,
+            self.kemask)
+        self.x[:], self.v[:], self.F[:] = x[:, :3], v[:, :3], F[:, :3]
+        self.disp += moved[:, :3]
         if status != ig.REBUILD:
             return n, status
         self._inner_ok = n >= INNER_MIN_STEPS  # (see INNER_MIN_STEPS)
         return n, RECUT
+
+    def _padded(self):
+        """(x, v, F, moved): (N, 4) arrays for a padded kernel (``integrate.kernel``), the
+        first three columns x, v and F of now, the fourth column and moved zero. Kept between
+        calls; the copies in and out are O(N), as one step's drift loop is."""
+        if getattr(self, "_pad", None) is None or self._pad[0].shape[0] != self.N:
+            self._pad = tuple(np.zeros((self.N, 4)) for _ in range(4))
+        x, v, F, moved = self._pad
+        x[:, :3], v[:, :3], F[:, :3] = self.x, self.v, self.F
+        x[:, 3] = v[:, 3] = F[:, 3] = moved[:] = 0.0
+        return self._pad
 
     def _cut(self, md):
         """(start, nbr, mid, skin) of the sub-list within 1 + skin of the Verlet list's pairs,

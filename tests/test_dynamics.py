@@ -291,11 +291,22 @@ def test_one_pause_per_advance_however_many_kernel_calls(monkeypatch):
     assert slept == [simulation.PAUSE_S] * 2
 
 
+def _padded(*arrays):
+    """(N, 4) copies of (N, 3) arrays, the fourth column zero (``Simulation._padded``)."""
+    out = []
+    for a in arrays:
+        p = np.zeros((a.shape[0], 4))
+        p[:, :3] = a
+        out.append(p)
+    return out
+
+
 @pytest.mark.parametrize("alpha", [0.0, 0.001])
 def test_md_on_the_sublist_moves_exactly_as_on_the_verlet_list(jammed, alpha, monkeypatch):
     """The unsheared MD kernels run on the Verlet list's pairs within 1 + INNER_SKIN
-    (``Simulation._call``): the trajectory is bit for bit that of the same kernel on the whole
-    list, over enough steps that the sub-list is cut anew."""
+    (``Simulation._call``, by the padded kernel): the trajectory is bit for bit that of the
+    same kernel on the whole list, over enough steps that the sub-list is cut anew."""
+    from engine import integrate as ig
     from engine.simulation import Simulation
     pk = jammed(alpha=alpha)
     pk = pk.with_(velocities=1e-3 * np.random.default_rng(7).standard_normal(pk.positions.shape))
@@ -306,8 +317,47 @@ def test_md_on_the_sublist_moves_exactly_as_on_the_verlet_list(jammed, alpha, mo
     cut = neighbours.sublist
     monkeypatch.setattr(neighbours, "sublist", lambda *args: calls.append(1) or cut(*args))
     a.advance(1500)
-    run = b._kernel(False, False)
-    n, status = run(b.x, b.v, b.F, b.disp, b.start, b.nbr, b.mid, b.box, b._par(), 1500, 0,
-                    b.out, b.kemask)
+    run = ig.kernel(alpha > 0, True, False, False, padded=True)
+    x, v, F, disp = _padded(b.x, b.v, b.F, b.disp)
+    n, status = run(x, v, F, disp, b.start, b.nbr, b.mid, b.box, b._par(), 1500, 0, b.out,
+                    b.kemask)
     assert len(calls) >= 2 and a.n_builds == b.n_builds == 1 and n == 1500
-    assert np.array_equal(a.x, b.x) and np.array_equal(a.v, b.v)
+    assert np.array_equal(a.x, x[:, :3]) and np.array_equal(a.v, v[:, :3])
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.001])
+def test_padded_kernel_agrees_with_the_three_component_kernel(jammed, alpha):
+    """The padded kernel (``integrate.kernel(..., padded=True)``, four lanes per particle for
+    the SLP vectoriser) computes the same physics as the (N, 3) kernel: over 300 steps of a
+    jammed packing with damping, positions and velocities agree to round-off (the sums are
+    taken in another order), and the padding stays exactly zero."""
+    from engine import integrate as ig
+    from engine.simulation import Simulation
+    pk = jammed(alpha=alpha)
+    pk = pk.with_(velocities=1e-3 * np.random.default_rng(3).standard_normal(pk.positions.shape))
+    sim = Simulation(pk)
+    x3, v3, F3, d3 = sim.x.copy(), sim.v.copy(), np.zeros_like(sim.x), np.zeros_like(sim.x)
+    x4, v4, F4, d4 = _padded(x3, v3, F3, d3)
+    box3, box4, out3, out4 = sim.box.copy(), sim.box.copy(), sim.out.copy(), sim.out.copy()
+    par = sim._par()
+    n3, s3 = ig.kernel(alpha > 0, True, False, False)(x3, v3, F3, d3, sim.start, sim.nbr,
+                                                      sim.mid, box3, par, 300, 0, out3,
+                                                      sim.kemask)
+    n4, s4 = ig.kernel(alpha > 0, True, False, False, padded=True)(
+        x4, v4, F4, d4, sim.start, sim.nbr, sim.mid, box4, par, 300, 0, out4, sim.kemask)
+    assert (n3, s3) == (n4, s4) == (300, ig.DONE)
+    assert np.abs(x4[:, :3] - x3).max() < 1e-12
+    assert np.abs(v4[:, :3] - v3).max() < 1e-12 * max(1.0, np.abs(v3).max())
+    assert np.abs(F4[:, :3] - F3).max() < 1e-8 * np.abs(F3).max()
+    assert not np.any(x4[:, 3]) and not np.any(v4[:, 3]) and not np.any(F4[:, 3])
+    assert out4[ig.O_NINTER] == out3[ig.O_NINTER] > 0
+
+
+def test_padded_kernel_only_where_it_exists():
+    """Only the unsheared, unrated kernels have a padded variant: asking for another is a
+    ValueError, not a kernel that silently drops the shear or the box rate."""
+    from engine import integrate as ig
+    with pytest.raises(ValueError, match="padded"):
+        ig.kernel(True, True, True, False, padded=True)
+    with pytest.raises(ValueError, match="padded"):
+        ig.kernel(True, True, False, True, padded=True)
