@@ -127,6 +127,7 @@ class Simulation:
         self.phi_label = None  # the protocol's nominal phi, for error messages
         self.fire_first_restored = 0  # relaxations where FIRE-first was undone (``relax``)
         self._inner_ok = True  # (``_call``, INNER_MIN_STEPS)
+        self._pad = None  # (N, 4) arrays of the padded kernels (``_padded``)
         self.rebuild()
         # at a minimum (``relax``, fire_first): handed over at rest, or the last relaxation
         # converged; ``strain_since_rest`` sums |d ln L| of the rescales since then
@@ -399,7 +400,7 @@ class Simulation:
         """(x, v, F, moved): (N, 4) arrays for a padded kernel (``integrate.kernel``), the
         first three columns x, v and F of now, the fourth column and moved zero. Kept between
         calls; the copies in and out are O(N), as one step's drift loop is."""
-        if getattr(self, "_pad", None) is None or self._pad[0].shape[0] != self.N:
+        if self._pad is None:
             self._pad = tuple(np.zeros((self.N, 4)) for _ in range(4))
         x, v, F, moved = self._pad
         x[:, :3], v[:, :3], F[:, :3] = self.x, self.v, self.F
