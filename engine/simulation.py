@@ -604,24 +604,26 @@ class Simulation:
         return None
 
     def minimize(self, force_tol, time_max):
-        """FIRE to max |F_i| < force_tol at fixed box (``engine.minimize``); velocities end at 0.
+        """FIRE to max |F_i| < force_tol at fixed box (``engine.minimize``, its padded variant
+        on (N, 4) copies of the arrays, ``_padded``); velocities end at 0.
 
         Returns (FIRE steps, converged, FIRE time).
         """
-        from .minimize import FIRE_CONVERGED, FIRE_NONFINITE, fire_steps
+        from .minimize import FIRE_CONVERGED, FIRE_NONFINITE, padded_fire_steps
+        fire_steps = padded_fire_steps()
         self._refresh_split(le_offset(self.L, self.gamma) == 0.0)
         dt_max = min(FIRE_DT_MAX_STEPS * self.dt, FIRE_DT_MAX)
         state = np.array([min(self.dt, dt_max), dt_max, 0.1, 0.0, 0.0])
         self.v[:] = 0.0
         steps = 0
-        moved = np.zeros_like(self.disp)  # since the sub-list was cut
         while state[4] < time_max:
-            start, nbr, mid, skin_f = self._cut(md=False)
-            moved[:] = 0.0
-            n, status = fire_steps(self.x, self.v, self.F, moved, start, nbr, mid, self.L,
-                                   self.gamma, self.alpha, state, force_tol, skin_f, 2000,
-                                   time_max)
-            self.disp += moved
+            start, nbr, mid, skin_f = self._cut(md=False)  # (may rebuild: the arrays of now)
+            x, v, F, moved = self._padded()  # moved: since the sub-list was cut
+            n, status = fire_steps(x, v, F, moved, start, nbr, mid, float(self.L),
+                                   float(self.gamma), float(self.alpha), state, float(force_tol),
+                                   float(skin_f), 2000, float(time_max))
+            self.x[:], self.v[:], self.F[:] = x[:, :3], v[:, :3], F[:, :3]
+            self.disp += moved[:, :3]
             steps += n
             if status == FIRE_NONFINITE:
                 raise EngineError("non-finite force during FIRE minimisation", step=steps,

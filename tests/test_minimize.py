@@ -146,19 +146,33 @@ def test_fire_first_steps_of_either_sign_and_none(jammed):
     assert len(taken) == 6 and all(t is not None for t in taken)  # FIRE-first every time
 
 
-def test_fire_sees_a_nan_at_once_wherever_it_sits(jammed):
+def _padded(*arrays):
+    """(N, 4) copies of (N, 3) arrays, the fourth column zero (``Simulation._padded``)."""
+    out = []
+    for a in arrays:
+        p = np.zeros((a.shape[0], 4))
+        p[:, :3] = a
+        out.append(p)
+    return out
+
+
+@pytest.mark.parametrize("padded", [False, True])
+def test_fire_sees_a_nan_at_once_wherever_it_sits(jammed, padded):
     """A NaN in one particle's position stops FIRE at its first step, whichever particle it is
     (the max-force reduction once let a later, finite particle overwrite the NaN, so that FIRE
-    noticed only after the NaN had spread to a particle further down the array)."""
-    from engine.minimize import FIRE_NONFINITE, fire_steps
+    noticed only after the NaN had spread to a particle further down the array); the same for
+    the padded variant."""
+    from engine.minimize import FIRE_NONFINITE, fire_steps, padded_fire_steps
     pk = jammed(alpha=0.001)
     for i in (0, pk.N // 2, pk.N - 1):
         sim = Simulation(pk, eta=0.0, dt=0.05)
         sim.rebuild()
         sim.x[i, 0] = np.nan
         state = np.array([0.05, 0.4, 0.1, 0.0, 0.0])
-        n, status = fire_steps(sim.x, sim.v, sim.F, sim.disp, sim.start, sim.nbr, sim.mid,
-                               sim.L, 0.0, sim.alpha, state, 1e-10, sim.skin, 10, 100.0)
+        arrays = (sim.x, sim.v, sim.F, sim.disp)
+        run = padded_fire_steps() if padded else fire_steps
+        n, status = run(*(_padded(*arrays) if padded else arrays), sim.start, sim.nbr,
+                        sim.mid, sim.L, 0.0, sim.alpha, state, 1e-10, sim.skin, 10, 100.0)
         assert (n, status) == (0, FIRE_NONFINITE), i
 
 
@@ -170,9 +184,10 @@ def _perturbed(pk, seed):
 
 @pytest.mark.parametrize("alpha", [0.0, 0.001])
 def test_fire_on_its_sublist_moves_exactly_as_on_the_verlet_list(jammed, alpha):
-    """``Simulation.minimize`` runs FIRE on the pairs within 1 + INNER_SKIN only: while no
-    Verlet-list rebuild intervenes, its path is bit for bit that of FIRE on the whole list."""
-    from engine.minimize import fire_steps
+    """``Simulation.minimize`` runs FIRE (its padded variant) on the pairs within
+    1 + INNER_SKIN only: while no Verlet-list rebuild intervenes, its path is bit for bit
+    that of the same FIRE on the whole list."""
+    from engine.minimize import padded_fire_steps
     from engine.simulation import FIRE_DT_MAX, FIRE_DT_MAX_STEPS, Simulation
     pk = jammed(alpha=alpha)
     pk = _perturbed(pk, 5)
@@ -180,10 +195,34 @@ def test_fire_on_its_sublist_moves_exactly_as_on_the_verlet_list(jammed, alpha):
     steps, conv, _ = a.minimize(1e-9, 500.0)
     dt_max = min(FIRE_DT_MAX_STEPS * b.dt, FIRE_DT_MAX)
     state = np.array([min(b.dt, dt_max), dt_max, 0.1, 0.0, 0.0])
-    n, status = fire_steps(b.x, b.v, b.F, b.disp, b.start, b.nbr, b.mid, b.L, b.gamma,
-                           b.alpha, state, 1e-9, b.skin, steps + 10, 500.0)
+    x, v, F, disp = _padded(b.x, b.v, b.F, b.disp)
+    n, status = padded_fire_steps()(x, v, F, disp, b.start, b.nbr, b.mid, b.L, b.gamma,
+                                    b.alpha, state, 1e-9, b.skin, steps + 10, 500.0)
     assert a.n_builds == b.n_builds == 1 and conv and n == steps
-    assert np.array_equal(a.x, b.x)
+    assert np.array_equal(a.x, x[:, :3])
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.001])
+def test_padded_fire_agrees_with_the_three_component_fire(jammed, alpha):
+    """The padded FIRE (``minimize.padded_fire_steps``: (N, 4) arrays, fast-math flags, SLP
+    vectoriser) takes the path of ``fire_steps`` to round-off: after 200 steps from a
+    perturbed packing the positions agree to 1e-10 and the FIRE state (time step, mixing,
+    FIRE time) to 1e-9 relative, the padding stays exactly zero, and max |F_i| has fallen."""
+    from engine.minimize import elastic_forces, fire_steps, padded_fire_steps
+    pk = _perturbed(jammed(alpha=alpha), 8)
+    sim = Simulation(pk)
+    x3, v3, F3, d3 = sim.x.copy(), sim.v.copy(), np.zeros_like(sim.x), np.zeros_like(sim.x)
+    x4, v4, F4, d4 = _padded(x3, v3, F3, d3)
+    s3, s4 = np.array([0.05, 0.4, 0.1, 0.0, 0.0]), np.array([0.05, 0.4, 0.1, 0.0, 0.0])
+    args = (sim.start, sim.nbr, sim.mid, sim.L, 0.0, sim.alpha)
+    f0 = elastic_forces(x3, *args, np.zeros_like(x3))
+    n3, st3 = fire_steps(x3, v3, F3, d3, *args, s3, 1e-12, 10.0, 200, 1e4)
+    n4, st4 = padded_fire_steps()(x4, v4, F4, d4, *args, s4, 1e-12, 10.0, 200, 1e4)
+    assert n3 == n4 == 200 and st3 == st4
+    assert np.abs(x4[:, :3] - x3).max() < 1e-10
+    assert np.allclose(s4, s3, rtol=1e-9, atol=0.0)
+    assert not np.any(x4[:, 3]) and not np.any(v4[:, 3]) and not np.any(F4[:, 3])
+    assert elastic_forces(x3, *args, np.zeros_like(x3)) < 1e-2 * f0
 
 
 def test_fire_with_a_skin_below_the_sublist_skin_uses_the_verlet_list(jammed):
