@@ -70,7 +70,8 @@ one AVX2 vector operation each instead of three scalar ones. ``Simulation._call`
 for the MD calls on the sub-list (a packing), on padded copies of x, v and F. The padding
 adds 0 to every sum, but r^2 and the damping sum their terms in another order, so results
 differ from the (N, 3) kernels at round-off (tests/test_dynamics.py); the bench kernel ran
-7-11 % faster (``benchmarks/ab_engine.py``, docs/benchmarks.md). The (N, 3) layout stays for
+about 9 % faster at alpha = 1e-3 and 17 % at alpha = 0 (paired medians of an interleaved A/B,
+``benchmarks/ab_engine.py``, docs/benchmarks.md). The (N, 3) layout stays for
 everything else: with SLP the padded layout is what makes the vectors, and without it the
 padded kernel is slower than the (N, 3) one (docs/benchmarks.md).
 

@@ -7,6 +7,17 @@ jamming barely have; FIRE relaxes it at a rate ~ sqrt(lambda), orders of magnitu
 jamming. The converged relaxation mode uses FIRE to finish what the seed's dynamics started
 (``Simulation.relax``); the path to the minimum is then not the damped trajectory, but the
 minimum reached is the one the trajectory was descending into, to within the force tolerance.
+
+``fire_steps`` works on (N, 3) arrays; ``padded_fire_steps()`` is the same FIRE on (N, 4)
+arrays whose fourth column is zero, its elastic forces compiled with LLVM's SLP vectoriser
+as ``engine.integrate``'s padded MD kernels are (a pair's separation, r^2 and the scatter to j
+as AVX2 vector operations); ``Simulation.minimize`` runs it on padded copies of the arrays.
+Its FIRE updates visit the three components of each particle only, so they cost what those of
+``fire_steps`` cost. The padded forces sum r^2 in another order, so its path differs from
+``fire_steps``'s at round-off (tests/test_minimize.py). Both force loops keep a row's interior
+pairs in a loop without a branch (with shear every pair goes to the second loop): the branch
+on the shear, taken per pair, kept the vectoriser from packing a pair's operations; moved out,
+the (N, 3) forces also ran faster, with bitwise the same forces (docs/benchmarks.md).
 """
 
 import numpy as np
