@@ -27,6 +27,22 @@ def jammed():
     return jammed_packing
 
 
+def pad4_copies(*arrays):
+    """(N, 4) copies of (N, 3) arrays, the fourth column zero, as ``Simulation._padded`` makes
+    them for the padded kernels (``engine.integrate``, ``engine.minimize``)."""
+    out = []
+    for a in arrays:
+        p = np.zeros((a.shape[0], 4))
+        p[:, :3] = a
+        out.append(p)
+    return out
+
+
+@pytest.fixture(scope="session")
+def pad4():
+    return pad4_copies
+
+
 def small_spec(**kw):
     base = dict(N=200, alpha=0.0, seed=1,
                 phi=dict(phi_initial=0.30, phi_max=0.70, phi_min=0.55, dphi=0.02),

@@ -291,18 +291,9 @@ def test_one_pause_per_advance_however_many_kernel_calls(monkeypatch):
     assert slept == [simulation.PAUSE_S] * 2
 
 
-def _padded(*arrays):
-    """(N, 4) copies of (N, 3) arrays, the fourth column zero (``Simulation._padded``)."""
-    out = []
-    for a in arrays:
-        p = np.zeros((a.shape[0], 4))
-        p[:, :3] = a
-        out.append(p)
-    return out
-
-
 @pytest.mark.parametrize("alpha", [0.0, 0.001])
-def test_md_on_the_sublist_moves_exactly_as_on_the_verlet_list(jammed, alpha, monkeypatch):
+def test_md_on_the_sublist_moves_exactly_as_on_the_verlet_list(jammed, pad4, alpha,
+                                                              monkeypatch):
     """The unsheared MD kernels run on the Verlet list's pairs within 1 + INNER_SKIN
     (``Simulation._call``, by the padded kernel): the trajectory is bit for bit that of the
     same kernel on the whole list, over enough steps that the sub-list is cut anew."""
@@ -318,7 +309,7 @@ def test_md_on_the_sublist_moves_exactly_as_on_the_verlet_list(jammed, alpha, mo
     monkeypatch.setattr(neighbours, "sublist", lambda *args: calls.append(1) or cut(*args))
     a.advance(1500)
     run = ig.kernel(alpha > 0, True, False, False, padded=True)
-    x, v, F, disp = _padded(b.x, b.v, b.F, b.disp)
+    x, v, F, disp = pad4(b.x, b.v, b.F, b.disp)
     n, status = run(x, v, F, disp, b.start, b.nbr, b.mid, b.box, b._par(), 1500, 0, b.out,
                     b.kemask)
     assert len(calls) >= 2 and a.n_builds == b.n_builds == 1 and n == 1500
@@ -326,7 +317,7 @@ def test_md_on_the_sublist_moves_exactly_as_on_the_verlet_list(jammed, alpha, mo
 
 
 @pytest.mark.parametrize("alpha", [0.0, 0.001])
-def test_padded_kernel_agrees_with_the_three_component_kernel(jammed, alpha):
+def test_padded_kernel_agrees_with_the_three_component_kernel(jammed, pad4, alpha):
     """The padded kernel (``integrate.kernel(..., padded=True)``, four lanes per particle for
     the SLP vectoriser) computes the same physics as the (N, 3) kernel: over 300 steps of a
     jammed packing with damping, positions and velocities agree to round-off (the sums are
@@ -337,7 +328,7 @@ def test_padded_kernel_agrees_with_the_three_component_kernel(jammed, alpha):
     pk = pk.with_(velocities=1e-3 * np.random.default_rng(3).standard_normal(pk.positions.shape))
     sim = Simulation(pk)
     x3, v3, F3, d3 = sim.x.copy(), sim.v.copy(), np.zeros_like(sim.x), np.zeros_like(sim.x)
-    x4, v4, F4, d4 = _padded(x3, v3, F3, d3)
+    x4, v4, F4, d4 = pad4(x3, v3, F3, d3)
     box3, box4, out3, out4 = sim.box.copy(), sim.box.copy(), sim.out.copy(), sim.out.copy()
     par = sim._par()
     n3, s3 = ig.kernel(alpha > 0, True, False, False)(x3, v3, F3, d3, sim.start, sim.nbr,

@@ -146,18 +146,8 @@ def test_fire_first_steps_of_either_sign_and_none(jammed):
     assert len(taken) == 6 and all(t is not None for t in taken)  # FIRE-first every time
 
 
-def _padded(*arrays):
-    """(N, 4) copies of (N, 3) arrays, the fourth column zero (``Simulation._padded``)."""
-    out = []
-    for a in arrays:
-        p = np.zeros((a.shape[0], 4))
-        p[:, :3] = a
-        out.append(p)
-    return out
-
-
 @pytest.mark.parametrize("padded", [False, True])
-def test_fire_sees_a_nan_at_once_wherever_it_sits(jammed, padded):
+def test_fire_sees_a_nan_at_once_wherever_it_sits(jammed, pad4, padded):
     """A NaN in one particle's position stops FIRE at its first step, whichever particle it is
     (the max-force reduction once let a later, finite particle overwrite the NaN, so that FIRE
     noticed only after the NaN had spread to a particle further down the array); the same for
@@ -171,7 +161,7 @@ def test_fire_sees_a_nan_at_once_wherever_it_sits(jammed, padded):
         state = np.array([0.05, 0.4, 0.1, 0.0, 0.0])
         arrays = (sim.x, sim.v, sim.F, sim.disp)
         run = padded_fire_steps() if padded else fire_steps
-        n, status = run(*(_padded(*arrays) if padded else arrays), sim.start, sim.nbr,
+        n, status = run(*(pad4(*arrays) if padded else arrays), sim.start, sim.nbr,
                         sim.mid, sim.L, 0.0, sim.alpha, state, 1e-10, sim.skin, 10, 100.0)
         assert (n, status) == (0, FIRE_NONFINITE), i
 
@@ -183,7 +173,7 @@ def _perturbed(pk, seed):
 
 
 @pytest.mark.parametrize("alpha", [0.0, 0.001])
-def test_fire_on_its_sublist_moves_exactly_as_on_the_verlet_list(jammed, alpha):
+def test_fire_on_its_sublist_moves_exactly_as_on_the_verlet_list(jammed, pad4, alpha):
     """``Simulation.minimize`` runs FIRE (its padded variant) on the pairs within
     1 + INNER_SKIN only: while no Verlet-list rebuild intervenes, its path is bit for bit
     that of the same FIRE on the whole list."""
@@ -195,7 +185,7 @@ def test_fire_on_its_sublist_moves_exactly_as_on_the_verlet_list(jammed, alpha):
     steps, conv, _ = a.minimize(1e-9, 500.0)
     dt_max = min(FIRE_DT_MAX_STEPS * b.dt, FIRE_DT_MAX)
     state = np.array([min(b.dt, dt_max), dt_max, 0.1, 0.0, 0.0])
-    x, v, F, disp = _padded(b.x, b.v, b.F, b.disp)
+    x, v, F, disp = pad4(b.x, b.v, b.F, b.disp)
     n, status = padded_fire_steps()(x, v, F, disp, b.start, b.nbr, b.mid, b.L, b.gamma,
                                     b.alpha, state, 1e-9, b.skin, steps + 10, 500.0)
     assert a.n_builds == b.n_builds == 1 and conv and n == steps
@@ -203,7 +193,7 @@ def test_fire_on_its_sublist_moves_exactly_as_on_the_verlet_list(jammed, alpha):
 
 
 @pytest.mark.parametrize("alpha", [0.0, 0.001])
-def test_padded_fire_agrees_with_the_three_component_fire(jammed, alpha):
+def test_padded_fire_agrees_with_the_three_component_fire(jammed, pad4, alpha):
     """The padded FIRE (``minimize.padded_fire_steps``: (N, 4) arrays, fast-math flags, SLP
     vectoriser) takes the path of ``fire_steps`` to round-off: after 200 steps from a
     perturbed packing the positions agree to 1e-10 and the FIRE state (time step, mixing,
@@ -212,7 +202,7 @@ def test_padded_fire_agrees_with_the_three_component_fire(jammed, alpha):
     pk = _perturbed(jammed(alpha=alpha), 8)
     sim = Simulation(pk)
     x3, v3, F3, d3 = sim.x.copy(), sim.v.copy(), np.zeros_like(sim.x), np.zeros_like(sim.x)
-    x4, v4, F4, d4 = _padded(x3, v3, F3, d3)
+    x4, v4, F4, d4 = pad4(x3, v3, F3, d3)
     s3, s4 = np.array([0.05, 0.4, 0.1, 0.0, 0.0]), np.array([0.05, 0.4, 0.1, 0.0, 0.0])
     args = (sim.start, sim.nbr, sim.mid, sim.L, 0.0, sim.alpha)
     f0 = elastic_forces(x3, *args, np.zeros_like(x3))
