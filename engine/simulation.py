@@ -262,10 +262,11 @@ class Simulation:
     def _max_disp(self):
         return float(np.sqrt(np.max(np.einsum("ij,ij->i", self.disp, self.disp))))
 
-    def _kernel(self, sheared, rated):
-        if not self.specialise:
+    def _kernel(self, sheared, rated, padded=False):
+        if not self.specialise:  # (the general kernel has no padded variant; nor sub-lists)
+            assert not padded, "padded: only the specialised kernels"
             return ig.kernel(True, True, True, True)
-        return ig.kernel(self.alpha > 0, self.eta > 0, sheared, rated)
+        return ig.kernel(self.alpha > 0, self.eta > 0, sheared, rated, padded)
 
     def _par(self, gdot=0.0, omega=0.0, p_target=0.0, A=1.0, edot_max=0.0, ftol=0.0, ketol=0.0):
         par = np.zeros(ig.NPAR)
@@ -386,7 +387,7 @@ class Simulation:
         p[ig.P_LSKIN] = skin_i + neighbours.drift_bound(0.0, self.L, self.box[ig.B_L0], self.gamma,
                                                         self.box[ig.B_GAMMA0], self.r_list)
         x, v, F, moved = self._padded()
-        n, status = ig.kernel(self.alpha > 0, self.eta > 0, False, False, padded=True)(
+        n, status = self._kernel(False, False, padded=True)(
             x, v, F, moved, start, nbr, mid, self.box, p, nsteps, check_every, self.out,
             self.kemask)
         self.x[:], self.v[:], self.F[:] = x[:, :3], v[:, :3], F[:, :3]
