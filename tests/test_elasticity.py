@@ -385,29 +385,36 @@ def test_pair_hessian_rejects_bad_input():
 def test_negative_G_near_a_shear_instability_is_the_quasistatic_modulus():
     """The linear-response G of a repulsive packing at rest can be negative: near a shear
     instability (a soft mode of M) the non-affine relaxation exceeds the affine modulus, as the
-    stress-strain slope does before a plastic event. The demo sweep's alpha = 0, seed 2 run
-    meets such states on compression at phi = 0.630-0.640 (which ones, depends on the run's
-    round-off); shearing each stored configuration quasistatically by +-1e-7 gives the same
-    negative G, and M has no negative mode there."""
+    stress-strain slope does before a plastic event. Runs like the demo sweep's alpha = 0 ones
+    meet such states on compression at phi = 0.630-0.640; which runs and states, depends on
+    the round-off, so the seeds are tried in turn until one has such a state. Shearing each
+    stored configuration quasistatically by +-1e-7 gives the same negative G, and M has no
+    negative mode there. States with |G| below G_RESOLUTION are left out: there the stress
+    change of the +-1e-7 shear, ~1e-7 |G|, is within what the residual forces (force_tol
+    1e-13) leave in the stress, ~1e-13 (a state at the jamming onset had G = -5e-8)."""
+    G_RESOLUTION = 1e-4
     phis = [round(0.630 + 0.001 * k, 3) for k in range(11)]
-    spec = engine.RunSpec(N=256, alpha=0.0, seed=2,
-                          phi=dict(phi_initial=0.3, phi_max=0.64, phi_min=0.63, dphi=0.001),
-                          relax=dict(mode="converged", time=100.0, time_max=2000.0,
-                                     force_tol=1e-9),
-                          measure=dict(G=dict(method="linear_response", every=1),
-                                       snapshot=dict(phi=phis, branch="compression")))
-    ds = engine.run(spec)
     checked = 0
-    for s in range(ds.sizes["snapshot"]):
-        k = int(ds.snapshot_index[s])
-        G = float(ds.G[k])
-        if not (G < 0 and bool(ds.converged[k])):
-            continue
-        pk = engine.Packing(ds.positions[s].values, float(ds.L[k]), alpha=0.0)
-        qs = dynamic_moduli.measure(pk, "quasistatic", gamma0=1e-7, force_tol=1e-13,
-                                    time_max=1e6)
-        assert qs.value == pytest.approx(G, rel=1e-3)
-        w = np.linalg.eigvalsh(hessian(pk, stressed=True, remove_rattlers=True).toarray())
-        assert w[0] > -1e-10                 # a stable minimum: the negative G is not a saddle
-        checked += 1
-    assert checked >= 1, "no converged state with G < 0 in the window (the premise moved)"
+    for seed in range(2, 14):
+        spec = engine.RunSpec(N=256, alpha=0.0, seed=seed,
+                              phi=dict(phi_initial=0.3, phi_max=0.64, phi_min=0.63, dphi=0.001),
+                              relax=dict(mode="converged", time=100.0, time_max=2000.0,
+                                         force_tol=1e-9),
+                              measure=dict(G=dict(method="linear_response", every=1),
+                                           snapshot=dict(phi=phis, branch="compression")))
+        ds = engine.run(spec)
+        for s in range(ds.sizes["snapshot"]):
+            k = int(ds.snapshot_index[s])
+            G = float(ds.G[k])
+            if not (G < -G_RESOLUTION and bool(ds.converged[k])):
+                continue
+            pk = engine.Packing(ds.positions[s].values, float(ds.L[k]), alpha=0.0)
+            qs = dynamic_moduli.measure(pk, "quasistatic", gamma0=1e-7, force_tol=1e-13,
+                                        time_max=1e6)
+            assert qs.value == pytest.approx(G, rel=1e-3), (seed, float(ds.phi[k]))
+            w = np.linalg.eigvalsh(hessian(pk, stressed=True, remove_rattlers=True).toarray())
+            assert w[0] > -1e-10             # a stable minimum: the negative G is not a saddle
+            checked += 1
+        if checked:
+            break
+    assert checked >= 1, "no converged state with G < -1e-4 for seeds 2-13 (the premise moved)"
