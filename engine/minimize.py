@@ -24,7 +24,7 @@ import numpy as np
 from numba import njit, types
 
 from .box import le_offset, min_image, min_image_wrapped
-from .integrate import KERNEL_FASTMATH, ONE, THREE, TWO, _slp_vectorize
+from .integrate import _F1, _F2, _I1, KERNEL_FASTMATH, ONE, THREE, TWO, _slp_vectorize
 
 FOUR = np.uint64(4)
 
@@ -206,7 +206,6 @@ def _make_fire_steps(padded):
     return njit(**options)(fire_steps)
 
 
-_F2, _F1, _I1 = types.float64[:, ::1], types.float64[::1], types.int64[::1]
 # the padded variant's one signature, compiled eagerly (``integrate.PADDED_SIGNATURE``)
 PADDED_FIRE_SIGNATURE = (_F2, _F2, _F2, _F2, _I1, _I1, _I1, types.float64, types.float64,
                          types.float64, _F1, types.float64, types.float64, types.int64,
@@ -224,8 +223,8 @@ def _elastic_forces_padded_py(x, start, nbr, mid, L, gamma, alpha, F):
 
 def padded_fire_steps():
     """``fire_steps`` for (N, 4) arrays whose fourth column is zero (x, v, F, disp), compiled
-    once, with the fast-math flags of ``engine.integrate``'s kernels and LLVM's SLP vectoriser
-    (module docstring)."""
+    once: its elastic forces with the fast-math flags of ``engine.integrate``'s kernels and
+    LLVM's SLP vectoriser, its FIRE updates as ``fire_steps``'s (module docstring)."""
     global _elastic_forces_padded
     if not _padded:
         with _slp_vectorize():
