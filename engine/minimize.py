@@ -20,6 +20,8 @@ on the shear, taken per pair, kept the vectoriser from packing a pair's operatio
 the (N, 3) forces also ran faster, with bitwise the same forces (docs/benchmarks.md).
 """
 
+import functools
+
 import numpy as np
 from numba import njit, types
 
@@ -213,23 +215,22 @@ PADDED_FIRE_SIGNATURE = (_F2, _F2, _F2, _F2, _I1, _I1, _I1, types.float64, types
 PADDED_FORCES_SIGNATURE = (_F2, _I1, _I1, _I1, types.float64, types.float64, types.float64,
                            _F2)
 fire_steps = _make_fire_steps(False)
-_padded = []
-_elastic_forces_padded = None  # (``padded_fire_steps``)
+_elastic_forces_padded = None  # (compiled by ``padded_fire_steps``)
 
 
 def _elastic_forces_padded_py(x, start, nbr, mid, L, gamma, alpha, F):
     return _forces(x, start, nbr, mid, L, gamma, alpha, F, FOUR, True)
 
 
+@functools.cache
 def padded_fire_steps():
     """``fire_steps`` for (N, 4) arrays whose fourth column is zero (x, v, F, disp), compiled
     once: its elastic forces with the fast-math flags of ``engine.integrate``'s kernels and
     LLVM's SLP vectoriser, its FIRE updates as ``fire_steps``'s (module docstring)."""
-    global _elastic_forces_padded
-    if not _padded:
-        with _slp_vectorize():
-            _elastic_forces_padded = njit(PADDED_FORCES_SIGNATURE, cache=True,
-                                          error_model="numpy", nogil=True,
-                                          fastmath=set(KERNEL_FASTMATH))(_elastic_forces_padded_py)
-        _padded.append(_make_fire_steps(True))
-    return _padded[0]
+    global _elastic_forces_padded  # (a global, which the padded fire_steps calls: a
+    # dispatcher in a closure would give its cache a new key in every process)
+    with _slp_vectorize():
+        _elastic_forces_padded = njit(PADDED_FORCES_SIGNATURE, cache=True, error_model="numpy",
+                                      nogil=True,
+                                      fastmath=set(KERNEL_FASTMATH))(_elastic_forces_padded_py)
+    return _make_fire_steps(True)

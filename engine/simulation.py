@@ -390,8 +390,7 @@ class Simulation:
         n, status = self._kernel(False, False, padded=True)(
             x, v, F, moved, start, nbr, mid, self.box, p, nsteps, check_every, self.out,
             self.kemask)
-        self.x[:], self.v[:], self.F[:] = x[:, :3], v[:, :3], F[:, :3]
-        self.disp += moved[:, :3]
+        self._unpad()
         if status != ig.REBUILD:
             return n, status
         self._inner_ok = n >= INNER_MIN_STEPS  # (see INNER_MIN_STEPS)
@@ -407,6 +406,13 @@ class Simulation:
         x[:, :3], v[:, :3], F[:, :3] = self.x, self.v, self.F
         x[:, 3] = v[:, 3] = F[:, 3] = moved[:] = 0.0
         return self._pad
+
+    def _unpad(self):
+        """x, v and F back from the ``_padded`` arrays after a padded kernel, its moves added
+        to the displacements since the Verlet list's build."""
+        x, v, F, moved = self._pad
+        self.x[:], self.v[:], self.F[:] = x[:, :3], v[:, :3], F[:, :3]
+        self.disp += moved[:, :3]
 
     def _cut(self, md):
         """(start, nbr, mid, skin) of the sub-list within 1 + skin of the Verlet list's pairs,
@@ -623,8 +629,7 @@ class Simulation:
             n, status = fire_steps(x, v, F, moved, start, nbr, mid, float(self.L),
                                    float(self.gamma), float(self.alpha), state, float(force_tol),
                                    float(skin_f), 2000, float(time_max))
-            self.x[:], self.v[:], self.F[:] = x[:, :3], v[:, :3], F[:, :3]
-            self.disp += moved[:, :3]
+            self._unpad()
             steps += n
             if status == FIRE_NONFINITE:
                 raise EngineError("non-finite force during FIRE minimisation", step=steps,
