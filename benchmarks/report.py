@@ -232,6 +232,55 @@ def bench(name):
     return "\n".join(out)
 
 
+def series(tag, target=30e6):
+    """Every ``jamsweep bench`` (``bench_<tag>_*.json``) and ``lammps_compare.py``
+    (``lammps_compare_1core_<tag>_*.json``) run of one series in time order, one row each: the
+    engine's one-thread rate at each α (a bench's best of its repeats, with their range) and
+    LAMMPS ``gran/hooke`` at α = 0, the VM's level; then how many runs passed ``target``."""
+    runs = []
+    for p in sorted(C.OUT.glob(f"bench_{tag}_*.json")):
+        d = json.loads(p.read_text())
+        rates = {r["alpha"]: (r["atom_steps_per_s"], r["all_atom_steps_per_s"])
+                 for r in d["results"]}
+        runs.append((d["machine"]["date"], "`jamsweep bench`", d["machine"]["git_commit"],
+                     rates, None))
+    for p in sorted(C.OUT.glob(f"lammps_compare_1core_{tag}_*.json")):
+        d = json.loads(p.read_text())
+        t = {e["timing"]["alpha"]: e["timing"] for e in d["kernel"]}
+        rates = {a: (x["engine"]["atom_steps_per_s"], None) for a, x in t.items()}
+        hooke = t.get(0.0, {}).get("gran/hooke", {}).get("atom_steps_per_s")
+        runs.append((d["machine"]["date"], "`lammps_compare.py`", d["machine"]["git_commit"],
+                     rates, hooke))
+    if not runs:
+        return ""
+    runs.sort(key=lambda r: r[0])
+    alphas = sorted({a for r in runs for a in r[3]})
+
+    def cell(rate):
+        best, every = rate
+        mark = "**" if best >= target else ""
+        spread = f" ({min(every) / 1e6:.2f}–{max(every) / 1e6:.2f} M)" if every else ""
+        return f"{mark}{_M(best)}{mark}{spread}"
+
+    out = [f"Series `{tag}`: {len(runs)} runs; bold: at least {target / 1e6:.0f} M.", "",
+           "| run (UTC) | command | commit | " + " | ".join(
+               f"α = {a}, one thread" for a in alphas) + " | LAMMPS `gran/hooke`, α = 0 |",
+           "|---|---|---|" + "---|" * len(alphas) + "---|"]
+    for when, cmd, commit, rates, hooke in runs:
+        cells = " | ".join(cell(rates[a]) if a in rates else "" for a in alphas)
+        out.append(f"| {when[11:16]} | {cmd} | {commit} | {cells} | "
+                   f"{_M(hooke) if hooke else ''} |")
+    out.append("")
+    for a in alphas:
+        for cmd in ("`jamsweep bench`", "`lammps_compare.py`"):
+            got = [r[3][a][0] for r in runs if r[1] == cmd and a in r[3]]
+            if got:
+                out.append(f"- α = {a}, {cmd}: {sum(g >= target for g in got)} of {len(got)} "
+                           f"runs at least {target / 1e6:.0f} M ({min(got) / 1e6:.2f}–"
+                           f"{max(got) / 1e6:.2f} M).")
+    return "\n".join(out)
+
+
 def bench_configuration(name="bench_configuration.json"):
     """The A/B of ``bench_configuration.py``: the bench on the time-capped, the at-rest and
     (since 2026-12-20) the at-rest-and-stable relaxation of the same packing."""
@@ -701,6 +750,7 @@ SECTIONS = {"kernel": kernel,
             "kernel_s15b": lambda: kernel("lammps_compare_1core_s15b.json"),
             "kernel_s15c": lambda: kernel("lammps_compare_1core_s15c.json"),
             "kernel_s15d": lambda: kernel("lammps_compare_1core_s15d.json"),
+            "series_s16": lambda: series("s16"),
             "throughput_s14": lambda: throughput("sweep_throughput_s14.json"),
             "throughput_s14b": lambda: throughput("sweep_throughput_s14b.json"),
             "estimates_quick0": lambda: protocol_estimates("protocol_N500_a0.0.json"),

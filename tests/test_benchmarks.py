@@ -135,3 +135,33 @@ def test_report_full_same_tells_bitwise_equal_runs_apart(bench_modules):
         (_common.OUT / name).write_text(json.dumps({"full": {"m": r}}))
     assert report.full_same("a.json", "b.json").splitlines()[-1].endswith("| 60 / 60 | yes |")
     assert report.full_same("a.json", "c.json").splitlines()[-1].endswith("| no |")
+
+
+def test_report_series_counts_the_runs_past_the_target(bench_modules):
+    """report.py's series table (the docs quote its counts): runs in time order, a bench's best
+    repeat compared with the target, the comparisons counted apart from the bench runs."""
+    import _common
+    import report
+    _common.OUT.mkdir(parents=True, exist_ok=True)
+
+    def bench(k, when, a0, a1):
+        results = [{"alpha": a, "N": 4000, "phi": 0.66, "atom_steps_per_s": max(r),
+                    "all_atom_steps_per_s": r} for a, r in ((0.0, a0), (0.001, a1))]
+        (_common.OUT / f"bench_t_{k}.json").write_text(json.dumps(
+            {"machine": {"date": when, "git_commit": "abc"}, "results": results}))
+
+    bench(1, "2026-12-20 23:50 UTC", [29e6, 31e6], [30e6, 20e6])  # 30 M exactly passes
+    bench(2, "2026-12-21 00:05 UTC", [25e6, 26e6], [29.9e6, 10e6])
+    bench(3, "2026-12-20 23:40 UTC", [35e6], [33e6])
+    timing = [{"timing": {"alpha": 0.0, "engine": {"atom_steps_per_s": 28e6},
+                          "gran/hooke": {"atom_steps_per_s": 5e6}}},
+              {"timing": {"alpha": 0.001, "engine": {"atom_steps_per_s": 31e6}}}]
+    (_common.OUT / "lammps_compare_1core_t_1.json").write_text(json.dumps(
+        {"machine": {"date": "2026-12-20 23:55:00 UTC", "git_commit": "abc"}, "kernel": timing}))
+    text = report.series("t")
+    rows = [line for line in text.splitlines() if line.startswith("| ") and "(UTC)" not in line]
+    assert [r.split("|")[1].strip() for r in rows] == ["23:40", "23:50", "23:55", "00:05"]
+    assert "5.00 M" in rows[2] and "**31.00 M**" in rows[2] and "**" not in rows[3]
+    assert "- α = 0.001, `jamsweep bench`: 2 of 3 runs at least 30 M (29.90–33.00 M)." in text
+    assert "- α = 0.0, `jamsweep bench`: 2 of 3 runs" in text
+    assert "- α = 0.0, `lammps_compare.py`: 0 of 1 runs" in text
