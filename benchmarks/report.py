@@ -751,6 +751,8 @@ SECTIONS = {"kernel": kernel,
             "kernel_s15c": lambda: kernel("lammps_compare_1core_s15c.json"),
             "kernel_s15d": lambda: kernel("lammps_compare_1core_s15d.json"),
             "series_s16": lambda: series("s16"),
+            **{f"kernel_s16_{k}": (lambda k=k: kernel(f"lammps_compare_1core_s16_{k}.json"))
+               for k in (1, 4, 8)},
             "throughput_s14": lambda: throughput("sweep_throughput_s14.json"),
             "throughput_s14b": lambda: throughput("sweep_throughput_s14b.json"),
             "estimates_quick0": lambda: protocol_estimates("protocol_N500_a0.0.json"),
