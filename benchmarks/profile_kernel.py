@@ -273,7 +273,10 @@ def _integrate(x, v, F, disp, dt, L, reps):
 def gas_configuration(N, phi=0.05, alpha=0.001, v_rms=1e-4, seed=1):
     """A dilute gas: ``engine.random_packing`` at phi = 0.05 (no pair within d, 0.07 listed
     pairs per particle) with random velocities of rms ``v_rms`` per component, like the gas
-    states of the seed's compression below phi ~ 0.15, where a state is T_R of moving gas."""
+    states of the seed's compression below phi ~ 0.15, where a state is T_R of moving gas.
+    It is the lighter case: at alpha > 0 the protocol's own gas at the same phi has formed
+    cohesive clusters (``protocol_end_to_end.py``'s ladder state at phi = 0.05) and lists
+    several times more pairs per particle, so its MD steps cost more."""
     import engine
     pk = engine.random_packing(N, phi, seed, alpha)
     v = np.random.default_rng(seed).normal(0.0, v_rms, (N, 3))
