@@ -419,19 +419,22 @@ def rebuild_cost(pk, repeats):
 
 
 def fire_cost(pk, steps, repeats):
-    """FIRE steps (``minimize.fire_steps``: elastic forces and the FIRE update) on the same
-    configuration from rest, force_tol 0 so that none stops early: µs per step, best CPU."""
-    from engine.minimize import fire_steps
+    """FIRE steps as ``Simulation.minimize`` runs them (``minimize.padded_fire_steps`` on the
+    padded copies of the arrays, ``Simulation._padded``; elastic forces and the FIRE update) on
+    the same configuration from rest, force_tol 0 so that none stops early: µs per step, best
+    CPU. (On the whole Verlet list, not on ``minimize``'s sub-list.)"""
+    from engine.minimize import padded_fire_steps
     from engine.simulation import FIRE_DT_MAX, Simulation
+    fire_steps = padded_fire_steps()
 
     def go():
         sim = Simulation(pk.with_(velocities=None))
+        x, v, F, disp = sim._padded()
+        args = (sim.start, sim.nbr, sim.mid, float(sim.L), float(sim.gamma), float(sim.alpha))
         state = np.array([sim.dt, FIRE_DT_MAX, 0.1, 0.0, 0.0])
-        fire_steps(sim.x, sim.v, sim.F, sim.disp, sim.start, sim.nbr, sim.mid, sim.L, sim.gamma,
-                   sim.alpha, state, 0.0, sim.skin, 5, 1e30)  # compiled, warmed
+        fire_steps(x, v, F, disp, *args, state, 0.0, sim.skin, 5, 1e30)  # warmed
         t0 = time.thread_time()
-        n, _ = fire_steps(sim.x, sim.v, sim.F, sim.disp, sim.start, sim.nbr, sim.mid, sim.L,
-                          sim.gamma, sim.alpha, state, 0.0, sim.skin, steps, 1e30)
+        n, _ = fire_steps(x, v, F, disp, *args, state, 0.0, sim.skin, steps, 1e30)
         return (time.thread_time() - t0) / n
 
     best = min(go() for _ in range(repeats))

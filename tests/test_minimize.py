@@ -195,9 +195,10 @@ def test_fire_on_its_sublist_moves_exactly_as_on_the_verlet_list(jammed, pad4, a
 @pytest.mark.parametrize("alpha", [0.0, 0.001])
 def test_padded_fire_agrees_with_the_three_component_fire(jammed, pad4, alpha):
     """The padded FIRE (``minimize.padded_fire_steps``: (N, 4) arrays, its forces with the
-    fast-math flags and the SLP vectoriser) takes the path of ``fire_steps`` to round-off: after 200 steps from a
-    perturbed packing the positions agree to 1e-10 and the FIRE state (time step, mixing,
-    FIRE time) to 1e-9 relative, the padding stays exactly zero, and max |F_i| has fallen."""
+    fast-math flags and the SLP vectoriser) takes the path of ``fire_steps`` to round-off:
+    after 200 steps from a perturbed packing the positions agree to 1e-10 and the FIRE state
+    (time step, mixing, FIRE time) to 1e-9 relative, the padding stays exactly zero, and
+    max |F_i| has fallen."""
     from engine.minimize import elastic_forces, fire_steps, padded_fire_steps
     pk = _perturbed(jammed(alpha=alpha), 8)
     sim = Simulation(pk)
