@@ -655,6 +655,32 @@ def pause(name="pause_before_kernel.json"):
     return "\n".join(out)
 
 
+def vm_levels(name="vm_levels.json"):
+    """``vm_levels.py``: per job the median CPU time in the rounds where the engine's reference
+    steps (N = 4000) ran at their faster and at their slower half (split at the median of its time), the ratio
+    of the two, and the correlation with the engine's time over the rounds."""
+    d = _load(name)
+    if d is None:
+        return ""
+    t = {k: np.asarray(v) for k, v in d["cpu_s"].items()}
+    name_ref = d.get("reference", "md_N4000")
+    ref = t[name_ref]
+    slow = ref > np.median(ref)
+    out = [f"From `{name}` ({_prov(d)}): {d['rounds']} rounds, each job once per round, "
+           "one thread, CPU time.", "",
+           "| job | engine's fast half: median | engine's slow half: median | slow / fast | "
+           f"min–max | correlation with `{name_ref}` |", "|---|---|---|---|---|---|"]
+    for k, a in t.items():
+        fast_m, slow_m = np.median(a[~slow]), np.median(a[slow])
+        rate = d["atom_steps"].get(k)
+        unit = (lambda s: f"{rate / s / 1e6:.1f} M atom-steps/s") if rate else (
+            lambda s: f"{s * 1e3:.0f} ms")
+        out.append(f"| `{k}` | {unit(fast_m)} | {unit(slow_m)} | {slow_m / fast_m:.2f} | "
+                   f"{a.min() * 1e3:.0f}–{a.max() * 1e3:.0f} ms | "
+                   f"{round(np.corrcoef(a, ref)[0, 1], 2) + 0.0:.2f} |")  # (no -0.00)
+    return "\n".join(out)
+
+
 def _full1(tag):
     """The JSON of ``protocol_end_to_end.py --full --alpha 0.001 --G 10 --modes
     converged:1e-6:fire``, renamed with ``tag`` after the run."""
@@ -752,6 +778,11 @@ SECTIONS = {"kernel": kernel,
             "kernel_s15d": lambda: kernel("lammps_compare_1core_s15d.json"),
             "series_s16": lambda: series("s16"),
             **{f"kernel_s16_{k}": (lambda k=k: kernel(f"lammps_compare_1core_s16_{k}.json"))
+               for k in (1, 4, 8)},
+            "series_s17": lambda: series("s17"),
+            "vm_levels": vm_levels,
+            "vm_levels_2": lambda: vm_levels("vm_levels_2.json"),
+            **{f"kernel_s17_{k}": (lambda k=k: kernel(f"lammps_compare_1core_s17_{k}.json"))
                for k in (1, 4, 8)},
             "throughput_s14": lambda: throughput("sweep_throughput_s14.json"),
             "throughput_s14b": lambda: throughput("sweep_throughput_s14b.json"),

@@ -165,3 +165,37 @@ def test_report_series_counts_the_runs_past_the_target(bench_modules):
     assert "- α = 0.001, `jamsweep bench`: 2 of 3 runs at least 30 M (29.90–33.00 M)." in text
     assert "- α = 0.0, `jamsweep bench`: 2 of 3 runs" in text
     assert "- α = 0.0, `lammps_compare.py`: 0 of 1 runs" in text
+
+
+def test_report_vm_levels_splits_the_rounds_by_the_engines_level(bench_modules):
+    """report.py's vm_levels table: the rounds split at the median of the engine's time, each
+    job's median per half and their ratio (synthetic rounds with known times: the engine
+    alternating between two levels, one job that follows it and one that does not)."""
+    import _common
+    import report
+    _common.OUT.mkdir(parents=True, exist_ok=True)
+    (_common.OUT / "vm_levels_t.json").write_text(json.dumps({
+        "machine": {"date": "2026-12-21 01:00 UTC", "git_commit": "abc"}, "rounds": 4,
+        "cpu_s": {"md_N4000": [0.25, 0.40, 0.40, 0.25], "gather": [0.08, 0.10, 0.10, 0.08],
+                  "fma": [0.05, 0.05, 0.06, 0.06]},
+        "atom_steps": {"md_N4000": 8_000_000}}))
+    rows = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]]
+            for line in report.vm_levels("vm_levels_t.json").splitlines()
+            if line.startswith("| `")}
+    assert rows["`md_N4000`"][:3] == ["32.0 M atom-steps/s", "20.0 M atom-steps/s", "1.60"]
+    assert rows["`gather`"][:3] == ["80 ms", "100 ms", "1.25"]
+    assert rows["`fma`"][2] == "1.00" and rows["`fma`"][4] == "0.00"
+
+
+def test_vm_levels_runs_and_reports(bench_modules, tmp_path):
+    """benchmarks/vm_levels.py end to end on a tiny system: every job timed every round, and
+    report.py's table has a row per job."""
+    import report
+    import vm_levels
+    out = tmp_path / "bench" / "vm_levels_small.json"
+    assert vm_levels.main(["--rounds", "3", "--N", "128", "--json", str(out)]) == 0
+    d = json.loads(out.read_text())
+    assert d["reference"] == "md_N128" and set(d["cpu_s"]) == {"md_N128", "gather", "fma"}
+    assert all(len(v) == 3 and min(v) > 0 for v in d["cpu_s"].values())
+    text = report.vm_levels("vm_levels_small.json")
+    assert sum(line.startswith("| `") for line in text.splitlines()) == 3
