@@ -73,7 +73,9 @@ def annotate(ds, spec, rows, extra):
             ds[k] = gr[k]
         for k in ("gr_index", "gr_branch", "gr_phi", "r"):
             ds.coords[k] = gr[k]
-        ds.attrs.update({k: v for k, v in blocks[0].attrs.items()})
+        # the regime boundaries and normalisation describe g(r): on its variable, so that the
+        # dataset's attributes stay the RunSpec fields and the run's metadata (DESIGN.md)
+        ds["gr"].attrs.update(blocks[0].attrs)
     if extra["snapshot"]:
         snaps = extra["snapshot"]
         ds["positions"] = (("snapshot", "particle", "xyz"), np.stack([s[3] for s in snaps]),

@@ -190,6 +190,20 @@ def test_to_dataset_is_dask_backed(results):
         float(ds.p.sel(branch="compression").compute().mean()))
 
 
+def test_derived_attributes_of_older_files_are_not_grid_axes(results):
+    """Files written before 2026-12-21 kept g(r)'s regime boundaries (1 - 2 alpha, 1 - alpha)
+    on the dataset, and every file has its planned number of states: neither is a RunSpec
+    field, so neither may become a dimension next to the alpha it follows."""
+    for alpha, seed in [(0.0, 1), (0.0, 2), (1e-3, 1), (1e-3, 2)]:
+        ds = run_dataset(f"r{alpha}-{seed}", alpha=alpha, seed=seed)
+        ds.attrs.update(r_repulsive=1 - 2 * alpha, r_stabilising=1 - alpha, r_cutoff=1.0,
+                        n_planned_states=20 + seed)
+        write_run(results, ds)
+    ds = catalog.open_catalog(results).to_dataset(vars=["p"])
+    assert ds.p.dims == ("alpha", "seed", "branch", "phi")
+    assert np.isfinite(ds.p.sel(alpha=1e-3, seed=2, branch="compression")).all()
+
+
 def test_missing_combination_is_nan_and_explicit_dims(results):
     for alpha, seed in [(0.0, 1), (0.0, 2), (1e-3, 1)]:
         write_run(results, run_dataset(f"r{alpha}-{seed}", alpha=alpha, seed=seed))

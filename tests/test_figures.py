@@ -13,6 +13,7 @@ import pandas as pd
 import pytest
 import xarray as xr
 
+import catalog
 import engine
 from workflow import figures
 from workflow.analysis import emt, hysteresis
@@ -373,3 +374,21 @@ def test_emt_fit_recovers_synthetic_coefficients():
     fit = fd.emt_fit([fd._run_from_dataset(ds, "r", "s")])
     assert fit["Pi0"] == pytest.approx(Pi0, rel=1e-12) and fit["E0"] == pytest.approx(E0, rel=1e-12)
     assert fit["n_p"] == int(np.sum(dZ < 1.0))
+
+
+def test_run_attributes_are_the_runspec_fields_and_the_catalog_grid_their_varying_ones(tiny):
+    """A run's dataset attributes are its RunSpec fields and the run's metadata (DESIGN.md); a
+    measurement block's own attributes (g(r)'s regime boundaries, which follow alpha) sit on
+    its variable. So the catalog of these runs, unfiltered, has alpha and seed for its grid
+    and nothing derived from them."""
+    metadata = {"run_id", "spec_json", "jamsweep_version", "git_commit", "status", "created",
+                "sweep", "total_wall_time", "n_planned_states"}
+    for spec, ds in tiny["runs"].values():
+        assert set(ds.attrs) - set(spec.flat()) <= metadata
+        if "gr" in ds:
+            assert ds["gr"].attrs["r_repulsive"] == pytest.approx(1 - 2 * spec.alpha)
+    cat = catalog.open_catalog(tiny["results"]).search(protocol="phi")
+    p = cat.to_dataset(vars=["p"])["p"]
+    assert p.dims == ("alpha", "seed", "branch", "phi")
+    # every cell holds a run: the two seeds' runs at each alpha, no combination made up
+    assert int(p.notnull().any(["branch", "phi"]).sum()) == 4

@@ -24,7 +24,7 @@ def test_schema(runs, spec_factory, alpha):
     for k, v in spec.flat().items():
         assert k in ds.attrs
     assert ds.attrs["run_id"] == spec.run_id
-    assert ds.attrs["G"] if False else ds["G"].attrs["method"] == "linear_response"
+    assert ds["G"].attrs["method"] == "linear_response"
     # no NaN anywhere but G where not measured
     for name in VARIABLES:
         if name != "G":

@@ -465,7 +465,8 @@ def gr_frame(groups):
             if not has_block(r, "gr_state"):
                 continue
             ds = r.ds
-            bounds = {k: float(ds.attrs.get(k, default)) for k, default in
+            # on the gr variable; on the dataset in files written before 2026-12-21
+            bounds = {k: float(ds["gr"].attrs.get(k, ds.attrs.get(k, default))) for k, default in
                       (("r_repulsive", 1 - 2 * alpha), ("r_stabilising", 1 - alpha),
                        ("r_cutoff", 1.0))}
             for k in range(ds.sizes["gr_state"]):
