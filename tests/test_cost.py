@@ -1,7 +1,7 @@
 """The accuracy-versus-cost study (workflow/cost.py, issue 8) on a tiny configuration.
 
 N = 64-128 and two or three settings per knob: the machinery, not the numbers of
-docs/accuracy.md (those come from `jamsweep cost --quick`).
+docs/accuracy.md (those come from the full study, `jamsweep cost --out docs`).
 """
 
 import json
@@ -198,3 +198,18 @@ def test_the_report_says_which_engine_computed_the_reused_tasks(study, tmp_path)
     assert again.attrs["engine_versions"]["0123456789ab"] == 1
     text = cost.write_report(again, tmp_path, "jamsweep cost (test)").read_text()
     assert "computed by this engine" in text and "0123456789ab: 1" in text and "--fresh" in text
+
+
+def test_the_report_goes_under_results_unless_told_otherwise(study, tmp_path, monkeypatch):
+    """``jamsweep cost`` writes its report outside the source tree by default, so that running
+    it from a checkout never overwrites the repository's docs/accuracy.md; ``--out docs``
+    does, and the report's command line says so (the study itself is the module's tiny one)."""
+    df, _ = study
+    monkeypatch.setattr(cost, "accuracy_table", lambda *a, **k: df)
+    monkeypatch.chdir(tmp_path)
+    assert cost.main(["--quick"]) == 0
+    assert (tmp_path / "results" / "accuracy" / "accuracy.md").exists()
+    assert not (tmp_path / "docs").exists()
+    assert cost.main(["--quick", "--out", "docs"]) == 0
+    report = (tmp_path / "docs" / "accuracy.md").read_text()
+    assert "Written by `jamsweep cost --quick --out docs`" in report

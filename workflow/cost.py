@@ -2,12 +2,14 @@
 
 ::
 
-    jamsweep cost [--quick] [--out docs] [--results DIR] [--config sweeps/accuracy.toml]
+    jamsweep cost [--quick] [--out DIR] [--results DIR] [--config sweeps/accuracy.toml]
                   [--workers N] [--fresh]
 
 The study is driven by ``sweeps/accuracy.toml`` (its format is documented at the top of that
 file): for each knob the settings, the reference they are compared with and the states they
-are measured on. It writes ``<out>/accuracy.md`` (tables and findings), ``accuracy.csv`` (one
+are measured on. It writes ``<out>/accuracy.md`` (default ``results/accuracy``, outside the
+source tree; ``--out docs`` regenerates the repository's docs/accuracy.md, the full study's
+report), ``accuracy.csv`` (one
 row per knob setting and case) and ``accuracy_pareto.png``/``.pdf`` (error against time,
 log-log, one curve per knob). ``accuracy_table(quick=True, ...)`` returns the same rows as a
 ``pandas.DataFrame`` for notebooks.
@@ -1565,13 +1567,17 @@ def write_report(df, out, command, elapsed=None):
 
 # --- command line -------------------------------------------------------------------------------
 
+DEFAULT_OUT = "results/accuracy"  # like every result, outside the source tree (DESIGN.md)
+
+
 def build_parser():
     ap = argparse.ArgumentParser(prog="jamsweep cost", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true",
                     help="the quick study (<= 15 min on 2 cores): fewer, coarser settings")
-    ap.add_argument("--out", default="docs", metavar="DIR",
-                    help="where accuracy.md, accuracy.csv and the plot go (default docs)")
+    ap.add_argument("--out", default=DEFAULT_OUT, metavar="DIR",
+                    help=f"where accuracy.md, accuracy.csv and the plot go (default {DEFAULT_OUT}; "
+                         "--out docs rewrites the repository's report)")
     ap.add_argument("--results", default="results", metavar="DIR",
                     help="results directory for the task cache and run files (default ./results)")
     ap.add_argument("--config", default=None, metavar="TOML",
@@ -1599,6 +1605,7 @@ def main(args=None):
         print(f"jamsweep cost: error: {e}", file=sys.stderr)
         return 2
     command = "jamsweep cost" + (" --quick" if ns.quick else "") + (
+        f" --out {ns.out}" if ns.out != DEFAULT_OUT else "") + (
         f" --workers {ns.workers}" if ns.workers != min(2, os.cpu_count() or 1) else "")
     t0 = time.perf_counter()
     df = accuracy_table(ns.quick, config, results=ns.results, workers=ns.workers, fresh=ns.fresh,
