@@ -285,7 +285,8 @@ def cmd_validate(args):
     w_eff = min(w, len(sweep.runs))
     longest_lo = max(c.seconds()[0] for c in costs)
     longest_hi = max(c.seconds()[1] for c in costs)
-    print(f"estimated cost: {lo:.3g}-{hi:.3g} atom-steps (states x relaxation steps x N) = "
+    print(f"estimated cost: {lo:.3g}-{hi:.3g} atom-steps (states x relaxation steps x N, a state "
+          "from relax.time to relax.time_max) = "
           f"{_span(t_lo, t_hi)} of one core at {THROUGHPUT_ATOM_STEPS_PER_S:.3g} atom-steps/s "
           f"(measured by jamsweep bench, docs/benchmarks.md); on {w_eff} worker"
           f"{'s' if w_eff != 1 else ''}: about "

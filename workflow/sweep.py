@@ -65,9 +65,10 @@ from engine.protocols import plan as protocol_plan
 from engine.spec import RunSpec, flat_paths
 
 #: Throughput (atom-steps per second per core) for ``jamsweep validate``'s estimated cost: the
-#: ``jamsweep bench`` figure of docs/benchmarks.md (5-8 M on the project's 2.0 GHz Xeon, eta = 1,
-#: N = 4000, phi = 0.66), rounded down; dilute states cost less (free-flight shortcut).
-THROUGHPUT_ATOM_STEPS_PER_S = 6e6
+#: ``jamsweep bench`` figure of docs/benchmarks.md at the low end of its range on the AMD EPYC
+#: VM (20-35 M, eta = 1, N = 4000, phi = 0.66; 5-8 M on the project's first VM, a 2.0 GHz Xeon,
+#: before the kernels of 2026-12-17 to 20); dilute states cost less (free-flight shortcut).
+THROUGHPUT_ATOM_STEPS_PER_S = 20e6
 
 #: Largest number of runs one sweep file may define (a typo like seed = [1..1e6] is caught).
 MAX_RUNS = 100_000
