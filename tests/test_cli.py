@@ -62,6 +62,19 @@ def test_validate_prints_plan_runs_nothing(sweep_file, tmp_path, capsys, monkeyp
     assert not (tmp_path / "results").exists()
 
 
+def test_validate_warns_of_a_dphi_that_tears_the_cohesive_network(sweep_file, tmp_path, capsys):
+    """dphi = 0.02 > 3 phi_min alpha = 1.5e-3 at alpha = 1e-3 (not at alpha = 0): valid, with a
+    warning on stderr; at dphi = 1e-3 no warning."""
+    assert cli.main(["validate", str(sweep_file)]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith(f"warning: {sweep_file}: dphi = 0.02 > 3 phi_min")
+    assert "3 phi_min alpha = 0.0015 at alpha = 0.001:" in err[0]  # (one line: none at alpha = 0)
+    fine = tmp_path / "fine.toml"
+    fine.write_text(SWEEP.replace("dphi = 0.02", "dphi = 0.001"))
+    assert cli.main(["validate", str(fine)]) == 0
+    assert capsys.readouterr().err == ""
+
+
 def _complete_run(spec, store):
     from workflow.runner import _engine
     _, run = _engine()

@@ -178,13 +178,17 @@ def main(argv=None):
 
 
 def _load(path):
+    """The validated sweep (its warnings printed to stderr), or None after printing why not."""
     from .sweep import SweepError, load_sweep
     try:
-        return load_sweep(path)
+        sweep = load_sweep(path)
     except SweepError as e:
         for line in e.messages:
             print(line, file=sys.stderr)
         return None
+    for line in sweep.warnings():
+        print(f"warning: {line}", file=sys.stderr)
+    return sweep
 
 
 # --- run ----------------------------------------------------------------------------------------

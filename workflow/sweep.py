@@ -139,6 +139,31 @@ class Sweep:
                 out.append(name)
         return out
 
+    def warnings(self) -> list:
+        """Settings that are valid but likely not what the physicist meant, one line each.
+
+        A cohesive phi-protocol run whose dphi exceeds 3 phi_min alpha: a decompression step
+        rescales every distance by (1 + dphi/phi)^(1/3), i.e. stretches a contact by about
+        dphi/(3 phi) of its length, and past the attractive range alpha ell_c that tears the
+        cohesive network apart in one step (the accuracy study does this on purpose, which is
+        why it is not an error).
+        """
+        out, seen = [], set()
+        for r in self.runs:
+            s = r.spec
+            if s.protocol != "phi" or s.alpha == 0:
+                continue
+            bound = 3 * s.phi.phi_min * s.alpha
+            key = (s.alpha, s.phi.dphi, s.phi.phi_min)
+            if s.phi.dphi > bound and key not in seen:
+                seen.add(key)
+                out.append(f"{self.path}: dphi = {s.phi.dphi:g} > 3 phi_min alpha = {bound:.3g} "
+                           f"at alpha = {s.alpha:g}: a decompression step stretches every "
+                           "contact by about dphi/(3 phi), past the attractive range alpha, "
+                           "which tears the cohesive network apart at once (valid, but keep "
+                           "dphi below ~3 phi alpha to follow the cohesive branch)")
+        return out
+
     def plan(self) -> dict:
         """The JSON-ready plan: sweep name, checkpoint settings, run ids and flat specs."""
         return {"sweep": self.name, "description": self.description, "n_runs": len(self.runs),
