@@ -264,13 +264,13 @@ def test_missing_blocks_and_runs_skip_figures_with_a_reason(tiny, tmp_path):
     assert "failed" not in err
 
 
-def test_empty_results_dir_exits_1_with_a_clear_message(tmp_path):
+def test_empty_results_dir_exits_1_and_a_missing_one_2_with_a_clear_message(tmp_path):
     (tmp_path / "empty").mkdir()
     rc, out, err = _run(["--results", str(tmp_path / "empty")])
     assert rc == 1
     assert "no complete run" in err and "no figure drawn" in err
     rc, out, err = _run(["--results", str(tmp_path / "nowhere")])
-    assert rc == 1 and "does not exist" in err
+    assert rc == 2 and "does not exist" in err
     assert not (tmp_path / "empty" / "figures").exists()
 
 

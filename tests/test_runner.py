@@ -466,3 +466,27 @@ def test_display_reports_a_restart_it_saw_only_at_completion():
     assert len(fast) == 1 and "resuming from checkpoint at state 30/105" in fast[0]
     assert text.index("restarted fast") < text.index("complete fast")
     assert text.count("restarted slow") == 1
+
+
+def test_dashboard_is_reported_only_where_it_serves(external_cluster, tmp_path):
+    """The run's status line names the dashboard only if its page answers: a scheduler started
+    with --no-dashboard still has a dashboard_link (from the configuration) and still answers
+    on that port, but not with the dashboard."""
+    from distributed import Client
+
+    from workflow.runner import _dashboard
+    sf, _ = external_cluster
+    with Client(scheduler_file=str(sf), timeout="30s") as c:
+        assert _dashboard(c).startswith("http://127.0.0.1:")
+    sf2 = tmp_path / "bare.json"
+    proc = subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", "0",
+                             "--no-dashboard", "--scheduler-file", sf2], env=env(),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        wait_for(lambda: sf2.exists() and sf2.stat().st_size > 0, 60, "the scheduler file")
+        with Client(scheduler_file=str(sf2), timeout="30s") as c:
+            assert c.dashboard_link  # (made up from the configuration)
+            assert _dashboard(c) is None
+    finally:
+        proc.terminate()
+        proc.wait(timeout=20)

@@ -164,7 +164,11 @@ def compare(quick=False, alphas=(0.0, 0.001)):
 
 def main(args=None):
     import argparse
-    ap = argparse.ArgumentParser(prog="jamsweep bench", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(
+        prog="jamsweep bench",
+        description="Kernel throughput in atom-steps per second (N = 4000, phi = 0.66, eta = 1, "
+                    "dt = 0.05; one thread and all cores), printed as JSON on stdout "
+                    "(redirect it to keep it, e.g. > results/bench/bench.json).")
     ap.add_argument("--quick", action="store_true", help="N = 500, a few seconds")
     ap.add_argument("--alpha", type=float, action="append", help="alpha values (default 0.001)")
     ap.add_argument("--compare", action="store_true",

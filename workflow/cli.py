@@ -128,14 +128,15 @@ def build_parser():
                    help="seconds between status lines when the output is not a terminal")
 
     p = sub.add_parser("validate", help="check a sweep file and print its plan; runs nothing")
-    p.add_argument("sweep", metavar="SWEEP")
+    p.add_argument("sweep", metavar="SWEEP", help="sweep file (TOML)")
     p.add_argument("--results", default=None, metavar="DIR",
                    help="also say which runs are already complete in DIR")
     p.add_argument("--workers", type=_workers, default=None, metavar="N",
                    help="workers for the wall-time estimate (default: cores)")
 
     p = sub.add_parser("status", help="table of runs and their state")
-    p.add_argument("--results", default="results", metavar="DIR")
+    p.add_argument("--results", default="results", metavar="DIR",
+                   help="results directory (default ./results)")
     p.add_argument("--sweep", default=None, metavar="NAME", help="only this sweep")
 
     for name, (_, help_text) in DELEGATED.items():
@@ -145,7 +146,8 @@ def build_parser():
     p = sub.add_parser("catalog", help="the catalog index of stored runs")
     csub = p.add_subparsers(dest="catalog_command", metavar="ACTION")
     c = csub.add_parser("rebuild", help="rebuild the index from the run files")
-    c.add_argument("--results", default="results", metavar="DIR")
+    c.add_argument("--results", default="results", metavar="DIR",
+                   help="results directory (default ./results)")
     return ap
 
 

@@ -1571,7 +1571,9 @@ DEFAULT_OUT = "results/accuracy"  # like every result, outside the source tree (
 
 
 def build_parser():
-    ap = argparse.ArgumentParser(prog="jamsweep cost", description=__doc__.split("\n\n")[0],
+    ap = argparse.ArgumentParser(prog="jamsweep cost",
+                                 description="What accuracy costs in time, measured for every "
+                                             "knob of the simulation (sweeps/accuracy.toml).",
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true",
                     help="the quick study (<= 15 min on 2 cores): fewer, coarser settings")

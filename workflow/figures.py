@@ -1108,7 +1108,9 @@ def main(args=None):
         for n in notes:
             print(f"note: {n}", file=sys.stderr)
         print(f"jamsweep figures: {e}; no figure drawn", file=sys.stderr)
-        return 1
+        # a results directory that is not there is bad input (2), as for status and catalog;
+        # one without a complete run is a sweep that has nothing to show yet (1)
+        return 2 if isinstance(e, FileNotFoundError) else 1
     n_phi = sum(r.protocol == "phi" for r in runs)
     print(f"jamsweep figures: {len(runs)} complete runs ({n_phi} phi-protocol, "
           f"{len(runs) - n_phi} pressure-protocol) from {ns.results} -> {out}")

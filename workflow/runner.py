@@ -351,8 +351,15 @@ def _connect(scheduler, security, workers, n_todo):
 
 
 def _dashboard(client):
+    """The dashboard's address, or None when it does not serve its status page: the link is
+    made from the configuration alone, and a scheduler started with ``--no-dashboard`` still
+    answers on that port (its health and metrics routes), with 404 for the dashboard."""
+    from urllib.request import urlopen
     with contextlib.suppress(Exception):
-        return client.dashboard_link
+        link = client.dashboard_link
+        with urlopen(link, timeout=2.0) as r:
+            if r.status == 200:
+                return link
     return None
 
 
