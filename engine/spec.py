@@ -145,7 +145,8 @@ class RunSpec(BaseModel):
         if L <= 3.0 * r_list:
             n_min = math.ceil((3.0 * r_list) ** 3 * 6 * phi_top / (math.pi * (1 - self.alpha) ** 3))
             raise ValueError(f"N = {self.N}: too small for a box at phi = {phi_top} with skin "
-                             f"{self.engine.skin}; N must be >= {n_min}")
+                             f"{self.engine.skin}; N must be >= {n_min} (the box must be wider "
+                             f"than three list cutoffs, 3 (1 + skin) = {3 * r_list:g})")
         p_min = pr.dp if pr.p_min is None else pr.p_min
         if p_min >= pr.p_max:
             raise ValueError(f"pressure.p_min = {p_min}: must be < pressure.p_max = {pr.p_max}")
