@@ -143,10 +143,12 @@ class Sweep:
         """Settings that are valid but likely not what the physicist meant, one line each.
 
         A cohesive phi-protocol run whose dphi exceeds 3 phi_min alpha: a decompression step
-        rescales every distance by (1 + dphi/phi)^(1/3), i.e. stretches a contact by about
-        dphi/(3 phi) of its length, and past the attractive range alpha ell_c that tears the
-        cohesive network apart in one step (the accuracy study does this on purpose, which is
-        why it is not an error).
+        rescales every distance by (1 - dphi/phi)^(-1/3), i.e. stretches a contact by about
+        dphi/(3 phi) of its length. A contact at rest sits near the force-free distance
+        (1 - 2 alpha) ell_c, and a stretch past the stabilising attractive range (alpha ell_c
+        wide, regime (ii) of seed Fig. 2) puts it in the destabilising regime: the cohesive
+        network tears apart in one step (the accuracy study does this on purpose, which is why
+        it is not an error).
         """
         out, seen = [], set()
         for r in self.runs:
@@ -159,9 +161,9 @@ class Sweep:
                 seen.add(key)
                 out.append(f"{self.path}: dphi = {s.phi.dphi:g} > 3 phi_min alpha = {bound:.3g} "
                            f"at alpha = {s.alpha:g}: a decompression step stretches every "
-                           "contact by about dphi/(3 phi), past the attractive range alpha, "
-                           "which tears the cohesive network apart at once (valid, but keep "
-                           "dphi below ~3 phi alpha to follow the cohesive branch)")
+                           "contact by about dphi/(3 phi), past the stabilising attractive "
+                           "range alpha, which tears the cohesive network apart at once (valid, "
+                           "but keep dphi below ~3 phi alpha to follow the cohesive branch)")
         return out
 
     def plan(self) -> dict:
