@@ -141,7 +141,8 @@ class Catalog:
         ----------
         run_id : str
         sweep : str, optional
-            Needed only when the same run id is stored in several sweeps.
+            Which sweep's copy to open. Without it, a run stored in several sweeps (shared
+            between them, the same RunSpec) opens from the first sweep that holds it complete.
         **open_kwargs
             Passed to ``xarray.open_dataset`` (``chunks={}`` for dask, say).
 
@@ -158,9 +159,9 @@ class Catalog:
         where = f" in sweep {sweep!r}" if sweep is not None else ""
         if rows.empty:
             raise KeyError(f"unknown run id {run_id!r}{where}; this catalog has {len(self)} runs")
-        if len(rows) > 1:
-            raise ValueError(f"run id {run_id!r} is stored in several sweeps "
-                             f"({', '.join(rows['sweep'])}); pass sweep=...")
+        if len(rows) > 1:  # the same run id is the same RunSpec: any complete copy will do
+            complete = rows[rows["status"] == rec.COMPLETE]
+            rows = complete if len(complete) else rows
         row = rows.iloc[0]
         if row["status"] != rec.COMPLETE:
             raise RunUnavailableError(_unavailable(row))
@@ -180,7 +181,9 @@ class Catalog:
         dims : sequence of str, optional
             Catalog columns that become dimensions. Default: every RunSpec field whose value
             varies among the selected complete runs, ``protocol, alpha, N, seed`` first and
-            the others in alphabetical order.
+            the others in alphabetical order. A field named like a per-state variable
+            (``relax_time``, the RunSpec's T_R, against the relaxation time each state used)
+            becomes the dimension ``spec_<name>``, since one name cannot be both.
         digits : int
             Significant digits to which the grid coordinate is rounded before runs are
             aligned (see :mod:`catalog.grid`).
@@ -191,7 +194,8 @@ class Catalog:
             Dask-backed, dimensions ``(*dims, branch, phi)`` (``p_target`` instead of ``phi``
             for the pressure protocol) on the union of the runs' grids, NaN where a run lacks
             a state or a combination was not run; a ``run_id`` coordinate on ``dims``;
-            the RunSpec fields common to all runs as attributes.
+            the RunSpec fields common to all runs as attributes. A run stored in several
+            sweeps (shared between them) counts once, unless ``dims`` has ``sweep``.
 
         Raises
         ------
@@ -214,8 +218,11 @@ class Catalog:
         if unknown:
             raise KeyError(f"unknown columns {unknown}; available columns: "
                            f"{', '.join(map(str, runs.columns))}")
+        if "sweep" not in dims:  # a run shared between sweeps is one run
+            runs = runs.drop_duplicates("run_id")
         _check_unique(runs, dims)
-        labels = runs[["run_id", *dims]].reset_index(drop=True)
+        labels = runs[["run_id", *dims]].reset_index(drop=True).rename(
+            columns={d: f"spec_{d}" for d in dims if d in rec.STATE_VARS})
         attrs = _common_attrs(runs, dims)
         return grid.combine_runs(runs["path"].tolist(), labels, protocols[0],
                                  vars=vars, digits=digits, attrs=attrs)

@@ -190,6 +190,17 @@ def test_to_dataset_is_dask_backed(results):
         float(ds.p.sel(branch="compression").compute().mean()))
 
 
+def test_a_runspec_field_named_like_a_state_variable_becomes_a_spec_dimension(results):
+    """relax_time is both a RunSpec field (T_R) and a per-state variable (the time each state
+    used): runs that differ in T_R are laid out along spec_relax_time, next to the variable."""
+    for T, seed in [(100.0, 1), (1000.0, 1), (100.0, 2), (1000.0, 2)]:
+        write_run(results, run_dataset(f"r{T}-{seed}", seed=seed, relax_time=T))
+    ds = catalog.open_catalog(results).to_dataset()
+    assert ds.p.dims == ("seed", "spec_relax_time", "branch", "phi")
+    assert "relax_time" in ds.data_vars and ds.relax_time.dims == ds.p.dims
+    assert ds.run_id.sel(seed=2, spec_relax_time=1000.0).item() == "r1000.0-2"
+
+
 def test_derived_attributes_of_older_files_are_not_grid_axes(results):
     """Files written before 2026-12-21 kept g(r)'s regime boundaries (1 - 2 alpha, 1 - alpha)
     on the dataset, and every file has its planned number of states: neither is a RunSpec
@@ -453,16 +464,21 @@ def test_finished_run_wins_over_stale_failure_record(results):
 
 
 def test_same_run_in_two_sweeps(results):
+    """A run shared between sweeps (the same run id, so the same RunSpec) is one run: it loads
+    without naming a sweep and counts once in a dataset, unless sweep is asked for as a
+    dimension."""
     write_run(results, run_dataset("same", sweep="demo"))
     write_run(results, run_dataset("same", sweep="paper"))
+    write_run(results, run_dataset("other", sweep="paper", seed=2))
     cat = catalog.open_catalog(results)
-    assert len(cat) == 2
-    with pytest.raises(ValueError, match="several sweeps"):
-        cat.load("same")
-    cat.load("same", sweep="paper").close()
-    with pytest.raises(ValueError, match="sweep"):
-        cat.to_dataset()
-    assert cat.to_dataset(dims=["sweep"]).sizes["sweep"] == 2
+    assert len(cat) == 3
+    with cat.load("same") as a, cat.load("same", sweep="paper") as b:
+        assert a.attrs["sweep"] == "demo" and b.attrs["sweep"] == "paper"
+    ds = cat.to_dataset()
+    assert ds.p.dims[0] == "seed" and ds.sizes["seed"] == 2
+    assert sorted(ds.run_id.values.tolist()) == ["other", "same"]
+    both = cat.to_dataset(dims=["sweep", "seed"])
+    assert both.sizes["sweep"] == 2 and both.run_id.sel(sweep="demo", seed=2).item() == ""
 
 
 # --------------------------------------------------------------------------- concurrency
