@@ -80,8 +80,8 @@ class Catalog:
 
     @property
     def run_ids(self) -> list[str]:
-        """The run ids, in table order."""
-        return self._df["run_id"].tolist()
+        """The run ids, in table order, each once (a run shared between sweeps has one id)."""
+        return list(dict.fromkeys(self._df["run_id"].tolist()))
 
     def __len__(self) -> int:
         return len(self._df)

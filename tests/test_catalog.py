@@ -471,7 +471,7 @@ def test_same_run_in_two_sweeps(results):
     write_run(results, run_dataset("same", sweep="paper"))
     write_run(results, run_dataset("other", sweep="paper", seed=2))
     cat = catalog.open_catalog(results)
-    assert len(cat) == 3
+    assert len(cat) == 3 and cat.run_ids == ["same", "other"]
     with cat.load("same") as a, cat.load("same", sweep="paper") as b:
         assert a.attrs["sweep"] == "demo" and b.attrs["sweep"] == "paper"
     ds = cat.to_dataset()
