@@ -14,15 +14,21 @@ from .spec import RunSpec
 from .hessian import hessian
 from .elasticity import bulk_modulus, shear_modulus
 from .driver import Checkpoint
+from .spectra import vdos
+from .structure import pair_distribution
 
 
 def relax(packing, force_tol=1e-12, *, dt=0.05, time_max=1e5):
     """FIRE minimisation to mechanical equilibrium (max |F_i| < force_tol) at fixed box.
 
     Returns the relaxed Packing (velocities zero). Raises EngineError if not converged within
-    ``time_max`` of FIRE time. See ``engine.minimize``.
+    ``time_max`` of FIRE time, ValueError for a force_tol or time_max that is not a finite
+    number > 0. See ``engine.minimize``.
     """
     from .simulation import Simulation
+    for name, value in (("force_tol", force_tol), ("time_max", time_max)):
+        if not (isinstance(value, (int, float, np.number)) and np.isfinite(value) and value > 0):
+            raise ValueError(f"{name} = {value!r}: must be a finite number > 0")
     sim = Simulation(packing, eta=0.0, dt=dt)
     _, ok, _ = sim.minimize(force_tol, time_max)
     if not ok:
@@ -38,16 +44,6 @@ def run(spec, **options):
     """One protocol run -> xarray.Dataset (see ``engine.driver.run``)."""
     from .driver import run as _run
     return _run(spec, **options)
-
-
-def vdos(packing, **options):
-    from .spectra import vdos as _vdos
-    return _vdos(packing, **options)
-
-
-def pair_distribution(packing, **options):
-    from .structure import pair_distribution as _pd
-    return _pd(packing, **options)
 
 
 __all__ = ["Checkpoint", "EnergyDriftWarning", "EngineError", "Packing", "RunSpec", "bulk_modulus", "contacts", "from_koeze",

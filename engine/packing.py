@@ -69,7 +69,11 @@ class Packing:
         return replace(self, **changes)
 
     def rescaled(self, phi):
-        """The affine rescaling of positions and L to packing fraction ``phi`` (seed protocol)."""
+        """The affine rescaling of positions and L to packing fraction ``phi`` (seed protocol);
+        ValueError unless phi is a finite number > 0 (it may exceed close packing, ~0.74: soft
+        spheres overlap)."""
+        if not (isinstance(phi, (int, float, np.number)) and np.isfinite(phi) and phi > 0):
+            raise ValueError(f"phi = {phi!r}: must be a finite number > 0")
         L = box_length(self.N, phi, self.alpha)
         return self.with_(positions=self.positions * (L / self.L), L=L)
 

@@ -66,6 +66,8 @@ def pair_counts(packing, bins, r_max, method="auto"):
 
 def pair_distribution(packing, bins=300, r_max=3.0, method="auto"):
     """g(r) of ``packing`` as an xarray.Dataset with dimension ``r`` (module docstring)."""
+    if method not in ("auto", "cells", "all"):
+        raise ValueError(f"method = {method!r}: must be 'auto', 'cells' or 'all'")
     if not (isinstance(bins, (int, np.integer)) and bins >= 1):
         raise ValueError(f"bins = {bins!r}: must be an integer >= 1")
     if not (np.isfinite(r_max) and r_max > 0):
@@ -73,8 +75,6 @@ def pair_distribution(packing, bins=300, r_max=3.0, method="auto"):
     if not r_max < packing.L / 2:
         raise ValueError(f"r_max = {r_max}: must be < L/2 = {packing.L / 2:.6g} for a unique "
                          "minimum image (use a larger N or a smaller r_max)")
-    if method not in ("auto", "cells", "all"):
-        raise ValueError(f"method = {method!r}: must be 'auto', 'cells' or 'all'")
     counts = pair_counts(packing, int(bins), float(r_max), method)
     e = np.linspace(0.0, r_max, bins + 1)
     N, V = packing.N, packing.volume

@@ -305,3 +305,29 @@ def test_pressure_protocol_too_dense_for_the_box_fails_early_or_as_engine_error(
         engine.run(spec)
     except engine.EngineError as e:
         assert e.run_id == spec.run_id
+
+
+# --- the engine's functions outside RunSpec ---------------------------------------------------
+
+@pytest.mark.parametrize("value", [-1.0, 0.0, NAN, INF, "1e-12"])
+def test_relax_rejects_a_tolerance_or_time_that_is_not_a_finite_positive_number(value):
+    """A negative force_tol once returned the packing unrelaxed, a zero or NaN one ran the whole
+    time cap: both are errors naming the argument, before any FIRE step."""
+    pk = engine.random_packing(64, 0.3, 1, 0.001).rescaled(0.7)
+    with pytest.raises(ValueError, match=r"force_tol = .*: must be a finite number > 0"):
+        engine.relax(pk, force_tol=value)
+    with pytest.raises(ValueError, match=r"time_max = .*: must be a finite number > 0"):
+        engine.relax(pk, 1e-10, time_max=value)
+
+
+@pytest.mark.parametrize("phi", [-1.0, 0.0, NAN, INF])
+def test_rescaled_rejects_a_packing_fraction_that_is_not_a_finite_positive_number(phi):
+    pk = engine.random_packing(64, 0.3, 1, 0.001)
+    with pytest.raises(ValueError, match=r"phi = .*: must be a finite number > 0"):
+        pk.rescaled(phi)
+
+
+def test_pair_distribution_names_a_bad_method_before_checking_r_max():
+    pk = engine.random_packing(64, 0.3, 1, 0.001)
+    with pytest.raises(ValueError, match="method = 'bogus'"):
+        engine.pair_distribution(pk, r_max=100.0, method="bogus")
