@@ -31,7 +31,8 @@ def measure_extras(packing, spec, step, index, extra):
     ms, dphi = spec.measure, spec.phi.dphi
     if protocols.selected(ms.vdos, step, dphi):
         from .spectra import vdos
-        extra["vdos"].append((index, step.branch, step.phi, vdos(packing, bins=ms.vdos.bins)))
+        block = vdos(packing, bins=ms.vdos.bins, equilibrium_tol=None)  # (the state as it is)
+        extra["vdos"].append((index, step.branch, step.phi, block))
     if protocols.selected(ms.gr, step, dphi):
         from .structure import pair_distribution
         extra["gr"].append((index, step.branch, step.phi,

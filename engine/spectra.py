@@ -125,14 +125,19 @@ def from_eigenvalues(lam_M, lam_Mun, bins=60, omega_min=None, omega_max=None,
 
 
 def vdos(packing, bins=60, omega_min=None, omega_max=None, remove_rattlers=True,
-         zero_tol=ZERO_TOL):
+         zero_tol=ZERO_TOL, equilibrium_tol=1e-6):
     """D_M, D_Mun and the area S of ``packing`` as an xarray.Dataset (module docstring).
 
-    Dimension ``omega`` (log-spaced bin centres) with the bin edges as coordinates
+    Dimension ``omega`` (log-spaced bin centres, 1/tau) with the bin edges as coordinates
     ``omega_lower``/``omega_upper`` (and ``omega_edges`` on ``omega_edge``); scalars ``S``,
     ``S_modes`` and the mode counts. Rattlers are removed by default (their rows would add zero
-    modes and, under compression, negative eigenvalues of the stress term).
+    modes and, under compression, negative eigenvalues of the stress term). The spectrum is of
+    vibrations about a minimum, so, as for the moduli (``engine.elasticity``), a packing whose
+    max |F_i| exceeds ``equilibrium_tol`` raises ValueError (None: no check; the protocol
+    measures each state as it is).
     """
+    from .elasticity import _check_equilibrium
+    _check_equilibrium(packing, equilibrium_tol)
     lam_M = eigenvalues(packing, True, remove_rattlers)
     lam_Mun = eigenvalues(packing, False, remove_rattlers)
     ds = from_eigenvalues(lam_M, lam_Mun, bins, omega_min, omega_max, zero_tol)

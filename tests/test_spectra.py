@@ -145,3 +145,12 @@ def test_gr_refuses_r_max_beyond_half_the_box():
         engine.pair_distribution(pk, r_max=2.5)
     ds = engine.pair_distribution(pk, r_max=2.49, bins=10)
     assert ds.sizes["r"] == 10
+
+
+def test_vdos_refuses_a_packing_out_of_equilibrium():
+    """The Hessian's spectrum describes vibrations about a minimum: an unrelaxed packing is
+    refused as the moduli refuse it (it once gave an empty or a negative spectrum silently)."""
+    pk = engine.random_packing(64, 0.3, 1, 0.001).rescaled(0.7)
+    with pytest.raises(ValueError, match="not in mechanical equilibrium"):
+        engine.vdos(pk)
+    assert engine.vdos(pk, equilibrium_tol=None)["S"].size == 1  # the check can be waived
