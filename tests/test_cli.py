@@ -118,6 +118,27 @@ def test_status_table(sweep_file, tmp_path, capsys):
     assert "no such sweep" in capsys.readouterr().err
 
 
+def test_a_run_whose_process_is_gone_is_not_running(sweep_file, tmp_path):
+    """A fresh progress file written on this host by a process that has exited (a killed
+    client's worker) does not make the run "running"; one whose writer lives does."""
+    import socket
+    sw = load_sweep(sweep_file)
+    store = Store(tmp_path / "results", sw.name)
+    store.prepare(sw)
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    here = socket.gethostname()
+    a, b, c = sw.run_ids[:3]
+    store.write_progress(a, {"run_id": a, "state": 3, "n_states": 23, "host": here,
+                             "pid": dead.pid})
+    store.write_progress(b, {"run_id": b, "state": 3, "n_states": 23, "host": here,
+                             "pid": os.getpid()})
+    store.write_progress(c, {"run_id": c, "state": 3, "n_states": 23, "host": "elsewhere",
+                             "pid": dead.pid})  # another host's pid says nothing here
+    assert store.status(a)[0] == "pending"
+    assert store.status(b)[0] == "running" and store.status(c)[0] == "running"
+
+
 def test_status_empty_and_missing(tmp_path, capsys):
     assert cli.main(["status", "--results", str(tmp_path)]) == 0
     assert "no sweeps in" in capsys.readouterr().out

@@ -140,6 +140,21 @@ def check_run_file(path, run_id=None, info=None):
     return None
 
 
+
+def _gone(progress):
+    """Whether a progress file's writer is known to be dead: it ran on this host and its pid is
+    no longer a process (a killed client's workers; on another host only the heartbeat's age
+    can tell, PROGRESS_STALE_S)."""
+    if progress.get("host") != socket.gethostname() or not isinstance(progress.get("pid"), int):
+        return False
+    try:
+        os.kill(progress["pid"], 0)
+    except ProcessLookupError:
+        return True
+    except OSError:  # (exists, owned by someone else)
+        return False
+    return False
+
 class Store:
     """The part of a results directory that belongs to one sweep."""
 
@@ -210,7 +225,8 @@ class Store:
             why = check_run_file(nc, run_id, info)
             return (COMPLETE, info) if why is None else (CORRUPT, why)
         prog = self.read_progress(run_id)
-        if prog is not None and time.time() - prog.get("_mtime", 0) < PROGRESS_STALE_S:
+        if (prog is not None and time.time() - prog.get("_mtime", 0) < PROGRESS_STALE_S
+                and not _gone(prog)):
             return RUNNING, prog
         if self.error_path(run_id).exists():
             try:
