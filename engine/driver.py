@@ -110,6 +110,7 @@ def run(spec, *, checkpoint=None, progress=None, initial=None, shortcuts=True, s
                      run_id=run_id, shortcuts=shortcuts, specialise=specialise)
     rows, extra = {}, {"vdos": [], "gr": [], "snapshot": []}
     first, unjammed = 0, 0
+    wall_before = 0.0  # wall time of the earlier sessions up to the checkpoint resumed from
     state = checkpoint.load() if checkpoint is not None else None
     if state is not None:
         sim.x[:], sim.v[:] = state["x"], state["v"]
@@ -120,6 +121,7 @@ def run(spec, *, checkpoint=None, progress=None, initial=None, shortcuts=True, s
             sim.rebuild()
             sim.at_rest = False  # the first state relaxes by the damped dynamics
         first, unjammed = int(state["next"]), int(state["unjammed"])
+        wall_before = float(state["wall_before"]) if "wall_before" in state else 0.0
         rows = {k[4:]: list(state[k]) for k in state if k.startswith("row_")}
         extra = mechanics.extras_from_checkpoint(state)
     for i in range(first, len(steps)):
@@ -162,13 +164,16 @@ def run(spec, *, checkpoint=None, progress=None, initial=None, shortcuts=True, s
             if spec.phi.stop_after_unjammed and unjammed >= spec.phi.stop_after_unjammed:
                 break
         if checkpoint is not None and checkpoint.due() and i + 1 < len(steps):
-            data = {"x": sim.x, "v": sim.v, "box": sim.box, "next": i + 1, "unjammed": unjammed}
+            data = {"x": sim.x, "v": sim.v, "box": sim.box, "next": i + 1, "unjammed": unjammed,
+                    "wall_before": wall_before + time.perf_counter() - t_run}
             data.update({f"sim_{k}": v for k, v in sim.resume_state().items()})
             data.update({f"row_{k}": np.asarray(v) for k, v in rows.items()})
             data.update(mechanics.extras_to_checkpoint(extra))
             checkpoint.save(data)
     ds = to_dataset(spec, rows, extra, sweep=sweep)
-    ds.attrs["total_wall_time"] = time.perf_counter() - t_run
+    # the sessions' wall time that made the result (an interrupted session's up to its last
+    # checkpoint: the states after it were computed again)
+    ds.attrs["total_wall_time"] = wall_before + time.perf_counter() - t_run
     ds.attrs["n_planned_states"] = len(steps)
     return ds
 

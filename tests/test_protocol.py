@@ -109,6 +109,9 @@ def test_checkpoint_resume_is_bitwise_identical(tmp_path, spec_factory, resume_r
     resumed = resume_run(spec, tmp_path / "c.npz", stop_at=7, every_states=3)
     for name in ("p", "Z", "G", "sigma_xy", "energy", "phi"):
         np.testing.assert_array_equal(ref[name].values, resumed[name].values)
+    # the run's total wall time covers both sessions: at least the sum of its states' (it
+    # once counted the resumed session alone)
+    assert resumed.attrs["total_wall_time"] >= float(resumed["wall_time"].sum()) > 0
 
 
 def test_fire_first_resume_keeps_the_predictor(tmp_path, spec_factory, resume_run):
