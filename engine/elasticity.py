@@ -265,10 +265,13 @@ def elastic_constant(packing, kind="shear", plane="xy", equilibrium_tol=1e-6, so
 
 def shear_modulus(packing, method="linear_response", *, planes="xy", equilibrium_tol=1e-6,
                   **options):
-    """G of a packing. ``method``: "linear_response" (default), "oscillatory", "quasistatic".
+    """G of a packing in E = k/ell_c. ``method``: "linear_response" (default), "oscillatory",
+    "quasistatic".
 
-    ``planes``: "xy" (simple shear x -> x + gamma y, as the seed) or "all" (mean over xy, xz, yz).
-    Options of the dynamic methods are passed on (see ``dynamic_moduli``).
+    ``planes``: "xy" (simple shear x -> x + gamma y, as the seed), "xz", "yz", or "all" (the
+    mean over the three). Options of the dynamic methods are passed on (see
+    ``dynamic_moduli``); the linear response takes none (ValueError). ValueError if the
+    packing's max |F_i| exceeds ``equilibrium_tol`` (None: no check).
     Returns the modulus as a float; ``shear_modulus_details`` returns the ``Modulus`` record.
     """
     return shear_modulus_details(packing, method, planes=planes, equilibrium_tol=equilibrium_tol,
@@ -282,6 +285,10 @@ def shear_modulus_details(packing, method="linear_response", *, planes="xy",
     ``solver`` (linear response): "auto", "cg" or "direct" (see ``_solve``).
     """
     if method == "linear_response":
+        if options:
+            raise ValueError(f"{', '.join(sorted(options))}: not an option of the linear-response "
+                             "method (only 'solver'; the others belong to 'oscillatory' and "
+                             "'quasistatic')")
         names = list(PLANES) if planes == "all" else [planes]
         if any(n not in PLANES for n in names):
             raise ValueError(f"planes = {planes!r}: must be one of 'xy', 'xz', 'yz', 'all'")
@@ -297,5 +304,6 @@ def shear_modulus_details(packing, method="linear_response", *, planes="xy",
 
 
 def bulk_modulus(packing, equilibrium_tol=1e-6, solver="auto"):
-    """K = -V dp/dV from the same machinery (isotropic affine strain plus non-affine relaxation)."""
+    """K = -V dp/dV in E = k/ell_c, from the same machinery (isotropic affine strain plus
+    non-affine relaxation); the same equilibrium check as ``shear_modulus``."""
     return elastic_constant(packing, "bulk", equilibrium_tol=equilibrium_tol, solver=solver).value

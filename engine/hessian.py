@@ -148,5 +148,6 @@ def hessian_parts(packing, stressed=True, remove_rattlers=False):
 
 
 def hessian(packing, stressed=True, remove_rattlers=False):
-    """M (``stressed=True``) or M_un as a scipy.sparse CSR matrix, 3N x 3N (or 3N' x 3N')."""
+    """M (``stressed=True``) or M_un as a scipy.sparse CSR matrix, 3N x 3N (or 3N' x 3N' without
+    the rattlers), in k (the mass is 1, so its eigenvalues are omega^2 in 1/tau^2)."""
     return hessian_parts(packing, stressed, remove_rattlers)[0]

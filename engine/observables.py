@@ -118,12 +118,14 @@ def stress_tensor(packing, *, kinetic=False, eta=0.0, gdot=0.0, pairs=None):
 
 
 def pressure(packing):
-    """Static virial pressure p = (1/3V) sum_{i<j} f(r_ij) r_ij of a configuration at rest."""
+    """Static virial pressure p = (1/3V) sum_{i<j} f(r_ij) r_ij of a configuration at rest, in
+    E = k/ell_c (a float; negative under cohesive tension)."""
     return float(np.trace(stress_tensor(packing)) / 3.0)
 
 
 def shear_stress(packing):
-    """Static shear stress sigma_xy = -(1/V) sum_{i<j} x_ij F_ij,y (seed Supplemental Eq.)."""
+    """Static shear stress sigma_xy = -(1/V) sum_{i<j} x_ij F_ij,y (seed Supplemental Eq.), in
+    E = k/ell_c (a float)."""
     return float(-stress_tensor(packing)[0, 1])
 
 
@@ -170,7 +172,11 @@ def remove_rattlers(N, i, j, z_min=4):
 
 
 def contacts(packing, pairs=None):
-    """Z, rattlers and Psi of the module docstring."""
+    """The contact network of the module docstring as a ``Contacts`` record: ``Z`` (2 N_pair /
+    N_non-rattler, 0 without a network), ``n_rattlers`` and the boolean mask ``rattler``
+    (iteratively fewer than 4 interacting neighbours), ``psi`` (fraction of the non-rattler
+    contacts in the destabilising regime), ``pairs`` ((M, 2) non-rattler interacting pairs),
+    ``n_interacting`` (all interacting pairs) and ``rigid`` (a network exists)."""
     pairs = pairs_within_cutoff(packing) if pairs is None else pairs
     inter = pairs.r < 1.0  # the same rule as the Hessian and the MD kernels (s != 0)
     i, j, r = pairs.i[inter], pairs.j[inter], pairs.r[inter]

@@ -185,6 +185,15 @@ def test_dynamic_methods_validate_their_input(jammed):
         dynamic_moduli.measure(pk, "oscillatory", cycles=0)
 
 
+def test_linear_response_rejects_options_it_does_not_take(jammed):
+    """An option of the dynamic methods (or a typo) given to the linear response was ignored
+    silently; it is an error naming it, while solver still passes."""
+    pk = jammed(alpha=0.0)
+    with pytest.raises(ValueError, match="omega: not an option of the linear-response"):
+        engine.shear_modulus(pk, omega=1e-3)
+    assert engine.shear_modulus(pk, solver="direct") == pytest.approx(engine.shear_modulus(pk))
+
+
 def test_relax_at_strain_respects_lees_edwards(jammed):
     """Relaxing a strained packing with the sheared kernel reaches true (LE) force balance."""
     pk = dynamic_moduli.sheared_copy(jammed(alpha=0.0), 0.01)
