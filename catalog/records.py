@@ -140,12 +140,25 @@ def read_record(path: Path, relpath: str, sweep: str, stat: os.stat_result | Non
     try:
         fields = reader(path)
     except Exception as exc:  # a damaged file of any kind is reported, never raised
-        return {**base, "status": CORRUPT, "error": f"{type(exc).__name__}: {exc}"}
+        return {**_planned_fields(path, run_id), **base, "status": CORRUPT,
+                "error": f"{type(exc).__name__}: {exc}"}
     if fields.get("run_id", run_id) != run_id:
         return {**base, "status": CORRUPT,
                 "error": f"run_id attribute {fields['run_id']!r} does not match the file name"}
     # The catalog's own columns win over same-named fields of the file.
     return {**fields, **{k: v for k, v in base.items() if v is not None or k not in fields}}
+
+
+def _planned_fields(path: Path, run_id: str) -> dict:
+    """The RunSpec fields of ``run_id`` from its sweep's plan.json (``RESULTS/<sweep>/plan.json``,
+    written by ``jamsweep run``), so that a corrupt file's run can still be found by its
+    parameters; {} if there is no such plan or entry."""
+    try:
+        plan = json.loads((path.parent.parent / "plan.json").read_text(encoding="utf-8"))
+        spec = next(r["spec"] for r in plan["runs"] if r.get("run_id") == run_id)
+    except (OSError, ValueError, KeyError, TypeError, StopIteration):
+        return {}
+    return {k: s for k, v in spec.items() if (s := to_scalar(v)) is not None}
 
 
 def _read_run_nc(path: Path) -> dict:

@@ -391,6 +391,21 @@ def test_cli_rebuild_summary(results):
 
 # --------------------------------------------------------------------------- damaged and failed runs
 
+def test_a_corrupt_run_keeps_its_planned_parameters(results):
+    """A damaged file tells nothing of its run, but the sweep's plan.json (written by jamsweep
+    run) does: the corrupt run can still be found by its parameters."""
+    grid4(results)
+    runs = results / "demo" / "runs"
+    (runs / "broken.nc").write_bytes(b"\x89HDF\r\n\x1a\n truncated")
+    (results / "demo" / "plan.json").write_text(json.dumps({"runs": [
+        {"run_id": "broken", "params": {}, "spec": {"protocol": "phi", "alpha": 0.001,
+                                                     "seed": 7, "vdos_phi": [0.6]}}]}))
+    cat = catalog.open_catalog(results)
+    row = cat.search(seed=7).df
+    assert row.run_id.tolist() == ["broken"] and row.status.item() == "corrupt"
+    assert row.alpha.item() == 0.001 and "vdos_phi" not in row  # (lists are not columns)
+
+
 def test_corrupt_runs_are_reported_never_loaded(results):
     grid4(results)
     runs = results / "demo" / "runs"
