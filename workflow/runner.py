@@ -312,8 +312,10 @@ def run_sweep(sweep, results_dir="results", *, workers=None, scheduler=None, sec
     except (KeyboardInterrupt, Interrupted) as e:
         name = e.signum if isinstance(e, Interrupted) else signal.SIGINT
         summary.interrupted = signal.Signals(name).name
+        note = ("" if own_client and not scheduler else " (on an external cluster a run already "
+                "started finishes on its worker: Dask cannot stop a running task)")
         display.event(f"interrupted by {summary.interrupted}: stopping; finished runs are kept and "
-                      "the others resume from their checkpoints when the sweep is run again")
+                      f"the others resume from their checkpoints when the sweep is run again{note}")
     finally:
         _shutdown(client if own_client else None, cluster, futures, store, previous,
                   display, summary)
