@@ -657,8 +657,8 @@ def pause(name="pause_before_kernel.json"):
 
 def vm_levels(name="vm_levels.json"):
     """``vm_levels.py``: per job the median CPU time in the rounds where the engine's reference
-    steps (N = 4000) ran at their faster and at their slower half (split at the median of its time), the ratio
-    of the two, and the correlation with the engine's time over the rounds."""
+    steps (N = 4000) ran in their faster and in their slower half (split at the median of
+    their time), the ratio of the two, and the correlation with the engine's time."""
     d = _load(name)
     if d is None:
         return ""

@@ -17,9 +17,9 @@ thread, so that a sleep or a preemption is not counted):
   iteration and no nested loop);
 - ``fma``: four independent chains of fused multiply-adds (the core's arithmetic alone).
 
-The rounds are split at the median of ``md_N4000``'s time (the first ``--N``'s) into the engine's fast and slow
-halves, and every job's median time is given per half with their ratio: a job that the slow
-level does not touch has a ratio near 1 whichever level the engine met.
+The rounds are split at the median of ``md_N4000``'s time (the first ``--N``'s) into the
+engine's fast and slow halves, and every job's median time is given per half with their ratio:
+a job that the slow level does not touch has a ratio near 1 whichever level the engine met.
 """
 
 import argparse
@@ -40,6 +40,7 @@ import _common as C  # noqa: E402
 ALPHA, PHI, ATOM_STEPS = 0.001, 0.66, 8_000_000
 GATHER_N, GATHER_REPS = 16000, 1000
 FMA_ITERS = 25_000_000
+NS = (4000, 1000)  # the engine's N; the first is the reference whose level splits the rounds
 
 
 @njit(cache=True, fastmath=True)
@@ -63,7 +64,7 @@ def fma(n):
     return a + b + c + d
 
 
-def jobs(Ns=(4000, 1000)):
+def jobs(Ns=NS):
     """name -> (zero-argument callable, atom-steps or None) of the jobs timed each round."""
     from engine.simulation import Simulation
     out = {}
@@ -83,7 +84,7 @@ def jobs(Ns=(4000, 1000)):
     return out
 
 
-def measure(rounds, Ns=(4000, 1000)):
+def measure(rounds, Ns=NS):
     js = jobs(Ns)
     times = {k: [] for k in js}
     with C.Load() as ld:
@@ -92,14 +93,14 @@ def measure(rounds, Ns=(4000, 1000)):
                 t = time.thread_time()
                 fn()
                 times[k].append(time.thread_time() - t)
-    return {"rounds": rounds, "alpha": ALPHA, "phi": PHI, "reference": f"md_N{Ns[0]}", **ld.record,
-            "cpu_s": times, "atom_steps": {k: a for k, (_, a) in js.items() if a}}
+    return {"rounds": rounds, "alpha": ALPHA, "phi": PHI, "reference": f"md_N{Ns[0]}",
+            **ld.record, "cpu_s": times, "atom_steps": {k: a for k, (_, a) in js.items() if a}}
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=40)
-    ap.add_argument("--N", type=int, nargs="+", default=[4000, 1000],
+    ap.add_argument("--N", type=int, nargs="+", default=list(NS),
                     help="the engine's N, the first the reference whose level splits the rounds")
     ap.add_argument("--json", type=Path, default=None)
     ns = ap.parse_args(argv)

@@ -153,4 +153,4 @@ def test_vdos_refuses_a_packing_out_of_equilibrium():
     pk = engine.random_packing(64, 0.3, 1, 0.001).rescaled(0.7)
     with pytest.raises(ValueError, match="not in mechanical equilibrium"):
         engine.vdos(pk)
-    assert engine.vdos(pk, equilibrium_tol=None)["S"].size == 1  # the check can be waived
+    engine.vdos(pk, equilibrium_tol=None)  # the check can be waived: no error

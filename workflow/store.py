@@ -151,8 +151,8 @@ def _gone(progress):
         os.kill(progress["pid"], 0)
     except ProcessLookupError:
         return True
-    except OSError:  # (exists, owned by someone else)
-        return False
+    except PermissionError:  # (alive, another user's)
+        pass
     return False
 
 class Store:
