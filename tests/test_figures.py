@@ -392,3 +392,44 @@ def test_run_attributes_are_the_runspec_fields_and_the_catalog_grid_their_varyin
     assert p.dims == ("alpha", "seed", "branch", "phi")
     # every cell holds a run: the two seeds' runs at each alpha, no combination made up
     assert int(p.notnull().any(["branch", "phi"]).sum()) == 4
+
+
+# x and y of the points each figure draws, as columns of the data saved beside it (its axes)
+DRAWN_COLUMNS = {
+    "fig1c_G_sqrtp": ("sqrt_p", "G_mean"),
+    "fig3a_p_dZ": ("dZ_mean", "p_mean"),
+    "fig3b_G_dZ": ("dZ_mean", "G_mean"),
+    "figS2_G_p": ("p_mean", "G_mean"),
+    "figS5_psi_p": ("p_mean", "psi_mean"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(DRAWN_COLUMNS))
+def test_each_figure_draws_its_saved_columns_on_its_axes(tiny, tmp_path, monkeypatch, name):
+    """The points on a figure's main axes are its saved rows marked plotted, x and y the way
+    round its axis labels say, each group in its own alpha and branch."""
+    drawn = []
+    original = figures.points
+
+    def record(ax, x, y, **kw):
+        drawn.append((ax, np.asarray(x, float), np.asarray(y, float), kw["alpha"], kw["branch"]))
+        return original(ax, x, y, **kw)
+
+    monkeypatch.setattr(figures, "points", record)
+    rc, stdout, stderr = _run(["--results", str(tiny["results"]), "--out", str(tmp_path),
+                               "--only", name])
+    assert rc == 0 and "1 drawn" in stdout, stdout + stderr
+    main = [c for c in drawn if c[0] is c[0].figure.axes[0]]
+    xcol, ycol = DRAWN_COLUMNS[name]
+    t = _csv(tiny, name)
+    t = t[t["plotted"]]
+    assert len(t) > 0 and len(main) > 0
+    for alpha in sorted(set(t["alpha"])):
+        for branch in fd.BRANCHES:
+            want = t[(t["alpha"] == alpha) & (t["branch"] == branch)]
+            got = [c for c in main if c[3] == alpha and c[4] == branch]
+            x = np.concatenate([c[1] for c in got]) if got else np.array([])
+            y = np.concatenate([c[2] for c in got]) if got else np.array([])
+            order, ref = np.lexsort((y, x)), np.lexsort((want[ycol], want[xcol]))
+            np.testing.assert_allclose(x[order], want[xcol].to_numpy()[ref], rtol=1e-12)
+            np.testing.assert_allclose(y[order], want[ycol].to_numpy()[ref], rtol=1e-12)

@@ -336,14 +336,26 @@ def _sel(frame, key, branch=None):
     return t if branch is None else t[t["branch"] == branch]
 
 
-def _hysteresis_panel(ax, frame, keys, var, mask_col="plotted", ms=4.5):
+def _group_points(ax, frame, keys, x, y, ms=4.5):
+    """Each (alpha, N) group's rows with ``plotted`` true, y against x, a branch at a time.
+    x and y name a column, or a seed mean and its error bar where the frame has the pair
+    ``<name>_mean``, ``<name>_sem``."""
+    def column(t, name):
+        if f"{name}_mean" in t:
+            return t[f"{name}_mean"], t[f"{name}_sem"]
+        return t[name], None
+
     for key in keys:
         for branch in fd.BRANCHES:
             t = _sel(frame, key, branch)
-            t = t[t[mask_col]]
-            points(ax, t["phi"], t[f"{var}_mean"], yerr=t[f"{var}_sem"], alpha=key[0],
-                   branch=branch, ms=ms,
+            t = t[t["plotted"]]
+            (xv, xe), (yv, ye) = column(t, x), column(t, y)
+            points(ax, xv, yv, xerr=xe, yerr=ye, alpha=key[0], branch=branch, ms=ms,
                    label=_label(key, branch))
+
+
+def _hysteresis_panel(ax, frame, keys, var, ms=4.5):
+    _group_points(ax, frame, keys, "phi", var, ms=ms)
 
 
 def _main_and_inset(ctx, var):
@@ -451,12 +463,7 @@ def fig1c(ctx):
         raise Skip("no state with p >= 0 and a measured G")
     fig = new_figure()
     ax = fig.add_subplot()
-    for key in keys:
-        for branch in fd.BRANCHES:
-            t = _sel(data, key, branch)
-            t = t[t["plotted"]]
-            points(ax, t["sqrt_p"], t["G_mean"], yerr=t["G_sem"], alpha=key[0], branch=branch,
-                   label=_label(key, branch))
+    _group_points(ax, data, keys, "sqrt_p", "G")
     meta = {"line": "G = c p^(1/2), least squares through the origin on the repulsive seed-mean "
                     "points with p >= p_tol (both branches)"}
     rep = data[(data["alpha"] == 0) & data["plotted"] & ~data["zero_pressure"]]
@@ -577,12 +584,7 @@ def fig3a(ctx):
         raise Skip("no state with a contact network")
     fig = new_figure()
     ax = fig.add_subplot()
-    for key in keys:
-        for branch in fd.BRANCHES:
-            t = _sel(data, key, branch)
-            t = t[t["plotted"]]
-            points(ax, t["dZ_mean"], t["p_mean"], xerr=t["dZ_sem"], yerr=t["p_sem"], alpha=key[0],
-                   branch=branch, label=_label(key, branch))
+    _group_points(ax, data, keys, "dZ", "p")
     t = data[data["plotted"]]
     xmax = max(float(t["dZ_mean"].max()), 0.1) * 1.05
     dz = np.linspace(0.0, xmax, 200)
@@ -622,12 +624,7 @@ def fig3b(ctx):
         raise Skip("no state with a contact network and a measured G")
     fig = new_figure()
     ax = fig.add_subplot()
-    for key in keys:
-        for branch in fd.BRANCHES:
-            t = _sel(data, key, branch)
-            t = t[t["plotted"]]
-            points(ax, t["dZ_mean"], t["G_mean"], xerr=t["dZ_sem"], yerr=t["G_sem"], alpha=key[0],
-                   branch=branch, label=_label(key, branch))
+    _group_points(ax, data, keys, "dZ", "G")
     t = data[data["plotted"]]
     dz = np.linspace(0.0, max(float(t["dZ_mean"].max()), 0.1) * 1.05, 200)
     g0 = emt.G0(dz + Z_ISO, fit["E0"])
@@ -778,12 +775,7 @@ def figS2(ctx):
         raise Skip("no measured G in the cohesive runs")
     fig = new_figure()
     ax = fig.add_subplot()
-    for key in keys:
-        for branch in fd.BRANCHES:
-            t = _sel(data, key, branch)
-            t = t[t["plotted"]]
-            points(ax, t["p_mean"], t["G_mean"], xerr=t["p_sem"], yerr=t["G_sem"], alpha=key[0],
-                   branch=branch, label=_label(key, branch))
+    _group_points(ax, data, keys, "p", "G")
     x0, x1 = ax.get_xlim()
     if x0 < 0:
         ax.axvspan(x0, 0.0, color="#9ecae1", alpha=0.35, lw=0, zorder=0, label=r"$p < 0$")
@@ -884,12 +876,7 @@ def figS5(ctx):
         raise Skip("no cohesive state with a contact network")
     fig = new_figure()
     ax = fig.add_subplot()
-    for key in keys:
-        for branch in fd.BRANCHES:
-            t = _sel(data, key, branch)
-            t = t[t["plotted"]]
-            points(ax, t["p_mean"], t["psi_mean"], xerr=t["p_sem"], yerr=t["psi_sem"],
-                   alpha=key[0], branch=branch, label=_label(key, branch))
+    _group_points(ax, data, keys, "p", "psi")
     ax.set_xlabel(LABEL["p"])
     ax.set_ylabel(LABEL["psi"])
     top = float(np.nanmax(data.loc[data["plotted"], "psi_mean"]))
