@@ -196,11 +196,17 @@ def test_collapse_quality():
     x = np.array([0.0, 0.25, 0.5, 1.0, 1.5, -0.2, 0.3])
     y = np.sqrt(np.clip(x, 0, None)) + 0.1
     y[-1] = np.nan
+    y[4] += 0.3  # a state under tension (x > 1, p < 0) off the line by 0.4
     rms, n = collapse_quality(x, y)
     assert n == 4 and rms == pytest.approx(0.1)
+    # every EMT-stable point (x >= 0), p < 0 included
+    rms, n = collapse_quality(x, y, x_max=np.inf)
+    assert n == 5 and rms == pytest.approx(np.sqrt((4 * 0.1**2 + 0.4**2) / 5))
     assert collapse_quality(x[:4], np.sqrt(x[:4])) == (0.0, 4)
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="0 <= x <= 1"):
         collapse_quality([2.0, -1.0], [1.0, 1.0])
+    with pytest.raises(ValueError):
+        collapse_quality([-2.0, -1.0], [1.0, 1.0], x_max=np.inf)
 
 
 def test_fit_marginal_recovers_known_prefactors():

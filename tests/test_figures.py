@@ -151,6 +151,11 @@ def test_emt_fit_and_collapse_numbers(tiny):
     shown = t[t["plotted"]]
     rms, n = emt.collapse_quality(shown["x_mean"], shown["y_mean"])
     assert meta["collapse_rms"] == pytest.approx(rms, rel=1e-12) and meta["collapse_n"] == n
+    # ... and over every plotted point with x >= 0, the states under tension (x > 1) included
+    stable = shown[shown["x_mean"] >= 0]
+    assert meta["collapse_n_all"] == len(stable.dropna(subset=["y_mean"])) >= meta["collapse_n"]
+    assert meta["collapse_rms_all"] == pytest.approx(
+        np.sqrt(np.nanmean((stable["y_mean"] - np.sqrt(stable["x_mean"])) ** 2)), rel=1e-12)
     # x and y of each plotted point: per-run excess rigidity, then the mean over the seeds
     runs = _phi_runs(tiny, 0.001)
     for row in shown.itertuples():
@@ -325,8 +330,9 @@ def test_sweep_files_are_valid(name):
     if name == "paper":
         assert {s.N for s in specs} == {4000, 1000}
         s = specs[0]
-        assert (s.phi.dphi, s.relax.mode, s.relax.time, s.phi.phi_max) == (1e-4, "fixed", 100.0,
-                                                                           0.68)
+        # the seed's T_R of damped dynamics, finished to rest (sweeps/paper.toml, Decisions)
+        assert (s.phi.dphi, s.relax.time, s.phi.phi_max) == (1e-4, 100.0, 0.68)
+        assert (s.relax.mode, s.relax.force_tol, s.relax.fire_first) == ("converged", 1e-9, False)
     if name == "paper-pressure":
         s = specs[0]
         assert (s.pressure.dp, s.pressure.p_max, s.pressure.A, s.relax.time) == (1e-5, 0.017, 10.0,

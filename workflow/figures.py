@@ -46,8 +46,11 @@ vDOS-area plots.
 EMT (Fig. 3, S9): Pi0 and E0 are fitted on the repulsive compression states with
 0 < Z - Z_iso < 1 (``workflow.analysis.figures_data.emt_fit``); p_c(Z) = Pi0 (Z - Z_iso)^2 and
 G_0(Z) = E0 (Z - Z_iso). The collapse quality is the RMS deviation of the seed-mean points
-from sqrt(x) over 0 <= x <= 1 (``workflow.analysis.emt.collapse_quality``), also given over
-the individual states; both are printed and saved in ``fig3c_collapse.json``.
+from sqrt(x) over 0 <= x <= 1, i.e. 0 <= p <= p_c (``workflow.analysis.emt.collapse_quality``),
+also given over the individual states, and over the seed means with any x >= 0, which adds
+the states under tension (p < 0, x > 1; near isostaticity their x and y grow without bound,
+which is why they are not in the first number); all are printed and saved in
+``fig3c_collapse.json``.
 
 A figure whose data are not in the results (no cohesive runs, no vDOS or g(r) blocks, no
 pressure-protocol runs, too few states for the EMT fit, ...) is skipped with a one-line
@@ -703,6 +706,7 @@ def _collapse_meta(fit, data, states):
     shown = data[data["plotted"]]
     seed_mean = fd.collapse_numbers(shown)
     per_state = fd.collapse_numbers(states)
+    seed_mean_all = fd.collapse_numbers(shown, x_max=np.inf)
     (x0, x1), (y0, y1) = collapse_view(shown["x_mean"].to_numpy(float),
                                        shown["y_mean"].to_numpy(float))
     x, y = shown["x_mean"].to_numpy(float), shown["y_mean"].to_numpy(float)
@@ -711,9 +715,12 @@ def _collapse_meta(fit, data, states):
         "view": {"xlim": [x0, x1], "ylim": [y0, y1], "points_outside_view": outside},
         "collapse_rms": seed_mean["rms"], "collapse_n": seed_mean["n"],
         "collapse_rms_states": per_state["rms"], "collapse_n_states": per_state["n"],
-        "collapse_definition": "RMS of y - sqrt(x) over the points with 0 <= x <= 1 "
-                               "(workflow.analysis.emt.collapse_quality); collapse_rms over the "
-                               "plotted seed means, collapse_rms_states over every state"}
+        "collapse_rms_all": seed_mean_all["rms"], "collapse_n_all": seed_mean_all["n"],
+        "collapse_definition": "RMS of y - sqrt(x) over the points with 0 <= x <= 1, i.e. "
+                               "0 <= p <= p_c (workflow.analysis.emt.collapse_quality); "
+                               "collapse_rms over the plotted seed means, collapse_rms_states "
+                               "over every state; collapse_rms_all over the plotted seed means "
+                               "with any x >= 0, p < 0 included (x > 1)"}
 
 
 def fig3c(ctx):
@@ -1072,7 +1079,9 @@ def emt_line(m):
             f"E0/E = {_g(m['E0'])} +- {_g(m['E0_se'], '.2g')} "
             f"(fit on {m['n_p']} / {m['n_G']} states: {m['source']}); collapse RMS "
             f"{_g(m['collapse_rms'], '.3g')} over {m['collapse_n']} seed-mean points, "
-            f"{_g(m['collapse_rms_states'], '.3g')} over {m['collapse_n_states']} states")
+            f"{_g(m['collapse_rms_states'], '.3g')} over {m['collapse_n_states']} states "
+            f"(0 <= x <= 1); {_g(m['collapse_rms_all'], '.3g')} over the "
+            f"{m['collapse_n_all']} seed-mean points with any x >= 0, p < 0 included")
 
 
 def main(args=None):

@@ -351,7 +351,8 @@ def excess_rigidity(G, Z, p, Pi0, E0, Z_iso=6.0):
     x : ndarray
         Breakdown of marginal stability, (p_c(Z) - p)/p_c(Z).  x < 0 means p > p_c.
     y : ndarray
-        Excess rigidity, (G - G_0(Z))/G_0(Z).  EMT predicts y = sqrt(x) for 0 <= x <= 1.
+        Excess rigidity, (G - G_0(Z))/G_0(Z).  EMT predicts y = sqrt(x) for x >= 0 (p <= p_c;
+        x > 1 is p < 0).
 
     Both are NaN where they are undefined: Z <= Z_iso (p_c = G_0 = 0) or an input is NaN
     (e.g. G not measured at that state, as in the run datasets).
@@ -425,19 +426,26 @@ def fit_marginal(Z, p, G, Z_iso=6.0, dZ_max=1.0):
     return fits["p"].slope, fits["G"].slope, info
 
 
-def collapse_quality(x, y):
+def collapse_quality(x, y, x_max=1.0):
     """How well data follow the EMT scaling y = sqrt(x), Eq. (eq:general_scaling).
+
+    EMT predicts y = sqrt(x) wherever p <= p_c, that is for every x >= 0: 0 <= x <= 1 is
+    0 <= p <= p_c, and x > 1 is p < 0 (cohesive packings under tension). Near isostaticity
+    (p_c, G_0 -> 0) x and y of a state with p < 0 grow without bound, and a few such points
+    would decide an RMS over all x; so the default range is 0 <= x <= 1, and
+    ``x_max=np.inf`` takes every EMT-stable point (the figures report both).
 
     Parameters
     ----------
     x, y : array_like
         Output of :func:`excess_rigidity`.
+    x_max : float, default 1
+        Upper end of the range of x used (``np.inf``: every x >= 0).
 
     Returns
     -------
     rms : float
-        Root-mean-square of y - sqrt(x) over the points with 0 <= x <= 1 and finite y
-        (the EMT-stable range, where the prediction is defined and bounded).
+        Root-mean-square of y - sqrt(x) over the points with 0 <= x <= x_max and finite y.
     n : int
         Number of points used.
 
@@ -447,8 +455,8 @@ def collapse_quality(x, y):
         If no point qualifies.
     """
     x, y = np.broadcast_arrays(np.asarray(x, dtype=float).ravel(), np.asarray(y, dtype=float).ravel())
-    use = (x >= 0) & (x <= 1) & np.isfinite(y)
+    use = (x >= 0) & (x <= x_max) & np.isfinite(y)
     n = int(use.sum())
     if n == 0:
-        raise ValueError("collapse_quality: no point with 0 <= x <= 1 and finite y")
+        raise ValueError(f"collapse_quality: no point with 0 <= x <= {x_max} and finite y")
     return float(np.sqrt(np.mean((y[use] - np.sqrt(x[use])) ** 2))), n

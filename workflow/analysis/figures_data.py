@@ -350,12 +350,13 @@ def emt_fit(runs, Z_iso=Z_ISO, dZ_max=1.0):
                            N=r.N, seed=r.seed) for r in runs])
 
 
-def collapse_numbers(frame, prefix=""):
-    """Collapse quality of the points of a frame with columns x_mean, y_mean (or x, y)."""
+def collapse_numbers(frame, prefix="", x_max=1.0):
+    """Collapse quality of the points of a frame with columns x_mean, y_mean (or x, y) with
+    0 <= x <= x_max (``emt.collapse_quality``)."""
     x = frame[f"{prefix}x_mean" if f"{prefix}x_mean" in frame else "x"].to_numpy(float)
     y = frame[f"{prefix}y_mean" if f"{prefix}y_mean" in frame else "y"].to_numpy(float)
     try:
-        rms, n = emt.collapse_quality(x, y)
+        rms, n = emt.collapse_quality(x, y, x_max)
     except ValueError:
         return dict(rms=None, n=0)
     return dict(rms=rms, n=n)
