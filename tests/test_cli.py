@@ -157,6 +157,7 @@ def test_status_empty_and_missing(tmp_path, capsys):
     (["run", "{s}", "--results", "{f}"], "exists and is not a directory"),
     (["run", "{s}", "--scheduler-file", "{t}/missing.json"], "no such file"),
     (["run", "{s}", "--tls-ca-file", "{f}"], "go together"),
+    (["run", "{s}", "--scheduler", "tls://127.0.0.1:1"], "a tls:// scheduler needs --tls-ca-file"),
     (["run", "{s}", "--status-interval", "0"], "--status-interval 0.0: must be > 0"),
     (["validate", "{s}", "--results", "{t}/none"], "no such directory"),
     (["nonsense"], "invalid choice"),

@@ -195,6 +195,14 @@ def _load(path):
 
 # --- run ----------------------------------------------------------------------------------------
 
+def dask_tls_configured():
+    """Whether Dask's own configuration gives the client TLS credentials
+    (``distributed.comm.tls.ca-file`` and ``distributed.comm.tls.client.cert``)."""
+    import dask
+    return bool(dask.config.get("distributed.comm.tls.ca-file", None)
+                and dask.config.get("distributed.comm.tls.client.cert", None))
+
+
 def cmd_run(args):
     results = _results_dir(args.results)
     if args.status_interval <= 0 or args.status_interval != args.status_interval:
@@ -217,6 +225,11 @@ def cmd_run(args):
     scheduler = args.scheduler
     if args.scheduler_file:
         scheduler = _address_from_file(args.scheduler_file)
+    if (scheduler and scheduler.startswith("tls://") and security is None
+            and not dask_tls_configured()):
+        raise UsageError(f"scheduler {scheduler}: a tls:// scheduler needs --tls-ca-file, "
+                         "--tls-cert and --tls-key (or Dask's distributed.comm.tls "
+                         "configuration)")
     try:
         summary = run_sweep(sweep, results, workers=args.workers, scheduler=scheduler,
                             security=security,
