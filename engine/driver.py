@@ -178,6 +178,22 @@ def run(spec, *, checkpoint=None, progress=None, initial=None, shortcuts=True, s
     return ds
 
 
+def _label_coordinates(ds):
+    """Units and long names of the state number and of the blocks' coordinates (vdos_*, gr_*,
+    snapshot_*: which state a block was taken at); a label has the unit "" (none)."""
+    ds["state"].attrs.update(units="1", long_name="protocol state number")
+    ds["branch"].attrs.setdefault("units", "")
+    for block in ("vdos", "gr", "snapshot"):
+        for suffix, units, long_name in (
+                ("state", "1", f"{block} block number"),
+                ("index", "1", f"protocol state of the {block} block"),
+                ("branch", "", f"protocol branch of the {block} block"),
+                ("phi", "1", f"packing fraction of the {block} block")):
+            name = f"{block}_{suffix}"
+            if name in ds.variables:
+                ds[name].attrs.update(units=units, long_name=long_name)
+
+
 def to_dataset(spec, rows, extra, sweep=None):
     """Assemble the run dataset with units and long names on every variable."""
     from . import mechanics
@@ -197,6 +213,7 @@ def to_dataset(spec, rows, extra, sweep=None):
             values = values.astype(np.int8)
         ds[name] = ("state", values, {"units": units, "long_name": long_name})
     mechanics.annotate(ds, spec, rows, extra)
+    _label_coordinates(ds)
     ds.attrs.update(spec_attrs(spec))
     ds.attrs.update(run_id=spec.run_id, spec_json=spec.canonical_json(), jamsweep_version=VERSION,
                     git_commit=git_commit(), status="complete",

@@ -130,3 +130,17 @@ def test_fire_first_resume_keeps_the_predictor(tmp_path, spec_factory, resume_ru
                          check=pending_predictor)
     for name in ("p", "Z", "G", "relax_steps", "energy"):
         np.testing.assert_array_equal(ref[name].values, resumed[name].values)
+
+
+def test_every_variable_and_coordinate_has_units_and_long_name():
+    """DESIGN.md: every variable has units and long_name, the blocks' coordinates included."""
+    spec = engine.RunSpec(N=64, alpha=0.001, seed=3,
+                          phi=dict(phi_initial=0.30, phi_max=0.64, phi_min=0.60, dphi=0.02),
+                          relax=dict(mode="converged", time=20.0),
+                          measure=dict(vdos=dict(phi=[0.62]), gr=dict(phi=[0.62], r_max=1.5),
+                                       snapshot=dict(phi=[0.62])))
+    ds = engine.run(spec)
+    assert {"vdos_state", "gr_state", "snapshot_index"} <= set(ds.variables)
+    missing = [k for k in ds.variables
+               if not {"units", "long_name"} <= set(ds[k].attrs)]
+    assert not missing, missing
