@@ -6,8 +6,10 @@ with the affine strain derivative of the pair separations dr_ij/dgamma = y_ij e_
 the xy plane, x -> x + gamma y), the pair blocks B_ij of the Hessian (``hessian``),
     d2U/dgamma2|_affine = sum_<ij> (dr_ij)^T B_ij (dr_ij),   Xi_i = sum_j B_ij dr_ij
 (the force on i per unit affine strain, with a minus sign), and M^+ the pseudo-inverse of M on
-the space orthogonal to its zero modes. Rattlers are removed (rows, columns and their pairs) and
-the three translations are removed by pinning one particle: Xi sums to zero, so the pinned
+the space orthogonal to its zero modes. Floppy rattlers are removed (rows, columns and their
+pairs; ``hessian.floppy_rattlers``: not every particle with fewer than 4 neighbours, since under
+cohesion such a particle can carry tension and stress) and the three translations are removed
+by pinning one particle: Xi sums to zero, so the pinned
 solution solves M u = Xi exactly and Xi^T u is unchanged by translations. One sparse solve per
 deformation: SuperLU in symmetric mode up to ``DIRECT_MAX_DOF`` degrees of freedom, block-Jacobi
 preconditioned conjugate gradients above, matrix-free on the pair blocks (``cg``), with the
@@ -232,7 +234,7 @@ def _affine_forces(B, d, n, i, j):
 def elastic_constants(packing, deformations, equilibrium_tol=1e-6, solver="auto"):
     """(1/V)[affine - Xi^T M^+ Xi] for each (kind, plane) in ``deformations``, one Hessian."""
     _check_equilibrium(packing, equilibrium_tol)
-    M, pairs, B, keep, (i, j) = hessian_blocks(packing, stressed=True, remove_rattlers=True)
+    M, pairs, B, keep, (i, j) = hessian_blocks(packing, stressed=True, remove_rattlers="floppy")
     if pairs.r.size == 0:
         return [Modulus(0.0, 0.0, 0.0, "linear_response") for _ in deformations]
     V = packing.volume

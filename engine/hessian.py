@@ -4,8 +4,10 @@
 
 where <ij|u> = u_i - u_j, so the pair block B_ij enters as +B at (i,i) and (j,j) and -B at
 (i,j) and (j,i). The sum runs over every pair closer than ell_c (s_ij != 0). ``stressed=False``
-drops the tension term. Rattlers (``contacts``) can be removed: their rows and columns and every
-pair that involves them are dropped.
+drops the tension term. Rattlers can be removed: their rows and columns and every pair that
+involves them are dropped. ``remove_rattlers=True`` removes the rattlers of ``contacts`` (the
+seed's Z rule: iteratively fewer than 4 interacting neighbours); ``"floppy"`` only those of them
+that are floppy (``floppy_rattlers``), as the linear-response G needs.
 
 ``PairHessian`` holds M as its pair blocks and applies it without assembling it,
 M u = sum_<ij> |ij> B_ij (u_i - u_j): per pair 6 numbers (B_ij is symmetric) instead of the 36
@@ -118,16 +120,66 @@ class PairHessian:
         return self._csr
 
 
+#: a particle's diagonal block of M whose smallest eigenvalue is at most this (in k) is floppy
+FLOPPY_TOL = 1e-10
+
+
+def floppy_rattlers(packing, pairs, z_min=4, tol=FLOPPY_TOL):
+    """Boolean mask of the particles that the linear response can leave out of M: iteratively,
+    those with fewer than ``z_min`` interacting neighbours (among the particles not yet left
+    out) whose diagonal block M_kk = sum of the B_kj of those pairs, stress term included,
+    has its smallest eigenvalue <= ``tol``.
+
+    Why not every rattler of the Z rule: leaving particle k out of M u = Xi is exact when k
+    can follow any displacement of its neighbours at no cost, that is when its block has a
+    null direction that its pairs do not couple (a particle with one or two force-free pairs).
+    A particle with fewer than 4 neighbours whose pairs carry force is not such a particle:
+    a chain particle held by two pairs in tension, or a particle pulled by three coplanar
+    ones, has a positive-definite block (the tension term -f/r > 0 across each pair) and
+    carries shear stress; leaving it out, as the Z rule would, takes its part out of G
+    (tests/test_elasticity.py). One with three non-coplanar pairs has a positive-definite
+    block too and is kept; it adds nothing to G when its pairs carry no force, so keeping it
+    changes nothing but the solve's size. A particle whose block has a negative eigenvalue
+    (two pairs under compression: it would buckle sideways) is left out as the Z rule does; in
+    a relaxed packing its forces are at the force tolerance's level.
+    """
+    N = packing.N
+    i, j = pairs.i, pairs.j
+    B = pair_blocks(packing, pairs, stressed=True)
+    alive = np.ones(i.size, bool)
+    out = np.zeros(N, bool)
+    while True:
+        deg = np.bincount(i[alive], minlength=N) + np.bincount(j[alive], minlength=N)
+        cand = np.flatnonzero((deg < z_min) & ~out)
+        if cand.size == 0:
+            return out
+        ia, ja, Ba = i[alive], j[alive], B[alive]
+        D = scatter_pairs(N, np.concatenate([ia, ja]), np.zeros(0, np.int64),
+                          np.concatenate([Ba, Ba]))
+        lam = np.linalg.eigvalsh(D[cand])[:, 0]
+        new = cand[lam <= tol]
+        if new.size == 0:
+            return out
+        out[new] = True
+        alive &= ~(out[i] | out[j])
+
+
 def hessian_blocks(packing, stressed=True, remove_rattlers=False):
     """(H, pairs, blocks, keep, (i, j)) as ``hessian_parts``, with M as a ``PairHessian`` H
-    (not assembled)."""
+    (not assembled). ``remove_rattlers``: False, True (the Z rule) or "floppy" (module
+    docstring)."""
+    if remove_rattlers not in (False, True, "floppy"):
+        raise ValueError(f"remove_rattlers = {remove_rattlers!r}: must be False, True or 'floppy'")
     pairs = pairs_within_cutoff(packing)
     if pairs.r.size and pairs.r.min() == 0.0:
         raise ValueError("positions: two particles coincide (r = 0): the Hessian is undefined")
     keep = np.arange(packing.N)
     sel = np.ones(pairs.r.size, bool)
     if remove_rattlers:
-        rat = _contacts(packing, pairs).rattler
+        if remove_rattlers == "floppy":
+            rat = floppy_rattlers(packing, pairs)
+        else:
+            rat = _contacts(packing, pairs).rattler
         sel = ~(rat[pairs.i] | rat[pairs.j])
         keep = np.flatnonzero(~rat)
     new = -np.ones(packing.N, np.int64)

@@ -3,7 +3,11 @@
 G is measured every ``measure.G.every``-th state (state index modulo ``every``) by
 ``measure.G.method``; the dataset records the method and its parameters in the attributes of
 ``G`` and the solver residual per state in ``G_residual``. G is measured only where a
-non-rattler contact network exists; elsewhere the packing is a fluid and G = 0 exactly.
+non-rattler contact network exists (the Z rule); elsewhere it is recorded as 0, exact for a
+fluid. (The linear response itself keeps the Z-rule rattlers that carry tension,
+``hessian.floppy_rattlers``; a frame made only of such particles, strings under tension
+without any particle of 4 or more neighbours, has G > 0 but is recorded 0 here. At the
+seed's alpha <= 1e-3 none was met.)
 The vDOS, g(r) and position snapshots are taken at the states their selections name.
 """
 

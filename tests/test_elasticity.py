@@ -6,7 +6,8 @@ import pytest
 import engine
 from engine import dynamic_moduli
 from engine.elasticity import shear_modulus_details
-from engine.hessian import hessian
+from engine.hessian import floppy_rattlers, hessian, hessian_blocks
+from engine.observables import pairs_within_cutoff
 
 FCC_PHI_CLOSE = np.pi / (3 * np.sqrt(2))  # FCC at contact: r0 = d
 
@@ -427,3 +428,60 @@ def test_negative_G_near_a_shear_instability_is_the_quasistatic_modulus():
         if checked:
             break
     assert checked >= 1, "no converged state with G < -1e-4 for seeds 2-13 (the premise moved)"
+
+
+def tensioned_strings(alpha=0.05, b=0.93, cells=4):
+    """A simple-cubic frame of strings under tension: nodes at the sites of a cubic lattice of
+    spacing 2b, each joined to its six neighbours by a string of two pairs of length b through
+    a midpoint particle. b lies in the stabilising attractive regime (1 - 2 alpha, 1 - alpha),
+    where f(b) < 0 (tension) and s = +1. Every midpoint has two neighbours, so the Z rule
+    makes rattlers of them all, and then of the nodes."""
+    g = np.arange(cells)
+    nodes = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3) * 2 * b
+    x = np.concatenate([nodes, nodes + [b, 0, 0], nodes + [0, b, 0], nodes + [0, 0, b]]) + 0.1
+    return engine.Packing(x, 2 * b * cells, alpha)
+
+
+def test_strings_under_tension_have_the_modulus_of_their_tension():
+    """Simple shear x -> x + gamma y tilts the strings along y: the nodes move affinely (every
+    node is a centre of symmetry) and a midpoint stays on its string's line, so each y string
+    of length 2b lengthens by 2b gamma^2 / 2 against its tension T = -f(b). One y string per
+    cell of volume (2b)^3: G = T 2b / (2b)^3 = -f(b) / (4 b^2), and p = f(b) / (4 b^2)
+    (six pairs of length b per cell). The Z rule finds no network here, but the midpoints'
+    blocks are positive definite (tension across each pair), so none is floppy."""
+    alpha, b = 0.05, 0.93
+    pk = tensioned_strings(alpha, b)
+    f = float(engine.pair_force(b, alpha))
+    assert f < 0 and engine.stiffness_sign(b, alpha) == 1
+    assert engine.contacts(pk).n_rattlers == pk.N          # every particle a Z-rule rattler
+    assert engine.pressure(pk) == pytest.approx(f / (4 * b * b), rel=1e-12)
+    assert engine.shear_modulus(pk) == pytest.approx(-f / (4 * b * b), rel=1e-10)
+
+
+def test_particles_under_tension_with_fewer_than_four_neighbours_carry_shear_stress():
+    """A relaxed cohesive packing (alpha = 0.05) with Z-rule rattlers, some held by pairs in
+    tension: linear response (which keeps them) against quasistatic shear (strain, relax, the
+    stress difference), which sees every particle. Leaving all the Z-rule rattlers out of M,
+    as before, gave G 25 % low here."""
+    pk = engine.relax(engine.random_packing(200, 0.3, 1, 0.05).rescaled(0.55), force_tol=1e-12)
+    c = engine.contacts(pk)
+    assert c.rigid and c.n_rattlers > 10
+    lr = engine.shear_modulus(pk)
+    qs = shear_modulus_details(pk, "quasistatic", gamma0=1e-5, force_tol=1e-9, eta=1.0)
+    assert lr == pytest.approx(qs.value, rel=1e-3)
+    _, _, _, keep, _ = hessian_blocks(pk, remove_rattlers="floppy")
+    assert c.n_rattlers > pk.N - keep.size > 0  # some rattlers floppy, some kept
+
+
+def test_floppy_rattlers_are_z_rule_rattlers():
+    """The floppy rule only ever leaves out Z-rule rattlers (fewer than 4 neighbours among the
+    particles kept), here in a repulsive and a cohesive packing; and a bad rule is named."""
+    for alpha, phi in ((0.0, 0.66), (0.05, 0.55)):
+        pk = engine.relax(engine.random_packing(200, 0.3, 2, alpha).rescaled(phi),
+                          force_tol=1e-12)
+        c = engine.contacts(pk)
+        floppy = floppy_rattlers(pk, pairs_within_cutoff(pk))
+        assert c.n_rattlers > 0 and floppy.any()
+        assert not (floppy & ~c.rattler).any()
+    with pytest.raises(ValueError, match="remove_rattlers"):
+        hessian_blocks(pk, remove_rattlers="all")
