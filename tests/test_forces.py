@@ -58,6 +58,18 @@ def test_koeze_round_trip(alpha):
     assert (1 + a) * sigma == pytest.approx(1 - alpha)
 
 
+@pytest.mark.parametrize("alpha", [0.0, 0.001, 0.05, 0.2])
+def test_koeze_force_law_is_the_seed_force_law(alpha):
+    """Koeze and Tighe's form with to_koeze's (sigma, a): f = k (sigma - r) for r < (1 + a)
+    sigma, f = -k ((1 + 2a) sigma - r) up to the cutoff (1 + 2a) sigma, 0 beyond; the same
+    function of r as seed Eq. 1, in both regimes and past the cutoff."""
+    sigma, a = engine.to_koeze(alpha)
+    r = np.linspace(0.5, 1.2, 1401)
+    koeze = np.where(r < (1 + a) * sigma, sigma - r,
+                     np.where(r < (1 + 2 * a) * sigma, -((1 + 2 * a) * sigma - r), 0.0))
+    np.testing.assert_allclose(engine.pair_force(r, alpha), koeze, rtol=0, atol=1e-15)
+
+
 @pytest.mark.parametrize("bad", [-0.1, 0.5, 0.7, float("nan"), float("inf")])
 def test_bad_alpha_rejected(bad):
     with pytest.raises(ValueError, match="alpha"):

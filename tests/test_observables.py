@@ -84,13 +84,60 @@ def test_rattler_removal_is_iterative():
     np.testing.assert_array_equal(remove_rattlers(7, i, j), [0, 0, 0, 0, 0, 0, 1])
 
 
-def test_Z_counts_each_contact_once(jammed):
-    pk = jammed()
+def _contacts_brute_force(pk):
+    """Z, rattlers and Psi by the seed's definitions, written out: every pair by the minimum
+    image (no shear), interacting where f(r) != 0 (the seed's rule; f = 0 exactly, at
+    r = 1 - 2 alpha, does not occur here), rattlers removed one round at a time while any
+    particle has fewer than 4 interacting neighbours left, Z = 2 N_pair / N_non-rattler,
+    Psi = fraction of those pairs with d <= r < ell_c."""
+    x, L, a = pk.positions, pk.L, pk.alpha
+    edges = []
+    for i in range(pk.N):
+        d = x[i] - x[i + 1:]
+        d -= L * np.round(d / L)
+        r = np.sqrt((d * d).sum(1))
+        f = np.where(r < 1 - a, (1 - 2 * a) - r, np.where(r < 1, r - 1, 0.0))
+        edges += [(i, i + 1 + k, r[k]) for k in np.flatnonzero(f != 0)]
+    alive = set(range(pk.N))
+    while True:
+        deg = {p: 0 for p in alive}
+        for i, j, _ in edges:
+            if i in alive and j in alive:
+                deg[i] += 1
+                deg[j] += 1
+        gone = {p for p, k in deg.items() if k < 4}
+        if not gone:
+            break
+        alive -= gone
+    kept = [r for i, j, r in edges if i in alive and j in alive]
+    Z = 2 * len(kept) / len(alive) if alive else 0.0
+    psi = float(np.mean(np.asarray(kept) >= 1 - a)) if kept else 0.0
+    return Z, pk.N - len(alive), psi
+
+
+@pytest.mark.parametrize("case", ["repulsive", "cohesive", "strongly cohesive", "unrelaxed"])
+def test_Z_rattlers_and_psi_match_the_definitions(jammed, case):
+    """Against a brute-force count (``_contacts_brute_force``) on relaxed packings and on an
+    unrelaxed one, whose many destabilising contacts (d <= r < ell_c) give Psi well above 0."""
+    if case == "repulsive":
+        pk = jammed(alpha=0.0)
+    elif case == "cohesive":
+        pk = jammed(alpha=0.001)
+    elif case == "strongly cohesive":
+        pk = engine.relax(engine.random_packing(200, 0.3, 1, 0.05).rescaled(0.55),
+                          force_tol=1e-12)
+    else:
+        pk = engine.random_packing(200, 0.3, 4, alpha=0.1).rescaled(0.7)
     c = engine.contacts(pk)
-    pairs = {tuple(p) for p in c.pairs.tolist()}
-    assert len(pairs) == c.pairs.shape[0]
-    assert c.Z == pytest.approx(2 * len(pairs) / (pk.N - c.n_rattlers))
-    assert 6.0 < c.Z < 9.0  # jammed well above phi_J: isostatic 6 plus excess
+    Z, n_rattlers, psi = _contacts_brute_force(pk)
+    assert c.n_rattlers == n_rattlers
+    assert c.Z == pytest.approx(Z, rel=1e-14)
+    assert c.psi == pytest.approx(psi, rel=1e-14)
+    assert len({tuple(p) for p in c.pairs.tolist()}) == c.pairs.shape[0] > 0
+    if case == "unrelaxed":
+        assert c.psi > 0.1
+    if case == "repulsive":
+        assert 6.0 < c.Z < 9.0 and c.psi == 0.0  # jammed well above phi_J
 
 
 def test_coincident_particles_raise():

@@ -154,3 +154,19 @@ def test_vdos_refuses_a_packing_out_of_equilibrium():
     with pytest.raises(ValueError, match="not in mechanical equilibrium"):
         engine.vdos(pk)
     engine.vdos(pk, equilibrium_tol=None)  # the check can be waived: no error
+
+
+def test_S_of_two_single_frequency_spectra_is_analytic():
+    """M with every mode at omega_1, M_un with every mode at omega_2: on log bins of ratio q
+    each D is 1/(width of its bin) in one bin, so S = ln q / (q - 1) (1/a_1 - 1/a_2) with a_c
+    the lower edge of the bin holding omega_c, and S_modes = 1/omega_1 - 1/omega_2."""
+    w1, w2, n = 0.3, 2.0, 60
+    lam_M = np.concatenate([[0.0, 0.0, 0.0], np.full(n, w1**2)])
+    lam_Mun = np.concatenate([[0.0, 0.0, 0.0], np.full(n, w2**2)])
+    ds = spectra.from_eigenvalues(lam_M, lam_Mun, bins=10, omega_min=0.1, omega_max=10.0)
+    q = 10.0 ** (2 / 10)
+    a1 = 0.1 * q ** np.floor(np.log(w1 / 0.1) / np.log(q))
+    a2 = 0.1 * q ** np.floor(np.log(w2 / 0.1) / np.log(q))
+    assert float(ds.S) == pytest.approx(np.log(q) / (q - 1) * (1 / a1 - 1 / a2), rel=1e-12)
+    assert float(ds.S_modes) == pytest.approx(1 / w1 - 1 / w2, rel=1e-12)
+    assert int(ds.n_modes_M) == n and int(ds.n_zero_M) == 3
