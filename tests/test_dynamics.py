@@ -352,3 +352,72 @@ def test_padded_kernel_only_where_it_exists():
         ig.kernel(True, True, True, False, padded=True)
     with pytest.raises(ValueError, match="padded"):
         ig.kernel(True, True, False, True, padded=True)
+
+
+def _sllod_reference(pk, v, nsteps, eta, dt, gdot0=0.0, omega=0.0, barostat=None):
+    """Seed Eqs. S1-S2 and S5 stepped by plain numpy over every pair (module docstring of
+    engine.integrate, written out again): F = F(x_n, v_{n-1/2}), v += dt (F - gdot v_y e_x -
+    edot v), x += dt (v + gdot y e_x + edot x), gamma += gdot dt, L *= 1 + edot dt; the
+    barostat's edot = clip((p - p_target) / A) from this step's p, with the previous step's
+    edot in the damping's flow term."""
+    x, v, L, gamma, t, edot = pk.positions.copy(), v.copy(), pk.L, pk.strain, 0.0, 0.0
+    a, d = pk.alpha, 1.0 - pk.alpha
+    i, j = np.triu_indices(pk.N, 1)
+    for _ in range(nsteps):
+        gdot = gdot0 * np.cos(omega * t)
+        s = x[i] - x[j]
+        ny = np.round(s[:, 1] / L)                  # Lees-Edwards images
+        s[:, 1] -= ny * L
+        s[:, 0] -= ny * gamma * L
+        s[:, 0] -= np.round(s[:, 0] / L) * L
+        s[:, 2] -= np.round(s[:, 2] / L) * L
+        r = np.sqrt((s * s).sum(1))
+        k = r < 1.0
+        s, r, ik, jk = s[k], r[k], i[k], j[k]
+        vr = v[ik] - v[jk]
+        vr[:, 0] += gdot * s[:, 1]
+        vr += edot * s
+        f = np.where(r < d, (1 - 2 * a) - r, r - 1.0) - eta * (vr * s).sum(1) / r * (r < d)
+        w = (f / r)[:, None] * s
+        F = np.zeros_like(x)
+        np.add.at(F, ik, w)
+        np.add.at(F, jk, -w)
+        if barostat is not None:
+            p_target, A, edot_max = barostat
+            p = ((v * v).sum() + (f * r).sum()) / (3 * L**3)
+            edot = float(np.clip((p - p_target) / A, -edot_max, edot_max))
+        vn = v + dt * F
+        vn[:, 0] -= dt * gdot * v[:, 1]
+        vn -= dt * edot * v
+        xn = x + dt * vn
+        xn[:, 0] += dt * gdot * x[:, 1]
+        xn += dt * edot * x
+        x, v = xn, vn
+        gamma += gdot * dt
+        L *= 1 + edot * dt
+        t += dt
+    return x, v, L, gamma
+
+
+@pytest.mark.parametrize("sheared, rated", [(False, False), (True, False), (True, True)])
+def test_leapfrog_matches_a_plain_numpy_sllod_integrator(jammed, sheared, rated):
+    """60 steps of a damped cohesive packing (moving, oscillatory shear, barostat) against
+    ``_sllod_reference``: the engine's specialised kernels, Verlet and sub-lists, padded
+    arrays and unwrapped positions included, give the same trajectory to round-off."""
+    pk = jammed(alpha=0.001)
+    v0 = 1e-3 * np.random.default_rng(2).standard_normal(pk.positions.shape)
+    eta, dt, gdot0, omega, n = 1.0, 0.05, 1e-3 if sheared else 0.0, 0.05, 60
+    baro = (1e-2, 10.0, 1e-3) if rated else None
+    sim = Simulation(pk.with_(velocities=v0), eta=eta, dt=dt)
+    sim.advance(n, gdot=gdot0, omega=omega, sheared=sheared,
+                barostat=baro + (1e-7,) if rated else None)
+    got = sim.packing()
+    x, v, L, gamma = _sllod_reference(pk, v0, n, eta, dt, gdot0, omega, baro)
+    assert got.L == pytest.approx(L, rel=1e-13) and got.strain == pytest.approx(gamma, abs=1e-15)
+    dx = got.positions - x
+    dx[:, 0] -= np.round(dx[:, 1] / L) * gamma * L
+    dx -= np.round(dx / L) * L
+    assert np.abs(dx).max() < 1e-12
+    np.testing.assert_allclose(got.velocities, v, rtol=0, atol=1e-13)
+    assert np.abs(v - v0).max() > 1e-4  # the forces did move the particles
+    assert (L != pk.L) == rated and (gamma != pk.strain) == sheared
