@@ -124,7 +124,7 @@ class PairHessian:
 FLOPPY_TOL = 1e-10
 
 
-def floppy_rattlers(packing, pairs, z_min=4, tol=FLOPPY_TOL):
+def floppy_rattlers(packing, pairs, z_min=4, tol=FLOPPY_TOL, blocks=None):
     """Boolean mask of the particles that the linear response can leave out of M: iteratively,
     those with fewer than ``z_min`` interacting neighbours (among the particles not yet left
     out) whose diagonal block M_kk = sum of the B_kj of those pairs, stress term included,
@@ -141,11 +141,12 @@ def floppy_rattlers(packing, pairs, z_min=4, tol=FLOPPY_TOL):
     block too and is kept; it adds nothing to G when its pairs carry no force, so keeping it
     changes nothing but the solve's size. A particle whose block has a negative eigenvalue
     (two pairs under compression: it would buckle sideways) is left out as the Z rule does; in
-    a relaxed packing its forces are at the force tolerance's level.
+    a relaxed packing its forces are at the force tolerance's level. ``blocks``: the pairs'
+    stressed blocks, if already computed.
     """
     N = packing.N
     i, j = pairs.i, pairs.j
-    B = pair_blocks(packing, pairs, stressed=True)
+    B = pair_blocks(packing, pairs, stressed=True) if blocks is None else blocks
     alive = np.ones(i.size, bool)
     out = np.zeros(N, bool)
     while True:
@@ -175,9 +176,10 @@ def hessian_blocks(packing, stressed=True, remove_rattlers=False):
         raise ValueError("positions: two particles coincide (r = 0): the Hessian is undefined")
     keep = np.arange(packing.N)
     sel = np.ones(pairs.r.size, bool)
+    B = pair_blocks(packing, pairs, stressed)
     if remove_rattlers:
         if remove_rattlers == "floppy":
-            rat = floppy_rattlers(packing, pairs)
+            rat = floppy_rattlers(packing, pairs, blocks=B if stressed else None)
         else:
             rat = _contacts(packing, pairs).rattler
         sel = ~(rat[pairs.i] | rat[pairs.j])
@@ -187,7 +189,7 @@ def hessian_blocks(packing, stressed=True, remove_rattlers=False):
     i, j = new[pairs.i[sel]], new[pairs.j[sel]]
     from .observables import Pairs
     p = Pairs(pairs.i[sel], pairs.j[sel], pairs.sep[sel], pairs.r[sel])
-    B = pair_blocks(packing, p, stressed)
+    B = B[sel]
     return PairHessian(keep.size, i, j, B), p, B, keep, (i, j)
 
 
