@@ -131,7 +131,10 @@ def vdos(packing, bins=60, omega_min=None, omega_max=None, remove_rattlers=True,
     Dimension ``omega`` (log-spaced bin centres, 1/tau) with the bin edges as coordinates
     ``omega_lower``/``omega_upper`` (and ``omega_edges`` on ``omega_edge``); scalars ``S``,
     ``S_modes`` and the mode counts. Rattlers are removed by default (their rows would add zero
-    modes and, under compression, negative eigenvalues of the stress term). The spectrum is of
+    modes and, under compression, negative eigenvalues of the stress term): the Z rule's
+    (``remove_rattlers=True``), which under cohesion also removes particles held by pairs in
+    tension and their modes; ``"floppy"`` removes only the floppy ones, the same set from M
+    and M_un, as the linear-response G does (``hessian.floppy_rattlers``). The spectrum is of
     vibrations about a minimum, so, as for the moduli (``engine.elasticity``), a packing whose
     max |F_i| exceeds ``equilibrium_tol`` raises ValueError (None: no check; the protocol
     measures each state as it is).
@@ -141,5 +144,5 @@ def vdos(packing, bins=60, omega_min=None, omega_max=None, remove_rattlers=True,
     lam_M = eigenvalues(packing, True, remove_rattlers)
     lam_Mun = eigenvalues(packing, False, remove_rattlers)
     ds = from_eigenvalues(lam_M, lam_Mun, bins, omega_min, omega_max, zero_tol)
-    ds.attrs["vdos_remove_rattlers"] = int(bool(remove_rattlers))
+    ds.attrs["vdos_remove_rattlers"] = str(remove_rattlers)
     return ds

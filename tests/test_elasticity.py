@@ -485,3 +485,18 @@ def test_floppy_rattlers_are_z_rule_rattlers():
         assert not (floppy & ~c.rattler).any()
     with pytest.raises(ValueError, match="remove_rattlers"):
         hessian_blocks(pk, remove_rattlers="all")
+
+
+def test_vdos_keeps_the_strings_with_the_floppy_rule():
+    """The string frame's M is positive definite but for the three translations: the floppy
+    rule keeps all its 3N - 3 vibrational modes, the Z rule none. M_un, without the tension
+    term, is a network of central springs: by Maxwell-Calladine its zero modes number
+    3N - (pairs) + (states of self-stress), one self-stress per straight periodic line of
+    strings (3 cells^2 of them)."""
+    cells = 4
+    pk = tensioned_strings(cells=cells)
+    floppy = engine.vdos(pk, remove_rattlers="floppy")
+    assert int(floppy.n_modes_M) == 3 * pk.N - 3 and int(floppy.n_negative_M) == 0
+    pairs = 6 * cells**3
+    assert int(floppy.n_zero_Mun) == 3 * pk.N - pairs + 3 * cells**2
+    assert int(engine.vdos(pk).n_modes_M) == 0
