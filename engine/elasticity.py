@@ -6,10 +6,11 @@ with the affine strain derivative of the pair separations dr_ij/dgamma = y_ij e_
 the xy plane, x -> x + gamma y), the pair blocks B_ij of the Hessian (``hessian``),
     d2U/dgamma2|_affine = sum_<ij> (dr_ij)^T B_ij (dr_ij),   Xi_i = sum_j B_ij dr_ij
 (the force on i per unit affine strain, with a minus sign), and M^+ the pseudo-inverse of M on
-the space orthogonal to its zero modes. Floppy rattlers are removed (rows, columns and their
-pairs; ``hessian.floppy_rattlers``: not every particle with fewer than 4 neighbours, since under
-cohesion such a particle can carry tension and stress) and the three translations are removed
-by pinning one particle: Xi sums to zero, so the pinned
+the space orthogonal to its zero modes. Rattlers are removed (rows, columns and their pairs),
+except those held in tension (``hessian.floppy_rattlers``: under cohesion a particle with fewer
+than 4 neighbours can carry tension and shear stress), and the three translations are removed
+by pinning one particle (a cluster kept that floats free of the network adds zero modes of its
+own, which CG handles and the direct solve falls back from): Xi sums to zero, so the pinned
 solution solves M u = Xi exactly and Xi^T u is unchanged by translations. One sparse solve per
 deformation: SuperLU in symmetric mode up to ``DIRECT_MAX_DOF`` degrees of freedom, block-Jacobi
 preconditioned conjugate gradients above, matrix-free on the pair blocks (``cg``), with the

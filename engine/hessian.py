@@ -6,8 +6,8 @@ where <ij|u> = u_i - u_j, so the pair block B_ij enters as +B at (i,i) and (j,j)
 (i,j) and (j,i). The sum runs over every pair closer than ell_c (s_ij != 0). ``stressed=False``
 drops the tension term. Rattlers can be removed: their rows and columns and every pair that
 involves them are dropped. ``remove_rattlers=True`` removes the rattlers of ``contacts`` (the
-seed's Z rule: iteratively fewer than 4 interacting neighbours); ``"floppy"`` only those of them
-that are floppy (``floppy_rattlers``), as the linear-response G needs.
+seed's Z rule: iteratively fewer than 4 interacting neighbours); ``"floppy"`` all of them but
+those held in tension (``floppy_rattlers``), as the linear-response G needs.
 
 ``PairHessian`` holds M as its pair blocks and applies it without assembling it,
 M u = sum_<ij> |ij> B_ij (u_i - u_j): per pair 6 numbers (B_ij is symmetric) instead of the 36
@@ -125,28 +125,31 @@ FLOPPY_TOL = 1e-10
 
 
 def floppy_rattlers(packing, pairs, z_min=4, tol=FLOPPY_TOL, blocks=None):
-    """Boolean mask of the particles that the linear response can leave out of M: iteratively,
-    those with fewer than ``z_min`` interacting neighbours (among the particles not yet left
-    out) whose diagonal block M_kk = sum of the B_kj of those pairs, stress term included,
-    has its smallest eigenvalue <= ``tol``.
+    """Boolean mask of the particles that the linear response leaves out of M: the rattlers of
+    the Z rule (iteratively fewer than ``z_min`` interacting neighbours among the particles not
+    yet left out), except those held in tension: a particle with at least one pair in tension
+    (f < 0) whose diagonal block M_kk (the sum of the B_kj of its pairs, stress term included)
+    is positive definite, smallest eigenvalue > ``tol``, stays in.
 
-    Why not every rattler of the Z rule: leaving particle k out of M u = Xi is exact when k
-    can follow any displacement of its neighbours at no cost, that is when its block has a
-    null direction that its pairs do not couple (a particle with one or two force-free pairs).
-    A particle with fewer than 4 neighbours whose pairs carry force is not such a particle:
-    a chain particle held by two pairs in tension, or a particle pulled by three coplanar
-    ones, has a positive-definite block (the tension term -f/r > 0 across each pair) and
-    carries shear stress; leaving it out, as the Z rule would, takes its part out of G
-    (tests/test_elasticity.py). One with three non-coplanar pairs has a positive-definite
-    block too and is kept; it adds nothing to G when its pairs carry no force, so keeping it
-    changes nothing but the solve's size. A particle whose block has a negative eigenvalue
-    (two pairs under compression: it would buckle sideways) is left out as the Z rule does; in
-    a relaxed packing its forces are at the force tolerance's level. ``blocks``: the pairs'
-    stressed blocks, if already computed.
+    Why: the Z rule leaves a particle with at most 3 neighbours out of M u = Xi, which is exact
+    at a force minimum without cohesion: there its pairs carry no force (a particle in
+    equilibrium under one to three compressive forces would buckle sideways, so it is not at a
+    minimum), and a particle tied by 3 or fewer force-free central springs follows any
+    displacement of its neighbours at no cost (with 3 coplanar ones, to first order). Under
+    cohesion a particle with fewer than 4 neighbours can be held in tension: a chain particle
+    between two pairs, or one pulled by three coplanar ones, has the tension term -f/r > 0
+    across each pair, a positive-definite block, and carries shear stress; leaving it out
+    takes its part out of G (25 % at alpha = 0.05 in tests/test_elasticity.py). Without a pair
+    in tension (always at alpha = 0) the rule is the Z rule, also on a state that is not at a
+    minimum, where neither rule gives a modulus. A particle kept may belong to a cluster that
+    floats free of the network: it adds zero modes to M, which CG handles (Xi has no part
+    along them at a force minimum) and the direct solve falls back from (``elasticity``).
+    ``blocks``: the pairs' stressed blocks, if already computed.
     """
     N = packing.N
     i, j = pairs.i, pairs.j
     B = pair_blocks(packing, pairs, stressed=True) if blocks is None else blocks
+    tension = pair_force(pairs.r, packing.alpha) < 0.0
     alive = np.ones(i.size, bool)
     out = np.zeros(N, bool)
     while True:
@@ -154,11 +157,16 @@ def floppy_rattlers(packing, pairs, z_min=4, tol=FLOPPY_TOL, blocks=None):
         cand = np.flatnonzero((deg < z_min) & ~out)
         if cand.size == 0:
             return out
-        ia, ja, Ba = i[alive], j[alive], B[alive]
-        D = scatter_pairs(N, np.concatenate([ia, ja]), np.zeros(0, np.int64),
-                          np.concatenate([Ba, Ba]))
-        lam = np.linalg.eigvalsh(D[cand])[:, 0]
-        new = cand[lam <= tol]
+        held = alive & tension
+        pulled = (np.bincount(i[held], minlength=N) + np.bincount(j[held], minlength=N)) > 0
+        stays = np.zeros(cand.size, bool)
+        if pulled[cand].any():
+            ia, ja, Ba = i[alive], j[alive], B[alive]
+            D = scatter_pairs(N, np.concatenate([ia, ja]), np.zeros(0, np.int64),
+                              np.concatenate([Ba, Ba]))
+            c = cand[pulled[cand]]
+            stays[pulled[cand]] = np.linalg.eigvalsh(D[c])[:, 0] > tol
+        new = cand[~stays]
         if new.size == 0:
             return out
         out[new] = True

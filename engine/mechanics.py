@@ -4,10 +4,9 @@ G is measured every ``measure.G.every``-th state (state index modulo ``every``) 
 ``measure.G.method``; the dataset records the method and its parameters in the attributes of
 ``G`` and the solver residual per state in ``G_residual``. G is measured only where a
 non-rattler contact network exists (the Z rule); elsewhere it is recorded as 0, exact for a
-fluid. (The linear response itself keeps the Z-rule rattlers that carry tension,
+fluid. (The linear response itself keeps the Z-rule rattlers held in tension,
 ``hessian.floppy_rattlers``; a frame made only of such particles, strings under tension
-without any particle of 4 or more neighbours, has G > 0 but is recorded 0 here. At the
-seed's alpha <= 1e-3 none was met.)
+without any particle of 4 or more neighbours, has G > 0 but is recorded 0 here.)
 The vDOS, g(r) and position snapshots are taken at the states their selections name.
 """
 

@@ -133,8 +133,8 @@ def vdos(packing, bins=60, omega_min=None, omega_max=None, remove_rattlers=True,
     ``S_modes`` and the mode counts. Rattlers are removed by default (their rows would add zero
     modes and, under compression, negative eigenvalues of the stress term): the Z rule's
     (``remove_rattlers=True``), which under cohesion also removes particles held by pairs in
-    tension and their modes; ``"floppy"`` removes only the floppy ones, the same set from M
-    and M_un, as the linear-response G does (``hessian.floppy_rattlers``). The spectrum is of
+    tension and their modes; ``"floppy"`` keeps those, the same set from M and M_un, as the
+    linear-response G does (``hessian.floppy_rattlers``). The spectrum is of
     vibrations about a minimum, so, as for the moduli (``engine.elasticity``), a packing whose
     max |F_i| exceeds ``equilibrium_tol`` raises ValueError (None: no check; the protocol
     measures each state as it is).

@@ -8,6 +8,7 @@ from engine import dynamic_moduli
 from engine.elasticity import shear_modulus_details
 from engine.hessian import floppy_rattlers, hessian, hessian_blocks
 from engine.observables import pairs_within_cutoff
+from engine.simulation import Simulation
 
 FCC_PHI_CLOSE = np.pi / (3 * np.sqrt(2))  # FCC at contact: r0 = d
 
@@ -473,16 +474,24 @@ def test_particles_under_tension_with_fewer_than_four_neighbours_carry_shear_str
     assert c.n_rattlers > pk.N - keep.size > 0  # some rattlers floppy, some kept
 
 
-def test_floppy_rattlers_are_z_rule_rattlers():
-    """The floppy rule only ever leaves out Z-rule rattlers (fewer than 4 neighbours among the
-    particles kept), here in a repulsive and a cohesive packing; and a bad rule is named."""
-    for alpha, phi in ((0.0, 0.66), (0.05, 0.55)):
-        pk = engine.relax(engine.random_packing(200, 0.3, 2, alpha).rescaled(phi),
-                          force_tol=1e-12)
-        c = engine.contacts(pk)
-        floppy = floppy_rattlers(pk, pairs_within_cutoff(pk))
-        assert c.n_rattlers > 0 and floppy.any()
-        assert not (floppy & ~c.rattler).any()
+def test_without_tension_the_floppy_rule_is_the_z_rule():
+    """At alpha = 0 no pair is in tension, so the linear response leaves out exactly the Z
+    rule's rattlers, also on a state short of its minimum (a fixed relaxation's leftover
+    forces give a 3-contact rattler a positive-definite block); at alpha = 0.05 it keeps some
+    of them, each with a pair in tension."""
+    pk = engine.random_packing(200, 0.3, 2, 0.0).rescaled(0.66)
+    sim = Simulation(pk, eta=1.0, dt=0.05)
+    sim.advance(400)                                        # damped, not yet at rest
+    pk = sim.packing()
+    c = engine.contacts(pk)
+    assert c.n_rattlers > 0
+    np.testing.assert_array_equal(floppy_rattlers(pk, pairs_within_cutoff(pk)), c.rattler)
+    pk = engine.relax(engine.random_packing(200, 0.3, 2, 0.05).rescaled(0.55), force_tol=1e-12)
+    pairs = pairs_within_cutoff(pk)
+    kept = engine.contacts(pk).rattler & ~floppy_rattlers(pk, pairs)
+    assert kept.any()
+    held = pairs.i[engine.pair_force(pairs.r, 0.05) < 0], pairs.j[engine.pair_force(pairs.r, 0.05) < 0]
+    assert np.isin(np.flatnonzero(kept), np.concatenate(held)).all()
     with pytest.raises(ValueError, match="remove_rattlers"):
         hessian_blocks(pk, remove_rattlers="all")
 

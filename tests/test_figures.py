@@ -412,8 +412,8 @@ DRAWN_COLUMNS = {
 
 @pytest.mark.parametrize("name", sorted(DRAWN_COLUMNS))
 def test_each_figure_draws_its_saved_columns_on_its_axes(tiny, tmp_path, monkeypatch, name):
-    """The points on a figure's main axes are its saved rows marked plotted, x and y the way
-    round its axis labels say, each group in its own alpha and branch."""
+    """The points on a figure's main axes are its saved rows marked plotted, x and y the
+    columns DRAWN_COLUMNS names for its axes, each group in its own alpha and branch."""
     drawn = []
     original = figures.points
 
