@@ -134,8 +134,10 @@ def floppy_rattlers(packing, pairs, z_min=4, tol=FLOPPY_TOL, blocks=None):
     Why: the Z rule leaves a particle with at most 3 neighbours out of M u = Xi, which is exact
     at a force minimum without cohesion: there its pairs carry no force (a particle in
     equilibrium under one to three compressive forces would buckle sideways, so it is not at a
-    minimum), and a particle tied by 3 or fewer force-free central springs follows any
-    displacement of its neighbours at no cost (with 3 coplanar ones, to first order). Under
+    minimum), and a particle tied by 1 or 2 force-free central springs, or by 3 of independent
+    directions, follows any displacement of its neighbours at no cost to first order (3
+    coplanar ones would still tie its neighbours together: a case of measure zero that the Z
+    rule ignores too). Under
     cohesion a particle with fewer than 4 neighbours can be held in tension: a chain particle
     between two pairs, or one pulled by three coplanar ones, has the tension term -f/r > 0
     across each pair, a positive-definite block, and carries shear stress; leaving it out
