@@ -345,6 +345,9 @@ class Simulation:
             if status == ig.REBUILD:
                 self.rebuild()
             elif status == ig.FREE:
+                left -= n  # (the call's n steps are done: free flight only for the rest)
+                if left <= 0:
+                    continue
                 if not self.shortcuts:
                     # integrate one plain step so that the no-shortcut path makes progress
                     n1, st = self._call(run, par, 1, -1, inner)

@@ -79,14 +79,22 @@ def test_same_spec_bitwise_identical(spec_factory):
         np.testing.assert_array_equal(a[name].values, b[name].values)
 
 
-def test_shortcuts_and_specialisation_agree_with_plain_integration(spec_factory):
-    """Free flight / skipping rest states and the specialised kernels change nothing but round-off."""
-    spec = spec_factory(N=128, alpha=0.0,
-                        phi=dict(phi_initial=0.2, phi_max=0.62, phi_min=0.5, dphi=0.06),
-                        relax=dict(mode="fixed", time=30.0), measure=dict(G=dict(method="none")))
+@pytest.mark.parametrize("N, phi, time", [
+    (128, dict(phi_initial=0.2, phi_max=0.62, phi_min=0.5, dphi=0.06), 30.0),
+    # a gas whose pairs stop interacting in the middle of a kernel call (free flight after it)
+    (64, dict(phi_initial=0.3, phi_max=0.36, phi_min=0.34, dphi=0.02), 100.0)])
+def test_shortcuts_and_specialisation_agree_with_plain_integration(spec_factory, N, phi, time):
+    """Free flight / skipping rest states and the specialised kernels change nothing but
+    round-off, and a fixed relaxation lasts exactly T_R either way."""
+    spec = spec_factory(N=N, alpha=0.0, phi=phi, relax=dict(mode="fixed", time=time),
+                        measure=dict(G=dict(method="none")))
     fast = engine.run(spec)
     plain = engine.run(spec, shortcuts=False, specialise=False)
     assert fast.relax_skipped.sum() > 0 and plain.relax_skipped.sum() == 0
+    steps = round(time / spec.engine.dt)
+    for ds in (fast, plain):
+        assert ((ds.relax_steps + ds.relax_skipped).values == steps).all()
+        np.testing.assert_allclose(ds.relax_time.values, time, rtol=1e-12)
     # round-off differences (x + k dt v against k additions) are amplified by the granular gas's
     # collisions, so agreement is to ~1e-8 relative after several states, not to 1e-16
     for name in ("p", "Z", "energy"):
