@@ -24,6 +24,20 @@ from numba import njit
 from .box import le_offset, min_image, min_image_wrapped, wrap
 
 
+# at most this many cells per particle: a dilute box (phi -> 0) would otherwise have ~(L/r)^3
+# cells, more memory than its particles need (N = 64 at phi = 1e-9: 249 GB); fewer, wider cells
+# find the same pairs (each row is sorted afterwards, so the list does not depend on them)
+CELLS_PER_PARTICLE = 8
+
+
+@njit(cache=True)
+def cells_per_axis(L, width, N):
+    """Cells per axis of a periodic box of side L for cells at least ``width`` wide: L/width,
+    capped so that there are at most max(27, CELLS_PER_PARTICLE N) cells."""
+    cap = max(3, int((CELLS_PER_PARTICLE * N) ** (1.0 / 3.0)))
+    return max(1, min(int(L / width), cap))
+
+
 # the forward half of the 26 neighbour offsets (lexicographically positive)
 HALF_STENCIL = np.array([(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)
                          if (a, b, c) > (0, 0, 0)], dtype=np.int64)
@@ -35,8 +49,8 @@ def _build(x, L, gamma, r_list, start, nbr):
     off = le_offset(L, gamma)
     g = off / L
     rl2 = r_list * r_list
-    ncx = int(L / (r_list * (1.0 + abs(g))))
-    ncy = int(L / r_list)
+    ncx = cells_per_axis(L, r_list * (1.0 + abs(g)), N)
+    ncy = cells_per_axis(L, r_list, N)
     ncz = ncy
     npairs = 0
     if ncx < 3 or ncy < 3:

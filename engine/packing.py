@@ -7,6 +7,7 @@ import numpy as np
 from numba import njit
 
 from .box import min_image
+from .neighbours import cells_per_axis
 from .forces import check_alpha
 
 #: Random sequential addition jams near phi = 0.38; beyond this placement is refused.
@@ -109,8 +110,8 @@ def random_packing(N, phi, seed, alpha=0.0):
     rng = np.random.default_rng(seed)
     L = box_length(N, phi, alpha)
     d = 1.0 - alpha
-    ncell = max(1, int(L // d))
-    h = L / ncell
+    ncell = cells_per_axis(L, d, N)  # (capped for a dilute box)
+    h = L / max(1, int(L // d))  # the spatial order's layer width (below), as before the cap
     x = np.empty((N, 3))
     head = np.full(ncell**3, -1, np.int64)
     link = np.empty(N, np.int64)

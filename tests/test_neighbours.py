@@ -111,3 +111,21 @@ def test_sublist_keeps_the_listed_pairs_within_the_cutoff_in_row_order(N, L, gam
         if off == 0.0:  # interior pairs (raw difference = minimum image) before m2[i]
             interior = np.arange(start[i], start[i + 1]) < mid[i]
             assert m2[i] - s2[i] == np.count_nonzero(interior & keep)
+
+
+def test_dilute_box_uses_few_wide_cells_and_finds_every_pair():
+    """In a box far wider than its particles need (L / r_list >> N^(1/3)) the cell grid is
+    capped at CELLS_PER_PARTICLE N cells (N = 64 at phi = 1e-9 asked for 249 GB before); the
+    wider cells find the same pairs as a brute-force search."""
+    from engine import random_packing
+    from engine.neighbours import CELLS_PER_PARTICLE, brute_force_pairs, build, cells_per_axis
+    N, L = 50, 60.0
+    assert cells_per_axis(L, 1.1, N) ** 3 <= CELLS_PER_PARTICLE * N < (L / 1.1) ** 3
+    x = np.random.default_rng(3).random((N, 3)) * 4.0 + 30.0   # a clump: pairs exist
+    x[:5] = [[0.2, 0.3, 0.1], [59.7, 0.3, 0.1], [0.2, 59.5, 0.4], [30.0, 0.5, 59.8], [5, 5, 5]]
+    start, nbr = build(x, L, 0.0, 1.1)
+    got = {(i, int(j)) for i in range(N) for j in nbr[start[i]:start[i + 1]]}
+    want = brute_force_pairs(x, L, 0.0, 1.1)
+    assert got == want and len(want) > 20
+    pk = random_packing(64, 1e-9, 0)                            # placed in milliseconds
+    assert pk.N == 64 and pk.L > 3000
