@@ -76,6 +76,12 @@ def measure(packing, method, *, gamma0=1e-4, omega=1e-4, cycles=4, eta=1.0, dt=0
                            dt=dt, sample_every=sample_every)
     if not (np.isfinite(force_tol) and force_tol > 0):
         raise ValueError(f"force_tol = {force_tol!r}: must be a finite number > 0")
+    from .spec import QS_MIN_STRAIN_PER_FTOL
+    if gamma0 < QS_MIN_STRAIN_PER_FTOL * force_tol:
+        raise ValueError(f"gamma0 = {gamma0!r}: the quasistatic method needs gamma0 >= "
+                         f"{QS_MIN_STRAIN_PER_FTOL} force_tol = "
+                         f"{QS_MIN_STRAIN_PER_FTOL * force_tol:g} (below it the strained packings "
+                         "start within force_tol of rest, and G comes out as the affine modulus)")
     return quasistatic(packing, gamma0=gamma0, eta=eta, dt=dt, force_tol=force_tol,
                        time_max=time_max)
 
@@ -126,8 +132,10 @@ def oscillatory(packing, *, gamma0, omega, cycles, eta, dt, sample_every=None):
     period = 2.0 * np.pi / omega
     n_total = int(round(cycles * period / dt))
     n_last = int(round(period / dt))
-    if n_last < 8:
-        raise ValueError(f"omega = {omega}: a cycle must span at least 8 steps of dt = {dt}")
+    from .spec import OSC_MIN_STEPS_PER_CYCLE
+    if n_last < OSC_MIN_STEPS_PER_CYCLE:
+        raise ValueError(f"omega = {omega}: a cycle must span at least {OSC_MIN_STEPS_PER_CYCLE} "
+                         f"steps of dt = {dt}")
     k = sample_every if sample_every is not None else max(1, min(10, n_last // 1000))
     if not (isinstance(k, (int, np.integer)) and k >= 1):
         raise ValueError(f"sample_every = {sample_every!r}: must be an integer >= 1")

@@ -86,6 +86,8 @@ def affine_shrink_to_contact(sim, rate, nsteps):
     dist, _ = tree.query(x, k=2)
     r_min = float(dist[:, 1].min())
     step = 1.0 + rate * sim.dt
+    if not 0.0 < step < 1.0:  # (a rate too small to change L in a step: no shortcut)
+        return 0
     k = int(np.floor(np.log(1.0 / r_min) / np.log(step) * (1 - 1e-9)))  # r_min * step^k >= 1
     k = max(0, min(k, nsteps))
     if k:

@@ -29,6 +29,10 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from .packing import PHI_RANDOM_MAX, box_length
 
+MAX_STATES = 10_000_000       # states of one run (a finer dphi or dp would not fit its memory)
+MAX_STEPS_PER_STATE = 10**9   # MD steps a state may take: its relaxation cap or oscillatory G
+QS_MIN_STRAIN_PER_FTOL = 100  # quasistatic G: gamma0 >= this * relax.force_tol (dynamic_moduli)
+OSC_MIN_STEPS_PER_CYCLE = 8   # oscillatory G: a cycle spans at least this many steps
 PHI_TOP_PRESSURE = 0.74  # highest phi a pressure-protocol run is sized for (box-size check)
 P_MAX_SAFE = 0.05       # p_max above which phi could exceed PHI_TOP_PRESSURE (p(0.74) ~ 0.06 E)
 
@@ -44,7 +48,7 @@ class PhiProtocol(BaseModel):
     phi_max: float = Field(0.68, gt=0.0, lt=0.9)
     phi_min: float = Field(0.50, gt=0.0, lt=0.9)
     dphi: float = Field(1e-4, gt=0.0, le=0.1)
-    stop_after_unjammed: Optional[int] = Field(None, ge=1)
+    stop_after_unjammed: Optional[int] = Field(None, ge=1, le=10**9)
 
 
 class PressureProtocol(BaseModel):
@@ -53,7 +57,7 @@ class PressureProtocol(BaseModel):
     p_max: float = Field(0.017, gt=0.0, le=1.0)
     dp: float = Field(1e-5, gt=0.0, le=0.1)
     p_min: Optional[float] = Field(None, ge=-1.0, le=1.0)
-    A: float = Field(10.0, gt=0.0)
+    A: float = Field(10.0, gt=0.0, le=1e6)  # (larger: the box would not move in a run's time)
     pressure_tol: float = Field(1e-7, gt=0.0)
 
 
@@ -113,7 +117,7 @@ class RunSpec(BaseModel):
     protocol: Literal["phi", "pressure"] = "phi"
     N: int = Field(ge=2, le=10_000_000)
     alpha: float = Field(0.0, ge=0.0, lt=0.5)
-    seed: int = Field(0, ge=0)
+    seed: int = Field(0, ge=0, le=2**64 - 1)  # (what numpy's generators and netCDF take)
     phi: PhiProtocol = PhiProtocol()
     pressure: PressureProtocol = PressureProtocol()
     relax: Relax = Relax()
@@ -159,6 +163,7 @@ class RunSpec(BaseModel):
         if p_min < 0 and self.alpha == 0:
             raise ValueError(f"pressure.p_min = {p_min}: negative pressure targets need alpha > 0 "
                              "(repulsive packings cannot hold tension); allowed range [0, p_max)")
+        self._check_sizes()
         if self.relax.time_max is not None and self.relax.time_max < self.relax.time:
             raise ValueError(f"relax.time_max = {self.relax.time_max}: must be >= relax.time = "
                              f"{self.relax.time}")
@@ -181,6 +186,45 @@ class RunSpec(BaseModel):
                 raise ValueError(f"measure.gr.r_max = {gr.r_max}: must be < L/2 = {half:.4g} at "
                                  f"phi = {max(gr.phi)} for N = {self.N}")
         return self
+
+    def _check_sizes(self):
+        """Bounds on what a run would take, so that a run that cannot finish is refused before
+        it starts: states, steps per state, the G methods' resolution."""
+        ph, pr, rx, dt = self.phi, self.pressure, self.relax, self.engine.dt
+        if self.protocol == "phi":
+            n = (2 * ph.phi_max - ph.phi_initial - ph.phi_min) / ph.dphi
+            if n > MAX_STATES:
+                raise ValueError(f"phi.dphi = {ph.dphi}: the run would have {n:.3g} states; at "
+                                 f"most {MAX_STATES:.0e}, so dphi >= {ph.dphi * n / MAX_STATES:.3g}")
+        else:
+            p_min = pr.dp if pr.p_min is None else pr.p_min
+            n = (2 * pr.p_max - p_min) / pr.dp
+            if n > MAX_STATES:
+                raise ValueError(f"pressure.dp = {pr.dp}: the run would have {n:.3g} states; "
+                                 f"at most {MAX_STATES:.0e}, so dp >= {pr.dp * n / MAX_STATES:.3g}")
+        t = (rx.time_max or 10 * rx.time) if rx.mode == "converged" else rx.time
+        if t / dt > MAX_STEPS_PER_STATE:
+            raise ValueError(f"engine.dt = {dt}: a state's relaxation (up to {t:g} tau) would "
+                             f"take {t / dt:.3g} steps; at most {MAX_STEPS_PER_STATE:.0e}, so dt "
+                             f">= {t / MAX_STEPS_PER_STATE:.3g}")
+        g = self.measure.G
+        if g.method == "oscillatory":
+            per_cycle = 2 * math.pi / g.omega / dt
+            if per_cycle < OSC_MIN_STEPS_PER_CYCLE:
+                raise ValueError(f"measure.G.omega = {g.omega}: a cycle must span at least "
+                                 f"{OSC_MIN_STEPS_PER_CYCLE} steps of dt = {dt}, so omega <= "
+                                 f"{2 * math.pi / (OSC_MIN_STEPS_PER_CYCLE * dt):.4g}")
+            if g.cycles * per_cycle > MAX_STEPS_PER_STATE:
+                raise ValueError(f"measure.G.omega = {g.omega}: {g.cycles} cycles would take "
+                                 f"{g.cycles * per_cycle:.3g} steps; at most "
+                                 f"{MAX_STEPS_PER_STATE:.0e}, so omega >= "
+                                 f"{g.omega * g.cycles * per_cycle / MAX_STEPS_PER_STATE:.3g}")
+        if g.method == "quasistatic" and g.gamma0 < QS_MIN_STRAIN_PER_FTOL * rx.force_tol:
+            raise ValueError(f"measure.G.gamma0 = {g.gamma0}: the quasistatic method needs "
+                             f"gamma0 >= {QS_MIN_STRAIN_PER_FTOL} relax.force_tol = "
+                             f"{QS_MIN_STRAIN_PER_FTOL * rx.force_tol:g} (below it the strained "
+                             "packings start within force_tol of rest, and G comes out as the "
+                             "affine modulus)")
 
     # --- identity ----------------------------------------------------------------------------
     def canonical_json(self):
