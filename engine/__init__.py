@@ -27,7 +27,8 @@ def relax(packing, force_tol=1e-12, *, dt=0.05, time_max=1e5):
     """
     from .simulation import Simulation
     for name, value in (("force_tol", force_tol), ("time_max", time_max)):
-        if not (isinstance(value, (int, float, np.number)) and np.isfinite(value) and value > 0):
+        if (isinstance(value, bool) or not isinstance(value, (int, float, np.number))
+                or not (np.isfinite(value) and value > 0)):
             raise ValueError(f"{name} = {value!r}: must be a finite number > 0")
     sim = Simulation(packing, eta=0.0, dt=dt)
     _, ok, _ = sim.minimize(force_tol, time_max)
