@@ -320,9 +320,10 @@ class Simulation:
                 on_chunk(n)
             if status == ig.UNSTABLE:
                 raise EngineError(f"a particle moved more than half the skin ({self.skin:g} / 2) "
-                                  f"in one step of dt = {self.dt}: the step is too long, for "
-                                  "the forces (leapfrog past its stability bound) or for a fast "
-                                  "particle (a hot gas: a smaller dt or a larger engine.skin)",
+                                  f"in one step of dt = {self.dt}: the integration is unstable, "
+                                  "the step too long for the forces (leapfrog past its "
+                                  "stability bound) or for a fast particle (a hot gas: a smaller "
+                                  "dt or a larger engine.skin)",
                                   step=done, phi=self.phi_label or round(float(self.phi), 6),
                                   run_id=self.run_id)
             if status == ig.NONFINITE or not np.isfinite(self.box[ig.B_L]):
