@@ -226,13 +226,3 @@ def test_fire_with_a_skin_below_the_sublist_skin_uses_the_verlet_list(jammed):
     steps, conv, _ = sim.minimize(1e-9, 2000.0)
     assert conv and sim._elastic_max_force() < 1e-9 and sim.n_builds > 1
 
-
-@pytest.mark.parametrize("kw", [dict(force_tol=-1e-9), dict(force_tol=0.0),
-                                dict(force_tol=float("nan")), dict(force_tol=True),
-                                dict(time_max=0.0), dict(time_max=float("inf"))])
-def test_relax_names_a_bad_tolerance_or_time(kw):
-    """Before any step: a negative tolerance returned the packing unrelaxed, zero or NaN ran
-    the whole time cap, and True passed as 1."""
-    pk = engine.random_packing(64, 0.3, 1)
-    with pytest.raises(ValueError, match=next(iter(kw))):
-        engine.relax(pk, **kw)

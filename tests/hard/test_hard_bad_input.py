@@ -309,10 +309,10 @@ def test_pressure_protocol_too_dense_for_the_box_fails_early_or_as_engine_error(
 
 # --- the engine's functions outside RunSpec ---------------------------------------------------
 
-@pytest.mark.parametrize("value", [-1.0, 0.0, NAN, INF, "1e-12"])
+@pytest.mark.parametrize("value", [-1.0, 0.0, NAN, INF, "1e-12", True])
 def test_relax_rejects_a_tolerance_or_time_that_is_not_a_finite_positive_number(value):
     """A negative force_tol once returned the packing unrelaxed, a zero or NaN one ran the whole
-    time cap: both are errors naming the argument, before any FIRE step."""
+    time cap, True passed as 1: all are errors naming the argument, before any FIRE step."""
     pk = engine.random_packing(64, 0.3, 1, 0.001).rescaled(0.7)
     with pytest.raises(ValueError, match=r"force_tol = .*: must be a finite number > 0"):
         engine.relax(pk, force_tol=value)
