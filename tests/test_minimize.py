@@ -225,4 +225,3 @@ def test_fire_with_a_skin_below_the_sublist_skin_uses_the_verlet_list(jammed):
     sim = Simulation(pk, skin=0.5 * INNER_SKIN)
     steps, conv, _ = sim.minimize(1e-9, 2000.0)
     assert conv and sim._elastic_max_force() < 1e-9 and sim.n_builds > 1
-
