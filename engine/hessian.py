@@ -21,7 +21,7 @@ from numba import njit
 
 from .forces import pair_force, stiffness_sign
 from .observables import contacts as _contacts
-from .observables import pairs_within_cutoff, scatter_pairs
+from .observables import pairs_within_cutoff, remove_rattlers, scatter_pairs
 
 
 def pair_blocks(packing, pairs, stressed=True):
@@ -141,7 +141,7 @@ def floppy_rattlers(packing, pairs, z_min=4, tol=FLOPPY_TOL, blocks=None):
     cohesion a particle with fewer than 4 neighbours can be held in tension: a chain particle
     between two pairs, or one pulled by three coplanar ones, has the tension term -f/r > 0
     across each pair, a positive-definite block, and carries shear stress; leaving it out
-    takes its part out of G (25 % at alpha = 0.05 in tests/test_elasticity.py). Without a pair
+    takes its part out of G (tests/test_elasticity.py, against quasistatic shear). Without a pair
     in tension (always at alpha = 0) the rule is the Z rule, also on a state that is not at a
     minimum, where neither rule gives a modulus. A particle kept may belong to a cluster that
     floats free of the network: it adds zero modes to M, which CG handles (Xi has no part
@@ -152,27 +152,19 @@ def floppy_rattlers(packing, pairs, z_min=4, tol=FLOPPY_TOL, blocks=None):
     i, j = pairs.i, pairs.j
     B = pair_blocks(packing, pairs, stressed=True) if blocks is None else blocks
     tension = pair_force(pairs.r, packing.alpha) < 0.0
-    alive = np.ones(i.size, bool)
-    out = np.zeros(N, bool)
-    while True:
-        deg = np.bincount(i[alive], minlength=N) + np.bincount(j[alive], minlength=N)
-        cand = np.flatnonzero((deg < z_min) & ~out)
-        if cand.size == 0:
-            return out
+
+    def held_in_tension(cand, alive):
         held = alive & tension
-        pulled = (np.bincount(i[held], minlength=N) + np.bincount(j[held], minlength=N)) > 0
+        pulled = (np.bincount(i[held], minlength=N) + np.bincount(j[held], minlength=N))[cand] > 0
         stays = np.zeros(cand.size, bool)
-        if pulled[cand].any():
+        if pulled.any():
             ia, ja, Ba = i[alive], j[alive], B[alive]
             D = scatter_pairs(N, np.concatenate([ia, ja]), np.zeros(0, np.int64),
                               np.concatenate([Ba, Ba]))
-            c = cand[pulled[cand]]
-            stays[pulled[cand]] = np.linalg.eigvalsh(D[c])[:, 0] > tol
-        new = cand[~stays]
-        if new.size == 0:
-            return out
-        out[new] = True
-        alive &= ~(out[i] | out[j])
+            stays[pulled] = np.linalg.eigvalsh(D[cand[pulled]])[:, 0] > tol
+        return stays
+
+    return remove_rattlers(N, i, j, z_min, stays=held_in_tension)
 
 
 def hessian_blocks(packing, stressed=True, remove_rattlers=False):

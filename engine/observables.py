@@ -158,16 +158,22 @@ class Contacts:
         return self.pairs.shape[0] > 0
 
 
-def remove_rattlers(N, i, j, z_min=4):
-    """Boolean rattler mask: iteratively drop particles with fewer than z_min neighbours."""
+def remove_rattlers(N, i, j, z_min=4, stays=None):
+    """Boolean rattler mask: iteratively drop particles with fewer than z_min neighbours.
+
+    ``stays(candidates, alive_pair)``, optional: a boolean array, true for those of this
+    round's candidates (particle indices) that are kept all the same, given the pairs still
+    alive (``hessian.floppy_rattlers``)."""
     alive_pair = np.ones(i.size, bool)
     rattler = np.zeros(N, bool)
     while True:
         deg = np.bincount(i[alive_pair], minlength=N) + np.bincount(j[alive_pair], minlength=N)
-        new = (deg < z_min) & ~rattler
-        if not new.any():
+        new = np.flatnonzero((deg < z_min) & ~rattler)
+        if stays is not None and new.size:
+            new = new[~stays(new, alive_pair)]
+        if not new.size:
             return rattler
-        rattler |= new
+        rattler[new] = True
         alive_pair &= ~(rattler[i] | rattler[j])
 
 

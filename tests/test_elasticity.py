@@ -463,7 +463,7 @@ def test_particles_under_tension_with_fewer_than_four_neighbours_carry_shear_str
     """A relaxed cohesive packing (alpha = 0.05) with Z-rule rattlers, some held by pairs in
     tension: linear response (which keeps them) against quasistatic shear (strain, relax, the
     stress difference), which sees every particle. Leaving all the Z-rule rattlers out of M,
-    as before, gave G 25 % low here."""
+    the rule before, fails this comparison."""
     pk = engine.relax(engine.random_packing(200, 0.3, 1, 0.05).rescaled(0.55), force_tol=1e-12)
     c = engine.contacts(pk)
     assert c.rigid and c.n_rattlers > 10
