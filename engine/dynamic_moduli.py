@@ -49,6 +49,19 @@ from .observables import shear_stress
 from .simulation import Simulation
 
 METHODS = ("oscillatory", "quasistatic")
+OSC_MIN_STEPS_PER_CYCLE = 8   # an oscillatory cycle spans at least this many steps
+QS_MIN_STRAIN_PER_FTOL = 100  # quasistatic: gamma0 >= this * force_tol (check_quasistatic_strain)
+
+
+def check_quasistatic_strain(gamma0, force_tol, names=("gamma0", "force_tol")):
+    """ValueError unless gamma0 >= QS_MIN_STRAIN_PER_FTOL force_tol: a smaller strain leaves the
+    strained packings within force_tol of rest, and G comes out as the affine modulus.
+    ``names``: how the message calls the two (RunSpec: its fields)."""
+    if gamma0 < QS_MIN_STRAIN_PER_FTOL * force_tol:
+        raise ValueError(f"{names[0]} = {gamma0!r}: the quasistatic method needs {names[0]} >= "
+                         f"{QS_MIN_STRAIN_PER_FTOL} {names[1]} = "
+                         f"{QS_MIN_STRAIN_PER_FTOL * force_tol:g} (below it the strained packings "
+                         "start within force_tol of rest, and G comes out as the affine modulus)")
 
 
 def measure(packing, method, *, gamma0=1e-4, omega=1e-4, cycles=4, eta=1.0, dt=0.05,
@@ -76,12 +89,7 @@ def measure(packing, method, *, gamma0=1e-4, omega=1e-4, cycles=4, eta=1.0, dt=0
                            dt=dt, sample_every=sample_every)
     if not (np.isfinite(force_tol) and force_tol > 0):
         raise ValueError(f"force_tol = {force_tol!r}: must be a finite number > 0")
-    from .spec import QS_MIN_STRAIN_PER_FTOL
-    if gamma0 < QS_MIN_STRAIN_PER_FTOL * force_tol:
-        raise ValueError(f"gamma0 = {gamma0!r}: the quasistatic method needs gamma0 >= "
-                         f"{QS_MIN_STRAIN_PER_FTOL} force_tol = "
-                         f"{QS_MIN_STRAIN_PER_FTOL * force_tol:g} (below it the strained packings "
-                         "start within force_tol of rest, and G comes out as the affine modulus)")
+    check_quasistatic_strain(gamma0, force_tol)
     return quasistatic(packing, gamma0=gamma0, eta=eta, dt=dt, force_tol=force_tol,
                        time_max=time_max)
 
@@ -132,7 +140,6 @@ def oscillatory(packing, *, gamma0, omega, cycles, eta, dt, sample_every=None):
     period = 2.0 * np.pi / omega
     n_total = int(round(cycles * period / dt))
     n_last = int(round(period / dt))
-    from .spec import OSC_MIN_STEPS_PER_CYCLE
     if n_last < OSC_MIN_STEPS_PER_CYCLE:
         raise ValueError(f"omega = {omega}: a cycle must span at least {OSC_MIN_STEPS_PER_CYCLE} "
                          f"steps of dt = {dt}")

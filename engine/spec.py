@@ -31,8 +31,6 @@ from .packing import PHI_RANDOM_MAX, box_length
 
 MAX_STATES = 10_000_000       # states of one run (a finer dphi or dp would not fit its memory)
 MAX_STEPS_PER_STATE = 10**9   # MD steps a state may take: its relaxation cap or oscillatory G
-QS_MIN_STRAIN_PER_FTOL = 100  # quasistatic G: gamma0 >= this * relax.force_tol (dynamic_moduli)
-OSC_MIN_STEPS_PER_CYCLE = 8   # oscillatory G: a cycle spans at least this many steps
 PHI_TOP_PRESSURE = 0.74  # highest phi a pressure-protocol run is sized for (box-size check)
 P_MAX_SAFE = 0.05       # p_max above which phi could exceed PHI_TOP_PRESSURE (p(0.74) ~ 0.06 E)
 
@@ -190,6 +188,7 @@ class RunSpec(BaseModel):
     def _check_sizes(self):
         """Bounds on what a run would take, so that a run that cannot finish is refused before
         it starts: states, steps per state, the G methods' resolution."""
+        from .dynamic_moduli import OSC_MIN_STEPS_PER_CYCLE, check_quasistatic_strain
         ph, pr, rx, dt = self.phi, self.pressure, self.relax, self.engine.dt
         if self.protocol == "phi":
             n = (2 * ph.phi_max - ph.phi_initial - ph.phi_min) / ph.dphi
@@ -219,12 +218,9 @@ class RunSpec(BaseModel):
                                  f"{g.cycles * per_cycle:.3g} steps; at most "
                                  f"{MAX_STEPS_PER_STATE:.0e}, so omega >= "
                                  f"{g.omega * g.cycles * per_cycle / MAX_STEPS_PER_STATE:.3g}")
-        if g.method == "quasistatic" and g.gamma0 < QS_MIN_STRAIN_PER_FTOL * rx.force_tol:
-            raise ValueError(f"measure.G.gamma0 = {g.gamma0}: the quasistatic method needs "
-                             f"gamma0 >= {QS_MIN_STRAIN_PER_FTOL} relax.force_tol = "
-                             f"{QS_MIN_STRAIN_PER_FTOL * rx.force_tol:g} (below it the strained "
-                             "packings start within force_tol of rest, and G comes out as the "
-                             "affine modulus)")
+        if g.method == "quasistatic":
+            check_quasistatic_strain(g.gamma0, rx.force_tol,
+                                     ("measure.G.gamma0", "relax.force_tol"))
 
     # --- identity ----------------------------------------------------------------------------
     def canonical_json(self):
