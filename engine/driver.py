@@ -178,22 +178,6 @@ def run(spec, *, checkpoint=None, progress=None, initial=None, shortcuts=True, s
     return ds
 
 
-def _label_coordinates(ds):
-    """Units and long names of the state number and of the blocks' coordinates (vdos_*, gr_*,
-    snapshot_*: which state a block was taken at); a label has the unit "" (none)."""
-    ds["state"].attrs.update(units="1", long_name="protocol state number")
-    ds["branch"].attrs.setdefault("units", "")
-    for block in ("vdos", "gr", "snapshot"):
-        for suffix, units, long_name in (
-                ("state", "1", f"{block} block number"),
-                ("index", "1", f"protocol state of the {block} block"),
-                ("branch", "", f"protocol branch of the {block} block"),
-                ("phi", "1", f"packing fraction of the {block} block")):
-            name = f"{block}_{suffix}"
-            if name in ds.variables:
-                ds[name].attrs.update(units=units, long_name=long_name)
-
-
 def to_dataset(spec, rows, extra, sweep=None):
     """Assemble the run dataset with units and long names on every variable."""
     from . import mechanics
@@ -203,8 +187,9 @@ def to_dataset(spec, rows, extra, sweep=None):
     if spec.protocol == "pressure":
         coords["p_target"] = ("state", np.asarray(rows["p_target"], float))
     ds = xr.Dataset(coords=coords)
+    ds["state"].attrs.update(units="1", long_name="protocol state number")
     ds["phi"].attrs.update(units="1", long_name="packing fraction")
-    ds["branch"].attrs.update(long_name="protocol branch")
+    ds["branch"].attrs.update(units="", long_name="protocol branch")  # (a label: no unit)
     if "p_target" in ds.coords:
         ds["p_target"].attrs.update(units="E", long_name="target pressure")
     for name, (units, long_name) in VARIABLES.items():
@@ -213,7 +198,6 @@ def to_dataset(spec, rows, extra, sweep=None):
             values = values.astype(np.int8)
         ds[name] = ("state", values, {"units": units, "long_name": long_name})
     mechanics.annotate(ds, spec, rows, extra)
-    _label_coordinates(ds)
     ds.attrs.update(spec_attrs(spec))
     ds.attrs.update(run_id=spec.run_id, spec_json=spec.canonical_json(), jamsweep_version=VERSION,
                     git_commit=git_commit(), status="complete",

@@ -87,6 +87,20 @@ def annotate(ds, spec, rows, extra):
         ds.coords["snapshot_index"] = ("snapshot", [s[0] for s in snaps])
         ds.coords["snapshot_branch"] = ("snapshot", np.array([s[1] for s in snaps], str))
         ds.coords["snapshot_phi"] = ("snapshot", [s[2] for s in snaps])
+    for block in ("vdos", "gr", "snapshot"):
+        _label_block_coordinates(ds, block)
+
+
+def _label_block_coordinates(ds, block):
+    """Units and long names of a block's coordinates (which state it was taken at), if the run
+    has the block; a label has the unit "" (none)."""
+    for suffix, units, long_name in (("state", "1", f"{block} block number"),
+                                     ("index", "1", f"protocol state of the {block} block"),
+                                     ("branch", "", f"protocol branch of the {block} block"),
+                                     ("phi", "1", f"packing fraction of the {block} block")):
+        name = f"{block}_{suffix}"
+        if name in ds.variables:
+            ds[name].attrs.update(units=units, long_name=long_name)
 
 
 def extras_to_checkpoint(extra):
