@@ -140,7 +140,6 @@ def check_run_file(path, run_id=None, info=None):
     return None
 
 
-
 def _gone(progress):
     """Whether a progress file's writer is known to be dead: it ran on this host and its pid is
     no longer a process (a killed client's workers; on another host only the heartbeat's age
@@ -154,6 +153,7 @@ def _gone(progress):
     except PermissionError:  # (alive, another user's)
         pass
     return False
+
 
 class Store:
     """The part of a results directory that belongs to one sweep."""
