@@ -102,7 +102,7 @@ def test_status_table(sweep_file, tmp_path, capsys):
     old = time.time() - 3600
     os.utime(store.progress_path(ids[5]), (old, old))
 
-    assert cli.main(["status", "--results", str(results)]) == 0
+    assert cli.main(["status", "--results", str(results)]) == 1  # failed and corrupt runs
     out = capsys.readouterr().out
     rows = {line.split()[1]: line for line in out.splitlines()[1:] if line.startswith("c ")}
     assert "complete" in rows[ids[0]] and "23 states" in rows[ids[0]]
@@ -113,6 +113,11 @@ def test_status_table(sweep_file, tmp_path, capsys):
     assert "pending" in rows[ids[5]]
     assert "alpha=0.0 seed=1" in rows[ids[0]]
     assert "6 runs: 1 complete, 1 running, 2 pending, 1 failed, 1 corrupt" in out
+    store.error_path(ids[1]).unlink()
+    assert cli.main(["status", "--results", str(results)]) == 1  # the corrupt run is left
+    store.nc_path(ids[2]).unlink()
+    assert cli.main(["status", "--results", str(results)]) == 0  # none failed or corrupt
+    assert "6 runs: 1 complete, 1 running, 4 pending, 0 failed, 0 corrupt" in capsys.readouterr().out
 
     assert cli.main(["status", "--results", str(results), "--sweep", "nope"]) == 2
     assert "no such sweep" in capsys.readouterr().err

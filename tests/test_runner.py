@@ -319,7 +319,9 @@ def test_corrupt_files_detected_and_recomputed(clean, tmp_path):
     untouched = {k: v for k, v in stamps(results, "slow").items()
                  if k not in (f"{truncated}.nc", f"{no_attrs}.nc")}
 
-    st = jamsweep("status", "--results", results).stdout
+    st = jamsweep("status", "--results", results, check=False)
+    assert st.returncode == 1  # corrupt runs need attention
+    st = st.stdout
     assert st.count("corrupt") >= 2 and "missing attributes run_id, status" in st
 
     r = jamsweep("run", sweep, "--results", results, "--workers", 2)

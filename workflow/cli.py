@@ -9,8 +9,9 @@
     jamsweep figures ... | bench ... | cost ...      (workflow.figures / bench / cost: main(argv))
     jamsweep catalog rebuild [--results DIR]
 
-Exit codes: 0 success; 1 some runs failed, or a subcommand is unavailable; 2 invalid input (a
-sweep file or an option; nothing is written); 130 / 143 interrupted by SIGINT / SIGTERM.
+Exit codes: 0 success; 1 some runs failed (``status``: some runs are failed or corrupt), or a
+subcommand is unavailable; 2 invalid input (a sweep file or an option; nothing is written);
+130 / 143 interrupted by SIGINT / SIGTERM.
 """
 
 from __future__ import annotations
@@ -383,7 +384,8 @@ def cmd_status(args):
     _table(sys.stdout, ["sweep", "run_id", "status", "progress", "parameters"], rows)
     order = (COMPLETE, RUNNING, PENDING, FAILED, CORRUPT)
     print(f"{len(rows)} runs: " + ", ".join(f"{counts.get(s, 0)} {s}" for s in order))
-    return EXIT_OK
+    # like ``run``: a script can test ``jamsweep status`` for runs that need attention
+    return EXIT_FAILED if counts.get(FAILED) or counts.get(CORRUPT) else EXIT_OK
 
 
 def _status_detail(status, detail):
