@@ -257,7 +257,16 @@ def _frame(records: list[dict], results_dir) -> pd.DataFrame:
 
 
 def _column(values: list) -> pd.Series:
-    """A typed column from plain Python values, None meaning missing."""
+    """A typed column from plain Python values, None meaning missing.
+
+    A run file stores an unset optional RunSpec field (``relax_time_max``, ``p_min``, ...: all
+    numbers) as the attribute "none" (netCDF has no null; ``engine.driver.spec_attrs``), so in a
+    column whose other values are all numbers "none" is missing too: the column stays numeric.
+    """
+    numbers = [v for v in values if isinstance(v, (int, float)) and not isinstance(v, bool)]
+    if numbers and all(v == UNSET or isinstance(v, (int, float)) and not isinstance(v, bool)
+                       or rec.is_missing(v) for v in values):
+        values = [None if v == UNSET else v for v in values]
     real = [v for v in values if not rec.is_missing(v)]
     full = len(real) == len(values)
     if real and all(isinstance(v, bool) for v in real):
@@ -270,6 +279,9 @@ def _column(values: list) -> pd.Series:
     if all(isinstance(v, str) for v in real) and (full or _PANDAS_STR_DTYPE):
         return pd.Series(values, dtype="str" if _PANDAS_STR_DTYPE else object)
     return pd.Series(values, dtype=object)
+
+
+UNSET = "none"  # an unset optional RunSpec field in a run file's attributes (``_column``)
 
 
 def _parameter_columns(df: pd.DataFrame) -> list[str]:

@@ -566,3 +566,21 @@ def test_export_intake_esm(results, tmp_path):
     esm = intake.open_esm_datastore(str(path), read_kwargs={
         "converters": {"variable_id": ast.literal_eval}})
     assert "G" in list(esm.df.variable_id.iloc[0])     # parsed into lists of variable names
+
+
+def test_an_unset_optional_field_is_missing_in_a_numeric_column(results):
+    """A run file stores relax.time_max = None as the attribute "none" (netCDF has no null):
+    beside runs that set it, the catalog's column stays numeric with the unset run missing, so
+    that a query on it works."""
+    from engine.driver import spec_attrs
+    from engine.spec import RunSpec
+    for run_id, time_max in (("cap", 5000.0), ("default", None)):
+        spec = RunSpec(N=64, relax={"mode": "converged", "time_max": time_max})
+        attrs = {k: v for k, v in spec_attrs(spec).items() if k == "relax_time_max"}
+        write_run(results, run_dataset(run_id, **attrs))
+    runs = catalog.open_catalog(results).df
+    assert runs["relax_time_max"].dtype == np.float64
+    by_id = runs.set_index("run_id")["relax_time_max"]
+    assert by_id["cap"] == 5000.0 and np.isnan(by_id["default"])
+    assert list(runs.query("relax_time_max > 100").run_id) == ["cap"]
+    assert list(runs[runs.G_method == "linear_response"].run_id) == ["cap", "default"]
