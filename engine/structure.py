@@ -6,7 +6,8 @@ with n_c the number of pairs i < j whose minimum-image distance (Lees–Edwards,
 bin c of ``bins`` equal bins on [0, r_max). The denominator is the expected count of an ideal gas
 of N points in the same box, so g -> 1 for an ideal gas and at large r. The minimum image is
 unique only for r < L/2 (the shortest lattice vector of the sheared box is >= L), so
-r_max >= L/2 raises ValueError.
+r_max >= L/2 raises ValueError; the default r_max (None) is R_MAX_DEFAULT = 3, or in a box with
+L/2 <= 3 the largest float below L/2.
 
 Pairs are found with the cell list (``neighbours.build``) when L > 3 r_max and by checking every
 pair otherwise (O(N^2), used for small boxes). The attributes give the boundaries of the
@@ -64,8 +65,14 @@ def pair_counts(packing, bins, r_max, method="auto"):
     return counts
 
 
-def pair_distribution(packing, bins=300, r_max=3.0, method="auto"):
-    """g(r) of ``packing`` as an xarray.Dataset with dimension ``r`` (module docstring)."""
+R_MAX_DEFAULT = 3.0
+
+
+def pair_distribution(packing, bins=300, r_max=None, method="auto"):
+    """g(r) of ``packing`` as an xarray.Dataset with dimension ``r`` (module docstring; r_max
+    None: R_MAX_DEFAULT, capped below L/2)."""
+    if r_max is None:
+        r_max = min(R_MAX_DEFAULT, float(np.nextafter(packing.L / 2, 0.0)))
     if method not in ("auto", "cells", "all"):
         raise ValueError(f"method = {method!r}: must be 'auto', 'cells' or 'all'")
     if not (isinstance(bins, (int, np.integer)) and bins >= 1):

@@ -145,6 +145,13 @@ def test_gr_refuses_r_max_beyond_half_the_box():
         engine.pair_distribution(pk, r_max=2.5)
     ds = engine.pair_distribution(pk, r_max=2.49, bins=10)
     assert ds.sizes["r"] == 10
+    # the default r_max: 3, or just below L/2 in a smaller box; with the same counts as given
+    ds = engine.pair_distribution(pk, bins=10)
+    assert 2.5 - 1e-12 < ds.r_upper[-1] < 2.5
+    assert np.array_equal(
+        ds.gr_counts, engine.pair_distribution(pk, bins=10, r_max=2.5 - 1e-12).gr_counts)
+    big = ideal_gas(100, 6.5)
+    assert engine.pair_distribution(big, bins=10).r_upper[-1] == structure.R_MAX_DEFAULT == 3.0
 
 
 def test_vdos_refuses_a_packing_out_of_equilibrium():
