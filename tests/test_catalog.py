@@ -256,6 +256,7 @@ def test_repr_is_a_short_summary(results):
     text = repr(catalog.open_catalog(results))
     assert "5 runs (4 complete, 1 failed)" in text and "alpha" in text and "demo (5)" in text
     assert len(text.splitlines()) < 12
+    assert "1 run (1 failed)" in repr(catalog.open_catalog(results).search(run_id="bad"))
 
 
 # --------------------------------------------------------------------------- alignment

@@ -292,7 +292,7 @@ def test_interrupt_and_resume(sig, clean, tmp_path):
     assert not [r for r in ids if store.status(r)[0] == "running"]   # nothing left running
 
     r = jamsweep("run", sweep, "--results", results, "--workers", 1)
-    assert "1 runs already complete, skipped" in r.stdout
+    assert "1 run already complete, skipped" in r.stdout
     assert f"complete {resumable[0]}" in r.stdout and f"resumed from state {k}" in r.stdout
     assert "1 resumed from checkpoints" in r.stdout
     after = stamps(results, "slow")

@@ -249,7 +249,7 @@ def run_sweep(sweep, results_dir="results", *, workers=None, scheduler=None, sec
     store.clean_temporaries()
     summary = Summary(sweep.name, len(sweep.runs))
     display = Display(out, sweep, interval=interval)
-    display.event(f"sweep {sweep.name}: {len(sweep.runs)} runs, results in {store.root}")
+    display.event(f"sweep {sweep.name}: {n_runs(len(sweep.runs))}, results in {store.root}")
 
     todo = []
     for r in sweep.runs:
@@ -275,10 +275,11 @@ def run_sweep(sweep, results_dir="results", *, workers=None, scheduler=None, sec
             display.event(f"retry    {rid} {display.label(r)}: failed before, running again")
         todo.append(r)
     if summary.skipped:
-        display.event(f"{summary.skipped} runs already complete, skipped")
+        display.event(f"{n_runs(summary.skipped)} already complete, skipped")
     if not todo:
         summary.complete = len(sweep.runs)
-        display.event(f"all {len(sweep.runs)} runs complete")
+        display.event(f"all {n_runs(len(sweep.runs))} complete" if len(sweep.runs) > 1
+                      else "the run is complete")
         display.close()
         return summary
 
@@ -625,7 +626,8 @@ class Display:
             parts[0] += f", {s.resumed} resumed from checkpoints"
         parts[0] += ")"
         if s.corrupt:
-            parts.append(f"{s.corrupt} corrupt files moved aside and recomputed")
+            parts.append(f"{s.corrupt} corrupt file{'s' if s.corrupt != 1 else ''} moved aside and "
+                         "recomputed")
         if s.failed:
             parts.append(f"{len(s.failed)} failed (runs/<run_id>.error.json)")
         if s.lost:
@@ -638,6 +640,11 @@ class Display:
         self._erase()
         with contextlib.suppress(Exception):
             self.out.flush()
+
+
+def n_runs(n):
+    """'1 run', '2 runs'."""
+    return f"{n} run{'' if n == 1 else 's'}"
 
 
 def _progress_text(p):
