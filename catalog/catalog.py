@@ -91,7 +91,8 @@ class Catalog:
         counts = df["status"].value_counts() if len(df) else pd.Series(dtype=int)
         status = ", ".join(f"{counts[s]} {s}" for s in (rec.COMPLETE, rec.FAILED, rec.CORRUPT)
                            if s in counts)
-        lines = [f"<jamsweep Catalog of {self.results_dir}: {len(df)} run{'s' if len(df) != 1 else ''}"
+        runs = f"{len(df)} run{'s' if len(df) != 1 else ''}"
+        lines = [f"<jamsweep Catalog of {self.results_dir}: {runs}"
                  + (f" ({status})" if status else "")]
         if len(df):
             sweeps = df["sweep"].value_counts().sort_index()
