@@ -18,8 +18,9 @@ def cli_rebuild(results_dir="results") -> str:
     counts = df["status"].value_counts()
     status = ", ".join(f"{counts.get(s, 0)} {s}" for s in (COMPLETE, FAILED, CORRUPT))
     sweeps = df["sweep"].value_counts().sort_index()
-    text = (f"Rebuilt the catalog index of {cat.results_dir.resolve()}: {len(df)} run{'s' if len(df) != 1 else ''} "
-            f"({status}) in {len(sweeps)} sweep{'s' if len(sweeps) != 1 else ''}"
+    runs = f"{len(df)} run{'s' if len(df) != 1 else ''}"
+    text = (f"Rebuilt the catalog index of {cat.results_dir.resolve()}: {runs} ({status})"
+            f" in {len(sweeps)} sweep{'s' if len(sweeps) != 1 else ''}"
             + (" (" + ", ".join(f"{s}: {n}" for s, n in sweeps.items()) + ")" if len(sweeps) else "")
             + ".")
     corrupt = df[df["status"] == CORRUPT]
