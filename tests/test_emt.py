@@ -134,6 +134,30 @@ def test_psi_zero_limit_is_continuous():
     assert G_asymptotic(0.1, 12, 1e-5, psi=1e-12) == pytest.approx(G_asymptotic(0.1, 12, 1e-5))
 
 
+def _end_of_tension_branch(Z, Z0, psi):
+    """The most negative e with a solution, by bisection on ``exists``."""
+    lo, hi = -1e3 * solve_emt(Z, Z0, 0.0, psi).e_c, 0.0
+    for _ in range(60):
+        m = 0.5 * (lo + hi)
+        lo, hi = (lo, m) if solve_emt(Z, Z0, m, psi).exists else (m, hi)
+    return hi
+
+
+@pytest.mark.parametrize("Z,Z0", [(7.0, 9.0), (6.5, 12.0)])
+def test_end_of_the_tension_branch_is_continuous_in_psi(Z, Z0):
+    """At Psi = 0 the two roots of Eq. (g3) touch where the tension branch ends; for Psi > 0
+    they do not, and the branch ends at a saddle-node of e(k_par). The Psi = 0 end is the
+    limit of the Psi > 0 ones, and the bisection, which probes the touching point itself,
+    never meets an error there."""
+    ends = [_end_of_tension_branch(Z, Z0, psi) for psi in (0.0, 1e-8, 1e-6)]
+    assert ends[0] < 0.0
+    assert ends[1] == pytest.approx(ends[0], rel=1e-3)
+    assert abs(ends[2] - ends[0]) > abs(ends[1] - ends[0])  # approached as Psi -> 0
+    # the branch's k_par there is where the factors of Eq. (g3) cross, k_par = z / (2 - z)
+    z = Z / Z0
+    assert solve_emt(Z, Z0, ends[0], 0.0).k_par == pytest.approx(z / (2 - z), rel=1e-6)
+
+
 @settings(max_examples=50, deadline=None)
 @given(dZ=st.floats(0.01, 1.0), Z0=st.floats(7.0, 20.0), frac=st.floats(-3.0, 1.0),
        Pi0=st.floats(1e-3, 1.0))

@@ -37,6 +37,7 @@ EC_FACTOR_PAPER = 144.0
 EC_FACTOR_G123 = 288.0
 """Denominator constant of e_c implied by Eqs. (g1)-(g3) as printed (what solve_emt reproduces)."""
 
+_DISC_ROUNDOFF = 1e-13  # relative round-off of the g-quadratic's discriminant (``_branch``)
 _D = 3  # dimension; the isostatic point of the EMT lattice is Z = 2d = 6 (Eq. g1)
 _Z_ISO_EMT = 2.0 * _D
 
@@ -88,6 +89,10 @@ def _branch(kpar, z, u, psi):
     b = 2.0 * kpar**2 - z * (1.0 - 2.0 * psi) * kpar - z
     c = kpar - z * (1.0 - 2.0 * psi)
     disc = b * b - 4.0 * a * c
+    # for Psi = 0 disc is a perfect square, zero where the two factors of Eq. (g3) cross: a
+    # round-off negative there is that zero, not the end of the branch
+    disc = np.where((disc < 0.0) & (disc > -_DISC_ROUNDOFF * (b * b + np.abs(4.0 * a * c))),
+                    0.0, disc)
     with np.errstate(invalid="ignore", divide="ignore"):
         g = (b - np.sqrt(disc)) / (2.0 * a)
         h = 0.5 * (kpar * g - u)
@@ -188,6 +193,15 @@ def solve_emt(Z, Z0, e, psi=0.0, k=1.0, *, beta=1.0, E=1.0) -> EMTSolution:
     is the factor k_par - z - k_par (k_par - 1) g = 0 of Eq. (g3) as long as Z < 12, where
     the two factors cross; hence the domain Z < 12 (far beyond the near-isostatic regime
     EMT is meant for).
+
+    Under tension (e < 0) the branch meets the other factor, (k_par + 1) g = 1, at
+    k_par = z/(2 - z). For Psi > 0 the two roots do not cross there (the discriminant stays
+    positive): the branch turns onto the other root and e(k_par) reaches a minimum, a
+    saddle-node beyond which no solution exists. For Psi = 0 exactly the roots touch, and the
+    branch could also be continued on its own factor; the solver takes the limit Psi -> 0+
+    instead (the root with the same sign of the square root throughout), so that the end of
+    the tension branch is continuous in Psi (tests/test_emt.py) and the Psi = 0 answer is
+    that of any network with an arbitrarily small fraction of destabilising contacts.
     """
     Z, Z0, e, psi, k = (float(v) for v in (Z, Z0, e, psi, k))
     if not all(np.isfinite(v) for v in (Z, Z0, e, psi, k, beta, E)):
