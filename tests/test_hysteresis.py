@@ -161,6 +161,19 @@ def test_loop_area_skips_unmeasured_states_and_rejects_no_overlap():
         loop_area(apart)
 
 
+def test_loop_area_of_p_counts_a_granular_gas_as_zero_pressure():
+    """Gas states (no contact network) carry only kinetic pressure; the p loop, like phi_p0,
+    counts them as zero: the area is that of the static curves, p = slope (phi - phi_J)+."""
+    run, up = repulsive_run(0.6, dphi=0.01, lo=0.5, hi=0.7)
+    n = up.size
+    gas = np.concatenate([up, up[::-1]]) < 0.6
+    kinetic = np.where(gas, np.r_[np.full(n, 3e-3), np.full(n, 1e-3)], 0.0)  # more on the way up
+    moving = run.assign(p=run.p + kinetic, n_contacts=("state", np.where(gas, 0, 100)))
+    assert loop_area(moving.drop_vars("n_contacts")) > 1e-4  # the gas alone makes a loop
+    assert loop_area(moving) == pytest.approx(loop_area(run), abs=1e-15)
+    assert loop_area(run) == pytest.approx(0.0, abs=1e-15)
+
+
 def test_seed_average_known_mean_and_ranges():
     offsets = np.array([0.1, -0.2, 0.4])
     ranges = [(0.50, 0.60), (0.52, 0.62), (0.50, 0.62)]

@@ -3,7 +3,10 @@
 All functions act on a run dataset as described in DESIGN.md ("Run dataset"): dimension
 ``state`` in protocol order, coordinates ``branch`` ("compression"/"decompression") and
 ``phi`` on ``state``, data variables ``p``, ``G``, ``Z`` with NaN where not measured.
-States where the requested variable is NaN are ignored, never interpolated through.
+States where the requested variable is NaN are dropped: ``phi_p0`` looks only at the measured
+states, and ``loop_area`` and ``seed_average`` interpolate linearly between the measured states
+on either side of a gap. States without a contact network (``n_contacts == 0``) have zero
+pressure in ``phi_p0`` and ``loop_area`` (``static_pressure``).
 """
 
 from __future__ import annotations
@@ -65,7 +68,9 @@ def phi_p0(ds: xr.Dataset, branch: str, p_tol=P_TOL) -> float:
 
     * Compression, repulsive or cohesive: the state below is at zero pressure
       (|p_b| < p_tol) or in tension (p_b <= -p_tol); phi_p0 is where p rises above the
-      zero-pressure band, within one phi step of the last unjammed state.
+      zero-pressure band, within one phi step of the last unjammed state. Since p jumps
+      across the band between two states, phi_p0 lies close to phi_b: up to one step below
+      the jamming point, where the cohesive decompression crossing below is resolved.
     * Decompression: going down in phi, the first state that has lost positive pressure.
       For repulsive runs it has |p| < p_tol (unjamming); for cohesive runs p typically goes
       negative, and the crossing is that of p through (practically) zero: level p_tol
@@ -88,11 +93,7 @@ def phi_p0(ds: xr.Dataset, branch: str, p_tol=P_TOL) -> float:
         pressure, e.g. a decompression stopped early or a pressure-controlled run).  NaN
         here is a result "not found", not a numerical failure.
     """
-    if "n_contacts" in ds:
-        # a state without a non-rattler contact network is a granular gas: its only pressure is
-        # kinetic, so it counts as zero pressure here (the seed's states are at rest)
-        ds = ds.assign(p=ds["p"].where(ds["n_contacts"] > 0, 0.0))
-    phi, p = _curve(ds, "p", branch)
+    phi, p = _curve(static_pressure(ds), "p", branch)
     if phi.size == 0:
         raise ValueError(f"no finite pressure on the {branch} branch")
     below = np.flatnonzero(p < p_tol)
@@ -103,6 +104,15 @@ def phi_p0(ds: xr.Dataset, branch: str, p_tol=P_TOL) -> float:
     return float(phi[b] + (p_tol - p[b]) * (phi[a] - phi[b]) / (p[a] - p[b]))
 
 
+def static_pressure(ds: xr.Dataset) -> xr.Dataset:
+    """``ds`` with p = 0 at the states without a non-rattler contact network
+    (``n_contacts == 0``, when the dataset has that variable): a granular gas, whose only
+    pressure is kinetic (the seed's states are at rest)."""
+    if "n_contacts" not in ds:
+        return ds
+    return ds.assign(p=ds["p"].where(ds["n_contacts"] > 0, 0.0))
+
+
 def loop_area(ds: xr.Dataset, var: str = "p") -> float:
     """Signed area between the compression and decompression curves of var(phi).
 
@@ -111,13 +121,16 @@ def loop_area(ds: xr.Dataset, var: str = "p") -> float:
     does for cohesive runs, whose decompression pressure drops below the compression one).
     Both curves are linearly interpolated between their measured states (NaN states
     dropped) onto the union of their phi values in the common range, and integrated by the
-    trapezoid rule, which is exact for the piecewise-linear curves.
+    trapezoid rule, which is exact for the piecewise-linear curves. For p the granular-gas
+    states count as zero pressure (``static_pressure``), as in ``phi_p0``.
 
     Raises
     ------
     ValueError
         If the two branches share no phi interval.
     """
+    if var == "p":
+        ds = static_pressure(ds)
     curves = [_curve(ds, var, b) for b in BRANCHES]
     if any(phi.size < 2 for phi, _ in curves):
         raise ValueError(f"loop_area: each branch needs at least 2 finite {var} states")
