@@ -439,3 +439,51 @@ def test_each_figure_draws_its_saved_columns_on_its_axes(tiny, tmp_path, monkeyp
             order, ref = np.lexsort((y, x)), np.lexsort((want[ycol], want[xcol]))
             np.testing.assert_allclose(x[order], want[xcol].to_numpy()[ref], rtol=1e-12)
             np.testing.assert_allclose(y[order], want[ycol].to_numpy()[ref], rtol=1e-12)
+
+
+def test_figures_of_runs_that_obey_the_emt_recover_its_coefficients(tmp_path):
+    """Runs built from the EMT itself, with known Pi0 and E0: marginal repulsive runs
+    (p = Pi0 dZ^2, G = E0 dZ) and cohesive runs with G = G_emt(Z, p) below p_c. From the
+    files, Figs. 1c, 3b and 3c give back E0 / sqrt(Pi0) as the slope of G against sqrt(p),
+    G0(Z) = E0 (Z - 6) as the line of Fig. 3b and a collapse onto y = sqrt(1 + x) - 1 whose
+    per-state RMS is round-off."""
+    Pi0, E0 = 0.0067, 0.0435
+    runs = tmp_path / "syn" / "runs"
+    runs.mkdir(parents=True)
+    up = np.round(np.arange(0.50, 0.68 + 1e-9, 0.002), 10)
+    phi = np.concatenate([up, up[::-1][1:]])
+    branch = np.array(["compression"] * up.size + ["decompression"] * (up.size - 1))
+    comp = branch == "compression"
+
+    def save(name, alpha, seed, p, Z, G):
+        ds = xr.Dataset({"p": ("state", p), "Z": ("state", Z), "G": ("state", G),
+                         "psi": ("state", np.zeros_like(p)),
+                         "n_contacts": ("state", np.where(Z > 0, 100, 0))},
+                        coords={"phi": ("state", phi), "branch": ("state", branch)},
+                        attrs=dict(protocol="phi", alpha=alpha, N=500, seed=seed, p_tol=1e-7,
+                                   status="complete"))
+        ds.to_netcdf(runs / f"{name}.nc")
+
+    for seed in (1, 2):
+        p = 0.2 * np.clip(phi - np.where(comp, 0.64, 0.645) - 5e-4 * seed, 0.0, None)
+        dZ = np.sqrt(p / Pi0)
+        save(f"rep{seed}", 0.0, seed, p, np.where(p > 0, 6.0 + dZ, 0.0), E0 * dZ)
+        p = np.where(comp, 0.05 * np.clip(phi - 0.60, 0.0, None), 0.05 * (phi - 0.62))
+        p = p * (1 + 0.01 * seed)
+        Z = np.where(comp & (p <= 0), 0.0, 6.2 + 8 * np.clip(phi - 0.55, 0.0, None) + 0.01 * seed)
+        G = np.where(Z > 6, np.ma.filled(emt.G_emt(Z, p, Pi0, E0), np.nan), 0.0)
+        save(f"coh{seed}", 0.001, seed, p, Z, G)
+    out = tmp_path / "fig"
+    ctx = figures.Context(fd.scan_run_files(str(tmp_path)), str(out))
+    for draw in (figures.fig1c, figures.fig3b, figures.fig3c):
+        draw(ctx)
+    collapse = json.loads((out / "fig3c_collapse.json").read_text())
+    assert collapse["Pi0"] == pytest.approx(Pi0, rel=1e-12)
+    assert collapse["E0"] == pytest.approx(E0, rel=1e-12)
+    assert collapse["collapse_n_states"] > 50 and collapse["collapse_rms_states"] < 1e-12
+    # seed means of two repulsive runs with shifted phi_J are no longer on G = c sqrt(p)
+    # exactly: the slope is E0 / sqrt(Pi0) to the spread the shift makes
+    slope = json.loads((out / "fig1c_G_sqrtp.json").read_text())["slope"]
+    assert slope == pytest.approx(E0 / np.sqrt(Pi0), rel=1e-3)
+    line = pd.read_csv(out / "fig3b_G_dZ.G0_line.csv")
+    np.testing.assert_allclose(line["G0"], E0 * line["dZ"], rtol=1e-12, atol=1e-15)
