@@ -64,15 +64,28 @@ def check_quasistatic_strain(gamma0, force_tol, names=("gamma0", "force_tol")):
                          "start within force_tol of rest, and G comes out as the affine modulus)")
 
 
+OPTIONS = ("gamma0", "omega", "cycles", "eta", "dt", "force_tol", "sample_every", "time_max")
+"""The options of ``measure``: the union of both methods' (each ignores the other's)."""
+
+
+def check_options(options):
+    """ValueError naming any option that is not one of OPTIONS (a misspelling would otherwise
+    measure at the default)."""
+    unknown = sorted(set(options) - set(OPTIONS))
+    if unknown:
+        raise ValueError(f"{', '.join(unknown)}: not an option of the oscillatory or quasistatic "
+                         f"method (options: {', '.join(OPTIONS)})")
+
+
 def measure(packing, method, *, gamma0=1e-4, omega=1e-4, cycles=4, eta=1.0, dt=0.05,
-            force_tol=1e-10, sample_every=None, time_max=1e5, **_):
+            force_tol=1e-10, sample_every=None, time_max=1e5):
     """G of ``packing`` by ``method`` ("oscillatory" or "quasistatic"); see module docstring.
 
     ``gamma0`` strain amplitude (both methods), ``omega``, ``cycles`` the oscillation,
     ``eta``, ``dt`` the dynamics, ``force_tol`` the quasistatic relaxation criterion and
     ``time_max`` its time limit per relaxation. ``sample_every`` (oscillatory) the steps between
-    stress samples (default: at most 10, and at least 1000 samples per cycle). Unknown keyword
-    options are ignored (the dispatcher passes the union of every method's options).
+    stress samples (default: at most 10, and at least 1000 samples per cycle). Each method
+    ignores the other's options (the protocol passes the union, OPTIONS).
     Raises ValueError on bad input, EngineError on numerical failure.
     """
     if method not in METHODS:

@@ -271,10 +271,14 @@ def shear_modulus(packing, method="linear_response", *, planes="xy", equilibrium
     """G of a packing in E = k/ell_c. ``method``: "linear_response" (default), "oscillatory",
     "quasistatic".
 
-    ``planes``: "xy" (simple shear x -> x + gamma y, as the seed), "xz", "yz", or "all" (the
-    mean over the three). Options of the dynamic methods are passed on (see
-    ``dynamic_moduli``); the linear response takes none (ValueError). ValueError if the
-    packing's max |F_i| exceeds ``equilibrium_tol`` (None: no check).
+    ``planes``: "xy" (simple shear x -> x + gamma y, as the seed), "xz" (x -> x + gamma z),
+    "yz" (y -> y + gamma z), or "all" (the mean over the three). The dynamic methods shear the
+    xy plane of the Lees–Edwards box; for the others they measure the packing with its axes
+    relabelled so that the plane becomes xy (``axes_to_xy``; a symmetry of the cubic box, so
+    the packing's strain must be 0). Options of the dynamic methods are passed on (see
+    ``dynamic_moduli.measure``; an unknown one is a ValueError); the linear response takes
+    none (ValueError). ValueError, for every method, if the packing's max |F_i| exceeds
+    ``equilibrium_tol`` (None: no check).
     Returns the modulus as a float; ``shear_modulus_details`` returns the ``Modulus`` record.
     """
     return shear_modulus_details(packing, method, planes=planes, equilibrium_tol=equilibrium_tol,
@@ -287,23 +291,43 @@ def shear_modulus_details(packing, method="linear_response", *, planes="xy",
 
     ``solver`` (linear response): "auto", "cg" or "direct" (see ``_solve``).
     """
+    if method not in ("linear_response", "oscillatory", "quasistatic"):
+        raise ValueError(f"method = {method!r}: must be 'linear_response', 'oscillatory' or "
+                         "'quasistatic'")
+    names = list(PLANES) if planes == "all" else [planes]
+    if any(n not in PLANES for n in names):
+        raise ValueError(f"planes = {planes!r}: must be one of 'xy', 'xz', 'yz', 'all'")
     if method == "linear_response":
         if options:
             raise ValueError(f"{', '.join(sorted(options))}: not an option of the linear-response "
                              "method (only 'solver'; the others belong to 'oscillatory' and "
                              "'quasistatic')")
-        names = list(PLANES) if planes == "all" else [planes]
-        if any(n not in PLANES for n in names):
-            raise ValueError(f"planes = {planes!r}: must be one of 'xy', 'xz', 'yz', 'all'")
         ms = elastic_constants(packing, [("shear", n) for n in names], equilibrium_tol, solver)
-        return Modulus(float(np.mean([m.value for m in ms])), max(m.residual for m in ms),
-                       float(np.mean([m.affine for m in ms])), method,
-                       ms[0].info if len(ms) == 1 else {"planes": [m.info for m in ms]})
-    if method in ("oscillatory", "quasistatic"):
+    else:
         from . import dynamic_moduli
-        return dynamic_moduli.measure(packing, method, **options)
-    raise ValueError(f"method = {method!r}: must be 'linear_response', 'oscillatory' or "
-                     "'quasistatic'")
+        dynamic_moduli.check_options(options)
+        if names != ["xy"] and packing.strain != 0.0:
+            raise ValueError(f"planes = {planes!r}: the {method} method shears a plane other than "
+                             f"xy by relabelling the axes, which needs strain 0 (the packing "
+                             f"has strain {packing.strain:g})")
+        _check_equilibrium(packing, equilibrium_tol)
+        ms = [dynamic_moduli.measure(axes_to_xy(packing, n), method, **options) for n in names]
+    return Modulus(float(np.mean([m.value for m in ms])), max(m.residual for m in ms),
+                   float(np.mean([m.affine for m in ms])), method,
+                   ms[0].info if len(ms) == 1 else {"planes": [m.info for m in ms]})
+
+
+def axes_to_xy(packing, plane):
+    """``packing`` with its axes relabelled so that the shear ``plane`` of PLANES (a -> a +
+    gamma b) becomes xy (x -> x + gamma y): new axes (a, b, the third). Unstrained packings
+    only; "xy" returns the packing itself."""
+    a, b = PLANES[plane]
+    if (a, b) == (0, 1):
+        return packing
+    order = [a, b, 3 - a - b]
+    v = packing.velocities
+    return packing.with_(positions=packing.positions[:, order],
+                         velocities=None if v is None else v[:, order])
 
 
 def bulk_modulus(packing, equilibrium_tol=1e-6, solver="auto"):

@@ -87,6 +87,33 @@ def test_linear_response_matches_quasistatic_shear(jammed, alpha):
     assert lr.value < 0.6 * lr.affine                 # the non-affine part is large here
 
 
+def test_dynamic_methods_shear_the_plane_they_are_asked_for(jammed):
+    """planes="xz" / "yz" / "all" with the quasistatic method (the packing's axes relabelled so
+    that the plane is the Lees–Edwards xy) against the linear response in the same plane,
+    which for a disordered packing of 200 differs from plane to plane."""
+    pk = jammed(alpha=0.001)
+    lr = {n: engine.shear_modulus(pk, planes=n) for n in ("xy", "xz", "yz")}
+    assert min(abs(lr["xy"] - lr["xz"]), abs(lr["xz"] - lr["yz"])) > 0.02 * lr["xy"]
+    for n in ("xz", "yz"):
+        qs = engine.shear_modulus(pk, "quasistatic", planes=n, gamma0=1e-6, force_tol=1e-12)
+        assert qs == pytest.approx(lr[n], rel=1e-5)
+    qs_all = engine.shear_modulus(pk, "quasistatic", planes="all", gamma0=1e-6, force_tol=1e-12)
+    assert qs_all == pytest.approx(np.mean(list(lr.values())), rel=1e-5)
+
+
+def test_dynamic_methods_refuse_what_they_cannot_measure_before_running(jammed):
+    pk = jammed(alpha=0.0)
+    with pytest.raises(ValueError, match="omegaa: not an option.*options: gamma0, omega"):
+        engine.shear_modulus(pk, "oscillatory", omegaa=1e-3)
+    with pytest.raises(ValueError, match="planes = 'bogus'"):
+        engine.shear_modulus(pk, "oscillatory", planes="bogus")
+    with pytest.raises(ValueError, match="not in mechanical equilibrium"):
+        engine.shear_modulus(pk.rescaled(pk.phi * 1.01), "quasistatic")
+    with pytest.raises(ValueError, match="needs strain 0"):
+        engine.shear_modulus(pk.with_(strain=0.01), "quasistatic", planes="xz",
+                             equilibrium_tol=None)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("alpha", [0.0, 0.001])
 def test_linear_response_matches_quasistatic_near_jamming(jammed, alpha):
