@@ -206,6 +206,39 @@ def test_mixed_protocols_share_phi_runs(tmp_path):
                                                                                           0.002}
 
 
+def test_a_block_a_protocol_does_not_read_leaves_its_runs_alone(tmp_path):
+    """Editing [pressure] does not touch the phi runs of a mixed sweep (their run ids stay, so
+    their results are kept and shared), nor editing [phi] beyond phi_initial the pressure
+    runs; each run keeps the RunSpec defaults there. A bad value in such a block is still an
+    error."""
+    base = GOOD.replace("seed = [1, 2]", 'seed = [1]\nprotocol = ["phi", "pressure"]') \
+        + "[pressure]\np_max = 0.002\ndp = DP\n"
+
+    def ids(text, name):
+        sw = load_sweep(write(tmp_path, text, name))
+        return {p: {r.run_id for r in sw.runs if r.spec.protocol == p}
+                for p in ("phi", "pressure")}, sw
+
+    a, sw = ids(base.replace("DP", "0.001"), "a.toml")
+    b, _ = ids(base.replace("DP", "0.0005"), "b.toml")
+    c, _ = ids(base.replace("DP", "0.001").replace("dphi = 0.02", "dphi = 0.01"), "c.toml")
+    assert a["phi"] == b["phi"] and a["pressure"] != b["pressure"]
+    assert a["pressure"] == c["pressure"] and a["phi"] != c["phi"]
+    default = RunSpec(N=100)
+    for r in sw.runs:
+        if r.spec.protocol == "phi":
+            assert r.spec.pressure == default.pressure
+        else:
+            assert r.spec.pressure.dp == 0.001 and r.spec.phi.phi_initial == 0.3
+            assert r.spec.phi.dphi == default.phi.dphi and r.spec.phi.phi_max == default.phi.phi_max
+    with pytest.raises(SweepError, match="dp = -1"):
+        load_sweep(write(tmp_path, base.replace("DP", "-1").replace('"phi", "pressure"', '"phi"'),
+                         "d.toml"))
+    with pytest.raises(SweepError, match="grid.dphi: a phi-protocol axis, but no run uses"):
+        load_sweep(write(tmp_path, GOOD.replace("dphi = 0.02\n", "").replace(
+            "seed = [1, 2]", 'seed = [1]\nprotocol = ["pressure"]\ndphi = [0.01, 0.02]'), "e.toml"))
+
+
 def test_toml_tables_equivalent(tmp_path):
     a = load_sweep(write(tmp_path, GOOD, "a.toml"))
     b = load_sweep(write(tmp_path, GOOD.replace(

@@ -38,10 +38,12 @@ Rules
 - A parameter is set in one place only: a grid axis, ``[defaults]``, or its block. Setting it in
   two is an error (the file would not say which wins).
 - Every grid axis is a non-empty list without repeated values.
-- Runs of the phi protocol never read the ``[pressure]`` block, so pressure-block grid axes are not
-  applied to them; combinations that then coincide are one run (a grid ``protocol = ["phi",
-  "pressure"]`` x ``p_max = [a, b]`` gives 1 phi run and 2 pressure runs). Every other axis
-  applies to every run (the pressure protocol starts from a packing at ``phi_initial``).
+- Runs of the phi protocol never read the ``[pressure]`` block, and runs of the pressure protocol
+  read only ``phi_initial`` of ``[phi]`` (their starting packing), so neither a grid axis nor a
+  block value of those fields is applied to them (``UNREAD``): the run keeps the RunSpec default
+  and its run id does not change when they do. Combinations that then coincide are one run (a
+  grid ``protocol = ["phi", "pressure"]`` x ``p_max = [a, b]`` gives 1 phi run and 2 pressure
+  runs). Every other field applies to every run.
 - Everything is validated before anything runs: the file's structure (unknown keys, misplaced
   keys, wrong shapes) and then every run's RunSpec. A RunSpec error is reported at the sweep key
   that set the value: ``sweeps/x.toml: grid.alpha[2] = 0.7: alpha must be in [0, 0.5)``.
@@ -82,6 +84,11 @@ BLOCKS = tuple(n for n, f in RunSpec.model_fields.items()
 TOP_LEVEL = ("name", "description", "grid", "defaults", "checkpoint") + BLOCKS
 #: Flat names of the pressure block: not applied from the grid to phi-protocol runs.
 PRESSURE_FLAT = frozenset(n for n, p in FLAT.items() if p[0] == "pressure")
+#: Flat names a protocol's runs never read, so neither a grid axis nor a block applies them
+#: (the run keeps the RunSpec default, and its run id does not depend on them): the phi
+#: protocol reads no [pressure] field, the pressure protocol only phi_initial of [phi].
+UNREAD = {"phi": PRESSURE_FLAT,
+          "pressure": frozenset({"phi_max", "phi_min", "dphi", "stop_after_unjammed"})}
 
 
 class SweepError(ValueError):
@@ -298,15 +305,17 @@ def parse_sweep(data: dict, label: str = "<sweep>", text: str = "") -> Sweep:
         raise SweepError([f"{label}: grid: {n} combinations; at most {MAX_RUNS} runs per sweep "
                           f"({' x '.join(f'{k}: {len(v)}' for k, v in axes.items())})"])
 
-    # Pressure-block axes are not applied to phi runs (module docstring); check each of their
-    # values on its own so that no bad value is ever skipped, and refuse an axis no run uses.
+    # An axis of fields one protocol does not read is not applied to its runs (module
+    # docstring); check each of its values on its own so that no bad value is ever skipped,
+    # and refuse an axis no run reads.
     protocols = set(axes.get("protocol", [fixed.get("protocol", "phi")]))
     for k in axes:
-        if k not in PRESSURE_FLAT:
+        if not any(k in unread for unread in UNREAD.values()):
             continue
-        if "pressure" not in protocols:
-            err(f"{label}: grid.{k}: a pressure-protocol axis, but no run uses the pressure "
-                f"protocol; remove it or add \"pressure\" to grid.protocol")
+        if all(k in UNREAD.get(p, ()) for p in protocols):
+            other = next(p for p in UNREAD if k not in UNREAD[p])
+            err(f"{label}: grid.{k}: a {other}-protocol axis, but no run uses the {other} "
+                f"protocol; remove it or add \"{other}\" to grid.protocol")
         for i, v in enumerate(axes[k]):
             path = FLAT[k]
             try:
@@ -322,20 +331,24 @@ def parse_sweep(data: dict, label: str = "<sweep>", text: str = "") -> Sweep:
     model_errors = {}    # core message -> [count, first combination]
     names = list(axes)
     for idx in itertools.product(*(range(len(axes[k])) for k in names)):
-        values = dict(fixed)
         chosen = {k: axes[k][i] for k, i in zip(names, idx)}
         where = {k: f"grid.{k}[{i}]" for k, i in zip(names, idx)}
         protocol = chosen.get("protocol", fixed.get("protocol", "phi"))
-        params = {}
+        unread = UNREAD.get(protocol, frozenset())
+        values, params = dict(fixed), {}
         for k, v in chosen.items():
-            if protocol == "phi" and k in PRESSURE_FLAT:
+            if k in unread:
                 continue
             values[k], params[k] = v, v
         if "N" not in values:
             raise SweepError([f"{label}: N: not set; give the number of particles as a grid "
                               "axis (grid.N = [256]) or in [defaults]"])
         try:
+            # validated with the blocks' values it does not read too, so that a bad one is
+            # reported; run without them (UNREAD)
             spec = RunSpec.from_flat(values)
+            if unread & set(fixed):
+                spec = RunSpec.from_flat({k: v for k, v in values.items() if k not in unread})
         except pydantic.ValidationError as e:
             keys = {**source, **where}
             for d in e.errors():
