@@ -5,6 +5,7 @@ import contextlib
 import io
 import json
 import math
+import shutil
 import tomllib
 from pathlib import Path
 
@@ -289,6 +290,41 @@ def test_cli_delegates_to_figures(tmp_path):
 def test_bad_options(tmp_path):
     rc, out, err = _run(["--results", str(tmp_path), "--only", "fig99"])
     assert rc == 2 and "unknown figure" in err
+
+
+def test_a_sweep_or_size_not_in_the_results_is_bad_input(tiny, tmp_path):
+    rc, out, err = _run(["--results", str(tiny["results"]), "--out", str(tmp_path),
+                         "--sweep", "nosuch"])
+    assert rc == 2 and "--sweep nosuch: no such sweep" in err and f"(sweeps: {SWEEP})" in err
+    rc, out, err = _run(["--results", str(tiny["results"]), "--out", str(tmp_path), "--N", "999"])
+    assert rc == 2 and f"no phi-protocol run has N = 999 (N of the phi-protocol runs: {N})" in err
+    rc, out, err = _run(["--results", str(tiny["results"]), "--N", "0"])
+    assert rc == 2 and "must be an integer >= 2" in err
+    assert not any(tmp_path.iterdir())  # nothing drawn
+
+
+def test_runs_that_differ_in_more_than_the_seed_are_not_averaged_unless_asked(tiny, tmp_path):
+    """A second sweep's run at the same alpha and N but another dphi: averaging it with the
+    first sweep's seeds would mix protocols in one error bar, so that is an error unless
+    --pool is given."""
+    results = tmp_path / "results"
+    shutil.copytree(tiny["results"] / SWEEP, results / SWEEP)
+    spec, ds = next(v for v in tiny["runs"].values()
+                    if v[0].protocol == "phi" and v[0].alpha == 0.0)
+    other = results / "other" / "runs"
+    other.mkdir(parents=True)
+    ds.assign_attrs(dphi=0.01, sweep="other", run_id="x").to_netcdf(other / "x.nc")
+    rc, out, err = _run(["--results", str(results), "--out", str(tmp_path / "f"),
+                         "--only", "fig1a"])
+    assert rc == 2, out + err
+    assert f"alpha = 0, N = {N}: the 3 runs (sweeps other, {SWEEP}) differ in dphi" in err
+    assert "--pool" in err and not (tmp_path / "f").exists()
+    rc, out, err = _run(["--results", str(results), "--out", str(tmp_path / "f"),
+                         "--only", "fig1a", "--pool"])
+    assert rc == 0 and "averaged together (--pool)" in out
+    rc, out, err = _run(["--results", str(results), "--out", str(tmp_path / "g"),
+                         "--only", "fig1a", "--sweep", SWEEP])
+    assert rc == 0 and "differ in" not in out + err
 
 
 # --- sweep files ---------------------------------------------------------------------------------

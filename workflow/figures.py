@@ -212,13 +212,16 @@ class Context:
         self.pressure_main = fd.main_groups(self.pressure_groups)
         if N is not None and self.phi_groups and not self.phi_main:
             self.notes.append(f"--N {N}: no phi-protocol run has N = {N}")
+        self.mixed = []  # one line per group whose runs differ in more than the seed
         for groups in (self.phi_main, self.pressure_main):
             for (alpha, n), rs in groups.items():
                 mixed = fd.mixed_parameters(rs)
                 if mixed:
-                    self.notes.append(
-                        f"alpha = {alpha:g}, N = {n}: the {len(rs)} runs averaged together differ "
-                        f"in {', '.join(mixed)} (runs of several sweeps? select one with --sweep)")
+                    sweeps = sorted({r.sweep for r in rs})
+                    self.mixed.append(
+                        f"alpha = {alpha:g}, N = {n}: the {len(rs)} runs (sweep"
+                        f"{'s' if len(sweeps) != 1 else ''} {', '.join(sweeps)}) differ in "
+                        f"{', '.join(mixed)}")
 
     # groups ----------------------------------------------------------------------------------
     def phi_keys(self, which="all"):
@@ -1037,6 +1040,16 @@ FIGURE_NAMES = tuple(n for n, _, _ in FIGURES)
 
 # --- command line ----------------------------------------------------------------------------------
 
+def _size(text):
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 2, got {text!r}") from None
+    if n < 2:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 2, got {n}")
+    return n
+
+
 def build_parser():
     ap = argparse.ArgumentParser(
         prog="jamsweep figures",
@@ -1048,8 +1061,11 @@ def build_parser():
                     help="where the figures go (default: <results>/figures)")
     ap.add_argument("--sweep", action="append", default=None, metavar="NAME",
                     help="use only this sweep's runs (repeatable; default: every sweep)")
-    ap.add_argument("--N", type=int, default=None,
+    ap.add_argument("--N", type=_size, default=None,
                     help="system size of the phi-protocol figures (default: the largest per alpha)")
+    ap.add_argument("--pool", action="store_true",
+                    help="average runs of one (alpha, N) that differ in more than the seed "
+                         "(e.g. from several sweeps); without it that is an error")
     ap.add_argument("--only", default=None, metavar="NAMES",
                     help="comma-separated figure names or prefixes (e.g. fig1,figS4); "
                          "default: all")
@@ -1097,6 +1113,14 @@ def main(args=None):
         print(f"jamsweep figures: error: {e}", file=sys.stderr)
         return 2
     out = ns.out or os.path.join(ns.results, "figures")
+    if os.path.isdir(ns.results):
+        present = sorted(d for d in os.listdir(ns.results)
+                         if os.path.isdir(os.path.join(ns.results, d, "runs")))
+        missing = [name for name in ns.sweep or [] if name not in present]
+        if missing:
+            print(f"jamsweep figures: error: --sweep {', '.join(missing)}: no such sweep in "
+                  f"{ns.results} (sweeps: {', '.join(present) or 'none'})", file=sys.stderr)
+            return 2
     notes = []
     try:
         runs = fd.load_runs(ns.results, ns.sweep, notes)
@@ -1107,14 +1131,29 @@ def main(args=None):
         # a results directory that is not there is bad input (2), as for status and catalog;
         # one without a complete run is a sweep that has nothing to show yet (1)
         return 2 if isinstance(e, FileNotFoundError) else 1
+    if ns.N is not None and ns.N not in {r.N for r in runs if r.protocol == "phi"}:
+        have = sorted({r.N for r in runs if r.protocol == "phi"})
+        print(f"jamsweep figures: error: --N {ns.N}: no phi-protocol run has N = {ns.N} "
+              f"(N of the phi-protocol runs: {', '.join(map(str, have)) or 'none'})",
+              file=sys.stderr)
+        return 2
+    ctx = Context(runs, out, N=ns.N, notes=notes)
+    if ctx.mixed and not ns.pool:
+        for line in ctx.mixed:
+            print(f"jamsweep figures: {line}", file=sys.stderr)
+        print("jamsweep figures: error: their seed means would average different protocols into "
+              "one curve; select one sweep with --sweep NAME, or pass --pool to average them "
+              "anyway", file=sys.stderr)
+        return 2
+    for line in ctx.mixed:
+        ctx.notes.append(f"{line}, averaged together (--pool)")
     n_phi = sum(r.protocol == "phi" for r in runs)
     print(f"jamsweep figures: {len(runs)} complete runs ({n_phi} phi-protocol, "
           f"{len(runs) - n_phi} pressure-protocol) from {ns.results} -> {out}")
-    ctx = Context(runs, out, N=ns.N, notes=notes)
-    for key, rs in ctx.phi_main.items():
-        print(f"  phi protocol  alpha = {key[0]:g}, N = {key[1]}: {len(rs)} run(s)")
-    for key, rs in ctx.pressure_main.items():
-        print(f"  pressure      alpha = {key[0]:g}, N = {key[1]}: {len(rs)} run(s)")
+    for label, groups in (("phi protocol", ctx.phi_main), ("pressure    ", ctx.pressure_main)):
+        for key, rs in groups.items():
+            print(f"  {label}  alpha = {key[0]:g}, N = {key[1]}: {len(rs)} "
+                  f"run{'s' if len(rs) != 1 else ''}")
     drawn, skipped, failed = [], [], []
     for name, fn, what in figures:
         try:

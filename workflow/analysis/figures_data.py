@@ -125,7 +125,8 @@ def _load_via_catalog(results_dir, sweeps, notes):
         df = df[df["sweep"].isin(list(sweeps))]
         bad = bad[bad["sweep"].isin(list(sweeps))]
     if len(bad):
-        notes.append(f"{len(bad)} run(s) not complete (failed or corrupt) are left out")
+        notes.append(f"{len(bad)} run{'s' if len(bad) != 1 else ''} not complete (failed or "
+                     "corrupt) left out")
     runs = []
     for row in df[df["status"] == "complete"].itertuples():
         try:
