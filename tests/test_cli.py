@@ -60,6 +60,9 @@ def test_validate_prints_plan_runs_nothing(sweep_file, tmp_path, capsys, monkeyp
     assert f"{THROUGHPUT_ATOM_STEPS_PER_S:.3g} atom-steps/s" in out and "on 2 workers" in out
     assert "nothing was run" in out
     assert not (tmp_path / "results").exists()
+    # against a results directory that a first run would create: nothing complete, nothing made
+    assert cli.main(["validate", str(sweep_file), "--results", str(tmp_path / "new")]) == 0
+    assert "nothing was run" in capsys.readouterr().out and not (tmp_path / "new").exists()
 
 
 def test_validate_warns_of_a_dphi_that_tears_the_cohesive_network(sweep_file, tmp_path, capsys):
@@ -164,7 +167,8 @@ def test_status_empty_and_missing(tmp_path, capsys):
     (["run", "{s}", "--tls-ca-file", "{f}"], "go together"),
     (["run", "{s}", "--scheduler", "tls://127.0.0.1:1"], "a tls:// scheduler needs --tls-ca-file"),
     (["run", "{s}", "--status-interval", "0"], "--status-interval 0.0: must be > 0"),
-    (["validate", "{s}", "--results", "{t}/none"], "no such directory"),
+    (["run", "{s}", "--results", "{f}/sub"], "--results {f}/sub: cannot be created"),
+    (["validate", "{s}", "--results", "{f}"], "exists and is not a directory"),
     (["nonsense"], "invalid choice"),
 ])
 def test_bad_options_exit_2(sweep_file, tmp_path, capsys, args, fragment):
@@ -172,7 +176,7 @@ def test_bad_options_exit_2(sweep_file, tmp_path, capsys, args, fragment):
     afile.write_text("x")
     argv = [a.format(s=sweep_file, f=afile, t=tmp_path) for a in args]
     assert cli.main(argv) == 2
-    assert fragment in capsys.readouterr().err
+    assert fragment.format(f=afile) in capsys.readouterr().err
     assert not (tmp_path / "results").exists()
 
 

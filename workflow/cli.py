@@ -232,6 +232,10 @@ def cmd_run(args):
                          "--tls-cert and --tls-key (or Dask's distributed.comm.tls "
                          "configuration)")
     try:
+        results.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UsageError(f"--results {args.results}: cannot be created ({e.strerror or e})") from None
+    try:
         summary = run_sweep(sweep, results, workers=args.workers, scheduler=scheduler,
                             security=security,
                             retries=DEFAULT_RETRIES if args.retries is None else args.retries,
@@ -254,7 +258,8 @@ def _address_from_file(path):
 # --- validate -----------------------------------------------------------------------------------
 
 def cmd_validate(args):
-    results = _results_dir(args.results, must_exist=True) if args.results else None
+    # (a results directory that does not exist yet holds no complete run: the plan is all to do)
+    results = _results_dir(args.results) if args.results else None
     sweep = _load(args.sweep)
     if sweep is None:
         return EXIT_USAGE

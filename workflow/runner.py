@@ -374,7 +374,7 @@ def _describe_cluster(client, cluster):
     except Exception:
         n = "?"
     where = "embedded LocalCluster" if cluster is not None else "scheduler"
-    return f"{where} {client.scheduler.address}, {n} workers"
+    return f"{where} {client.scheduler.address}, {n} worker{'s' if n != 1 else ''}"
 
 
 def _wait(futures, store, display, summary, runs):
