@@ -8,16 +8,18 @@ import numpy as np
 
 from .errors import EnergyDriftWarning, EngineError
 from .forces import from_koeze, pair_energy, pair_force, stiffness_sign, to_koeze
-from .packing import Packing, lattice_packing, random_packing
+from .packing import Packing, lattice_packing, random_packing, takes_packing
 from .observables import contacts, potential_energy, pressure, shear_stress, stress_tensor
 from .spec import RunSpec
 from .hessian import hessian
 from .elasticity import bulk_modulus, shear_modulus
 from .driver import Checkpoint
+from .mechanics import snapshot_packing
 from .spectra import vdos
 from .structure import pair_distribution
 
 
+@takes_packing
 def relax(packing, force_tol=1e-12, *, dt=0.05, time_max=1e5):
     """FIRE minimisation to mechanical equilibrium (max |F_i| < force_tol) at fixed box.
 
@@ -50,4 +52,4 @@ def run(spec, **options):
 __all__ = ["Checkpoint", "EnergyDriftWarning", "EngineError", "Packing", "RunSpec", "bulk_modulus", "contacts", "from_koeze",
            "hessian", "lattice_packing", "pair_distribution", "pair_energy", "pair_force",
            "potential_energy", "pressure", "random_packing", "relax", "run", "shear_modulus",
-           "shear_stress", "stiffness_sign", "stress_tensor", "to_koeze", "vdos"]
+           "shear_stress", "snapshot_packing", "stiffness_sign", "stress_tensor", "to_koeze", "vdos"]

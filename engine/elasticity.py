@@ -37,6 +37,7 @@ from . import cg
 from .errors import EngineError
 from .hessian import PairHessian, hessian_blocks
 from .observables import net_forces, scatter_pairs
+from .packing import takes_packing
 
 PLANES = {"xy": (0, 1), "xz": (0, 2), "yz": (1, 2)}
 
@@ -266,6 +267,7 @@ def elastic_constant(packing, kind="shear", plane="xy", equilibrium_tol=1e-6, so
     return elastic_constants(packing, [(kind, plane)], equilibrium_tol, solver)[0]
 
 
+@takes_packing
 def shear_modulus(packing, method="linear_response", *, planes="xy", equilibrium_tol=1e-6,
                   **options):
     """G of a packing in E = k/ell_c. ``method``: "linear_response" (default), "oscillatory",
@@ -285,6 +287,7 @@ def shear_modulus(packing, method="linear_response", *, planes="xy", equilibrium
                                  **options).value
 
 
+@takes_packing
 def shear_modulus_details(packing, method="linear_response", *, planes="xy",
                           equilibrium_tol=1e-6, solver="auto", **options):
     """The ``Modulus`` record of ``shear_modulus`` (value, residual, affine part, method, info).
@@ -330,6 +333,7 @@ def axes_to_xy(packing, plane):
                          velocities=None if v is None else v[:, order])
 
 
+@takes_packing
 def bulk_modulus(packing, equilibrium_tol=1e-6, solver="auto"):
     """K = -V dp/dV in E = k/ell_c, from the same machinery (isotropic affine strain plus
     non-affine relaxation); the same equilibrium check as ``shear_modulus``."""

@@ -22,6 +22,7 @@ from numba import njit
 from .forces import pair_force, stiffness_sign
 from .observables import contacts as _contacts
 from .observables import pairs_within_cutoff, remove_rattlers, scatter_pairs
+from .packing import takes_packing
 
 
 def pair_blocks(packing, pairs, stressed=True):
@@ -203,6 +204,7 @@ def hessian_parts(packing, stressed=True, remove_rattlers=False):
     return H.tocsr(), p, B, keep, ij
 
 
+@takes_packing
 def hessian(packing, stressed=True, remove_rattlers=False):
     """M (``stressed=True``) or M_un as a scipy.sparse CSR matrix, 3N x 3N (or 3N' x 3N' without
     the rattlers), in k (the mass is 1, so its eigenvalues are omega^2 in 1/tau^2)."""

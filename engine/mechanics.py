@@ -91,6 +91,25 @@ def annotate(ds, spec, rows, extra):
         _label_block_coordinates(ds, block)
 
 
+def snapshot_packing(ds, snapshot=0):
+    """The Packing of a run's stored snapshot (``measure.snapshot``; ``snapshot`` numbers them
+    in the order taken, ``ds.snapshot_phi`` says where): its positions in the box L of its
+    state (``ds.L`` at ``ds.snapshot_index``), unsheared, at rest. From there any measurement
+    of the engine applies: ``engine.pair_distribution(pk)``, ``engine.shear_modulus(pk)``,
+    ``engine.vdos(pk)``."""
+    from .packing import Packing
+    if "positions" not in getattr(ds, "variables", {}):
+        raise ValueError("this run stored no snapshot: give its RunSpec measure.snapshot = "
+                         "{phi = [...], branch = ...} (sweep file: snapshot_phi, "
+                         "snapshot_branch)")
+    n = ds.sizes["snapshot"]
+    if not (isinstance(snapshot, (int, np.integer)) and -n <= snapshot < n):
+        raise ValueError(f"snapshot = {snapshot!r}: this run has {n} (0 .. {n - 1}, at phi "
+                         f"{', '.join(f'{v:g}' for v in ds['snapshot_phi'].values)})")
+    L = float(ds["L"].values[int(ds["snapshot_index"].values[snapshot])])
+    return Packing(np.asarray(ds["positions"].values[snapshot]), L, float(ds.attrs["alpha"]))
+
+
 def _label_block_coordinates(ds, block):
     """Units and long names of a block's coordinates (which state it was taken at), if the run
     has the block; a label has the unit "" (none)."""

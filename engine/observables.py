@@ -20,6 +20,7 @@ from numba import njit
 
 from . import neighbours
 from .box import le_offset, min_image
+from .packing import takes_packing
 
 
 @njit(cache=True)
@@ -106,6 +107,7 @@ def pair_forces(packing, pairs=None, eta=0.0, gdot=0.0):
     return (f / pairs.r)[:, None] * pairs.sep if pairs.r.size else np.zeros((0, 3))
 
 
+@takes_packing
 def stress_tensor(packing, *, kinetic=False, eta=0.0, gdot=0.0, pairs=None):
     """T_ab of the module docstring (3x3); kinetic and damping parts (at shear rate gdot) only
     when asked."""
@@ -117,18 +119,21 @@ def stress_tensor(packing, *, kinetic=False, eta=0.0, gdot=0.0, pairs=None):
     return T / packing.volume
 
 
+@takes_packing
 def pressure(packing):
     """Static virial pressure p = (1/3V) sum_{i<j} f(r_ij) r_ij of a configuration at rest, in
     E = k/ell_c (a float; negative under cohesive tension)."""
     return float(np.trace(stress_tensor(packing)) / 3.0)
 
 
+@takes_packing
 def shear_stress(packing):
     """Static shear stress sigma_xy = -(1/V) sum_{i<j} x_ij F_ij,y (seed Supplemental Eq.), in
     E = k/ell_c (a float)."""
     return float(-stress_tensor(packing)[0, 1])
 
 
+@takes_packing
 def potential_energy(packing, pairs=None):
     """Total potential energy U = sum over pairs of U(r_ij)."""
     from .forces import pair_energy
@@ -177,6 +182,7 @@ def remove_rattlers(N, i, j, z_min=4, stays=None):
         alive_pair &= ~(rattler[i] | rattler[j])
 
 
+@takes_packing
 def contacts(packing, pairs=None):
     """The contact network of the module docstring as a ``Contacts`` record: ``Z`` (2 N_pair /
     N_non-rattler, 0 without a network), ``n_rattlers`` and the boolean mask ``rattler``

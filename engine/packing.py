@@ -1,5 +1,6 @@
 """A configuration of N monodisperse spheres in a Lees–Edwards box, and how to make one."""
 
+import functools
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -83,6 +84,25 @@ class Packing:
         return self.with_(positions=self.positions[order], velocities=self.velocities[order])
 
 
+def takes_packing(func):
+    """Decorate a public function whose first argument is a Packing: anything else is a
+    TypeError that says what to pass (a run's dataset, say, holds histories, not a packing)."""
+    @functools.wraps(func)
+    def checked(packing, *args, **kwargs):
+        if not isinstance(packing, Packing):
+            hint = ""
+            if hasattr(packing, "data_vars"):
+                hint = ("; a run's dataset holds its histories: engine.snapshot_packing(ds, k) "
+                        "gives the packing of a stored snapshot (measure.snapshot)")
+            elif isinstance(packing, np.ndarray):
+                hint = "; make one with engine.Packing(positions, L, alpha)"
+            kind = type(packing)
+            raise TypeError(f"{func.__name__}: the first argument must be an engine.Packing, "
+                            f"not {kind.__module__}.{kind.__qualname__}{hint}")
+        return func(packing, *args, **kwargs)
+    return checked
+
+
 def phi_of(N, L, alpha):
     d = 1.0 - alpha
     return N * np.pi * d**3 / (6.0 * L**3)
@@ -103,6 +123,9 @@ def random_packing(N, phi, seed, alpha=0.0):
     check_alpha(alpha)
     if not isinstance(N, (int, np.integer)) or N < 2:
         raise ValueError(f"N = {N!r}: N must be an integer >= 2")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**64:
+        raise ValueError(f"seed = {seed!r}: must be an integer in [0, 2**64) (RunSpec.seed's "
+                         "range)")
     if not (np.isfinite(phi) and 0.0 < phi <= PHI_RANDOM_MAX):
         raise ValueError(
             f"phi = {phi!r}: random placement needs phi in (0, {PHI_RANDOM_MAX}]; "

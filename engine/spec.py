@@ -25,6 +25,8 @@ import json
 import math
 from typing import Literal, Optional
 
+import numpy as np
+
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from .packing import PHI_RANDOM_MAX, box_length
@@ -122,6 +124,14 @@ class RunSpec(BaseModel):
     measure: Measure = Measure()
     engine: EngineParams = EngineParams()
     p_tol: float = Field(1e-7, gt=0.0)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _plain_numbers(cls, data):
+        """numpy scalars and arrays as the Python numbers and lists they hold, so that a loop
+        over np.arange(...) or an array of alphas can build specs; the validation stays
+        strict otherwise (no strings for numbers, no booleans for integers)."""
+        return _plain(data)
 
     @model_validator(mode="after")
     def _consistent(self):
@@ -254,6 +264,18 @@ class RunSpec(BaseModel):
                 d = d.setdefault(h, {})
             d[last] = value
         return cls.model_validate(nested)
+
+
+def _plain(value):
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(_plain(v) for v in value)
+    if isinstance(value, np.ndarray):
+        return _plain(value.tolist())
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
 
 
 _PREFIXED = {"relax": "relax_", "G": "G_", "vdos": "vdos_", "gr": "gr_", "snapshot": "snapshot_"}

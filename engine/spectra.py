@@ -39,6 +39,7 @@ import scipy.linalg as sla
 import xarray as xr
 
 from .hessian import hessian
+from .packing import takes_packing
 
 DEFAULT_OMEGA_MIN = 1e-4
 DEFAULT_OMEGA_MAX = 10.0
@@ -124,6 +125,7 @@ def from_eigenvalues(lam_M, lam_Mun, bins=60, omega_min=None, omega_max=None,
     return ds
 
 
+@takes_packing
 def vdos(packing, bins=60, omega_min=None, omega_max=None, remove_rattlers=True,
          zero_tol=ZERO_TOL, equilibrium_tol=1e-6):
     """D_M, D_Mun and the area S of ``packing`` as an xarray.Dataset (module docstring).

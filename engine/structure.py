@@ -21,6 +21,7 @@ from numba import njit
 
 from . import neighbours
 from .box import le_offset, min_image
+from .packing import takes_packing
 
 
 @njit(cache=True)
@@ -68,6 +69,7 @@ def pair_counts(packing, bins, r_max, method="auto"):
 R_MAX_DEFAULT = 3.0
 
 
+@takes_packing
 def pair_distribution(packing, bins=300, r_max=None, method="auto"):
     """g(r) of ``packing`` as an xarray.Dataset with dimension ``r`` (module docstring; r_max
     None: R_MAX_DEFAULT, capped below L/2)."""

@@ -149,6 +149,19 @@ def test_every_variable_and_coordinate_has_units_and_long_name():
                                        snapshot=dict(phi=[0.62])))
     ds = engine.run(spec)
     assert {"vdos_state", "gr_state", "snapshot_index"} <= set(ds.variables)
+    # the snapshot as a Packing: the state it was taken at, by its stored p, Z and g(r)
+    pk = engine.snapshot_packing(ds, 0)
+    k = int(ds.snapshot_index[0])
+    assert pk.phi == pytest.approx(0.62, abs=1e-12) and pk.N == 64
+    # (p is kinetic plus virial; at rest the kinetic part is below the static one's round-off)
+    assert engine.pressure(pk) == pytest.approx(float(ds.p[k]), rel=1e-6)
+    assert engine.contacts(pk).Z == pytest.approx(float(ds.Z[k]), abs=1e-12)
+    gr = engine.pair_distribution(pk, bins=ds.sizes["r"], r_max=1.5)
+    np.testing.assert_array_equal(gr.gr_counts.values, ds.gr_counts.values[0])
+    with pytest.raises(ValueError, match="snapshot = 1: this run has 1"):
+        engine.snapshot_packing(ds, 1)
+    with pytest.raises(ValueError, match="stored no snapshot"):
+        engine.snapshot_packing(ds.drop_vars("positions"))
     missing = [k for k in ds.variables
                if not {"units", "long_name"} <= set(ds[k].attrs)]
     assert not missing, missing

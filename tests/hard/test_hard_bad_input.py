@@ -331,3 +331,43 @@ def test_pair_distribution_names_a_bad_method_before_checking_r_max():
     pk = engine.random_packing(64, 0.3, 1, 0.001)
     with pytest.raises(ValueError, match="method = 'bogus'"):
         engine.pair_distribution(pk, r_max=100.0, method="bogus")
+
+
+PACKING_FUNCTIONS = ["contacts", "potential_energy", "pressure", "shear_stress", "stress_tensor",
+                     "hessian", "shear_modulus", "bulk_modulus", "vdos", "pair_distribution",
+                     "relax"]
+
+
+@pytest.mark.parametrize("name", PACKING_FUNCTIONS)
+def test_a_function_of_a_packing_says_so_when_given_something_else(name):
+    """A run's dataset or a bare position array is a TypeError that names the function and
+    what to pass, not an AttributeError from deep inside."""
+    import numpy as np
+    import xarray as xr
+    func = getattr(engine, name)
+    with pytest.raises(TypeError, match=rf"^{name}: the first argument must be an "
+                                        r"engine.Packing, not xarray.*snapshot_packing"):
+        func(xr.Dataset({"p": ("state", [0.0])}))
+    with pytest.raises(TypeError, match=r"not numpy.ndarray; make one with engine.Packing"):
+        func(np.zeros((64, 3)))
+
+
+@pytest.mark.parametrize("seed", [-1, 2**64, 1.5, "1", True, None])
+def test_random_packing_names_a_bad_seed(seed):
+    with pytest.raises(ValueError, match=r"seed = .*: must be an integer in \[0, 2\*\*64\)"):
+        engine.random_packing(64, 0.3, seed)
+
+
+def test_runspec_takes_numpy_numbers_and_stays_strict_otherwise():
+    """Specs built in a loop over numpy values are the specs of the same Python numbers (the
+    same run id); strings and booleans stay errors."""
+    import numpy as np
+    for N, seed, alpha in zip(np.array([64, 128]), np.arange(2), np.array([0.0, 1e-3])):
+        spec = engine.RunSpec(N=N, seed=seed, alpha=alpha,
+                              measure=dict(vdos=dict(phi=np.array([0.6]))))
+        plain = engine.RunSpec(N=int(N), seed=int(seed), alpha=float(alpha),
+                               measure=dict(vdos=dict(phi=[0.6])))
+        assert spec.run_id == plain.run_id and type(spec.N) is int
+    for bad in (dict(N="64"), dict(N=np.bool_(True)), dict(N=64, seed=np.float64(1.0))):
+        with pytest.raises(ValueError):
+            engine.RunSpec(**bad)
