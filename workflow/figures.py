@@ -1141,9 +1141,9 @@ def main(args=None):
     if ctx.mixed and not ns.pool:
         for line in ctx.mixed:
             print(f"jamsweep figures: {line}", file=sys.stderr)
-        print("jamsweep figures: error: their seed means would average different protocols into "
-              "one curve; select one sweep with --sweep NAME, or pass --pool to average them "
-              "anyway", file=sys.stderr)
+        print("jamsweep figures: error: the figures draw one curve per alpha and N, the mean "
+              "over seeds, which would average these different runs; select one sweep with "
+              "--sweep NAME, or pass --pool to average them anyway", file=sys.stderr)
         return 2
     for line in ctx.mixed:
         ctx.notes.append(f"{line}, averaged together (--pool)")
