@@ -86,11 +86,15 @@ INVALID = [
     ("inconsistent-relax", edit("time = 10.0", "time = 10.0\ntime_max = 5.0"),
      "relax.time_max = 5.0: must be >= relax.time = 10.0"),
     ("box-too-small", edit("N = [100]", "N = [20]"), "grid.N[0] = 20: too small for a box"),
-    ("impossible-p-range", GOOD.replace("alpha = [0.0, 0.001]", "alpha = [0.001]")
+    ("impossible-p-range", GOOD.replace("alpha = [0.0, 0.001]", 'alpha = [0.001]\nprotocol = '
+                                        '["phi", "pressure"]')
      + "[pressure]\np_max = 0.01\np_min = 0.02\n",
      "pressure.p_min = 0.02: must be < pressure.p_max = 0.01"),
-    ("negative-p-repulsive", GOOD.replace("alpha = [0.0, 0.001]", "alpha = [0.0]")
+    ("negative-p-repulsive", GOOD.replace("alpha = [0.0, 0.001]", 'alpha = [0.0]\nprotocol = '
+                                          '["phi", "pressure"]')
      + "[pressure]\np_min = -0.001\n", "pressure.p_min = -0.001: negative pressure targets"),
+    ("pressure-block-unused", GOOD + "[pressure]\np_max = 0.01\n",
+     "pressure.p_max = 0.01: a pressure-protocol field, but no run uses the pressure protocol"),
     ("bad-branch", GOOD.replace("[measure]\n", '[measure]\nvdos = { phi = [0.6], branch = "up" }\n'),
      "measure.vdos.branch = \"up\": vdos_branch must be one of 'compression', 'decompression'"),
     ("vdos-phi-range", GOOD.replace("[measure]\n", "[measure]\nvdos = { phi = [0.6, 1.2] }\n"),
@@ -232,8 +236,15 @@ def test_a_block_a_protocol_does_not_read_leaves_its_runs_alone(tmp_path):
             assert r.spec.pressure.dp == 0.001 and r.spec.phi.phi_initial == 0.3
             assert r.spec.phi.dphi == default.phi.dphi and r.spec.phi.phi_max == default.phi.phi_max
     with pytest.raises(SweepError, match="dp = -1"):
-        load_sweep(write(tmp_path, base.replace("DP", "-1").replace('"phi", "pressure"', '"phi"'),
-                         "d.toml"))
+        load_sweep(write(tmp_path, base.replace("DP", "-1"), "d.toml"))
+    # a run is checked with the values it reads: phi_max of the grid for the phi runs, where
+    # the pressure runs keep the default (0.68, below phi_min + dphi here) and read neither
+    wide = GOOD.replace("seed = [1, 2]", 'seed = [1]\nprotocol = ["phi", "pressure"]\n'
+                        "phi_max = [0.70, 0.72]").replace("phi_max = 0.62\n", "").replace(
+        "phi_min = 0.5\ndphi = 0.02", "phi_min = 0.64\ndphi = 0.05")
+    sw = load_sweep(write(tmp_path, wide, "f.toml"))
+    assert len(sw.runs) == 2 * (2 + 1) and "phi_max" in sw.varying
+    assert {r.spec.phi.phi_max for r in sw.runs if r.spec.protocol == "phi"} == {0.70, 0.72}
     with pytest.raises(SweepError, match="grid.dphi: a phi-protocol axis, but no run uses"):
         load_sweep(write(tmp_path, GOOD.replace("dphi = 0.02\n", "").replace(
             "seed = [1, 2]", 'seed = [1]\nprotocol = ["pressure"]\ndphi = [0.01, 0.02]'), "e.toml"))
@@ -394,3 +405,16 @@ def test_bad_values_rejected_naming_key(bad, as_axis):
         parse_sweep(data, "h.toml")
     assert any(m.startswith(f"h.toml: {key} = ") and name in m for m in e.value.messages), \
         e.value.messages
+
+
+@pytest.mark.parametrize("doc", ["README.md", "docs/running.md"])
+def test_the_sample_sweep_files_of_the_docs_are_valid(doc, tmp_path):
+    """Every TOML sweep sample in the docs loads, without warnings: a reader copies them."""
+    import re
+    from pathlib import Path
+    text = (Path(__file__).resolve().parents[1] / doc).read_text()
+    samples = [t for t in re.findall(r"```toml\n(.*?)```", text, re.S) if "[grid]" in t]
+    assert samples
+    for k, sample in enumerate(samples):
+        sw = load_sweep(write(tmp_path, sample, f"{k}.toml"))
+        assert sw.runs and not sw.warnings(), (doc, k, sw.warnings())

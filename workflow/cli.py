@@ -264,7 +264,7 @@ def cmd_validate(args):
     if sweep is None:
         return EXIT_USAGE
     from .runner import default_workers, n_runs
-    from .sweep import THROUGHPUT_ATOM_STEPS_PER_S, estimate_cost
+    from .sweep import THROUGHPUT_ATOM_STEPS_PER_S, estimate_cost, reads
     from .store import Store, check_run_file
     out = sys.stdout
     print(f"sweep {sweep.name} ({sweep.path}): {n_runs(len(sweep.runs))}"
@@ -274,7 +274,7 @@ def cmd_validate(args):
         vals = []
         for r in sweep.runs:
             v = r.spec.flat()[k]
-            if v not in vals:
+            if reads(r.spec, k) and v not in vals:
                 vals.append(v)
         print(f"  varies: {k} = {_short(vals)}", file=out)
     if sweep.fixed:
@@ -295,7 +295,8 @@ def cmd_validate(args):
     rows = []
     for r, c in zip(sweep.runs, costs):
         lo, hi = c.seconds()
-        rows.append([r.run_id] + [_short(r.spec.flat()[k]) for k in varying]
+        rows.append([r.run_id] + [_short(r.spec.flat()[k]) if reads(r.spec, k) else "-"
+                                  for k in varying]
                     + [str(c.states), _span(lo, hi)] + (["complete"] if r.run_id in done else []))
     if done:
         cols.append("in results")

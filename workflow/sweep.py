@@ -41,7 +41,8 @@ Rules
 - Runs of the phi protocol never read the ``[pressure]`` block, and runs of the pressure protocol
   read only ``phi_initial`` of ``[phi]`` (their starting packing), so neither a grid axis nor a
   block value of those fields is applied to them (``UNREAD``): the run keeps the RunSpec default
-  and its run id does not change when they do. Combinations that then coincide are one run (a
+  and its run id does not change when they do. A field that no run of the sweep reads is an
+  error (a ``[pressure]`` block in a sweep of phi runs only). Combinations that then coincide are one run (a
   grid ``protocol = ["phi", "pressure"]`` x ``p_max = [a, b]`` gives 1 phi run and 2 pressure
   runs). Every other field applies to every run.
 - Everything is validated before anything runs: the file's structure (unknown keys, misplaced
@@ -89,6 +90,11 @@ PRESSURE_FLAT = frozenset(n for n, p in FLAT.items() if p[0] == "pressure")
 #: protocol reads no [pressure] field, the pressure protocol only phi_initial of [phi].
 UNREAD = {"phi": PRESSURE_FLAT,
           "pressure": frozenset({"phi_max", "phi_min", "dphi", "stop_after_unjammed"})}
+
+
+def reads(spec, name):
+    """Whether a run of ``spec`` reads the flat field ``name`` (``UNREAD``)."""
+    return name not in UNREAD.get(spec.protocol, ())
 
 
 class SweepError(ValueError):
@@ -139,10 +145,10 @@ class Sweep:
 
     @property
     def varying(self) -> list:
-        """Flat names whose value differs between runs (in grid order)."""
+        """Flat names whose value differs between the runs that read them (in grid order)."""
         out = []
         for name in self.axes:
-            if len({_key(r.spec.flat()[name]) for r in self.runs}) > 1:
+            if len({_key(r.spec.flat()[name]) for r in self.runs if reads(r.spec, name)}) > 1:
                 out.append(name)
         return out
 
@@ -309,6 +315,11 @@ def parse_sweep(data: dict, label: str = "<sweep>", text: str = "") -> Sweep:
     # docstring); check each of its values on its own so that no bad value is ever skipped,
     # and refuse an axis no run reads.
     protocols = set(axes.get("protocol", [fixed.get("protocol", "phi")]))
+    for k in fixed:
+        if all(k in UNREAD.get(p, ()) for p in protocols):
+            other = next(p for p in UNREAD if k not in UNREAD[p])
+            err(f"{label}: {source[k]} = {_show(fixed[k])}: a {other}-protocol field, but no run "
+                f"uses the {other} protocol; remove it or add \"{other}\" to grid.protocol")
     for k in axes:
         if not any(k in unread for unread in UNREAD.values()):
             continue
@@ -335,7 +346,8 @@ def parse_sweep(data: dict, label: str = "<sweep>", text: str = "") -> Sweep:
         where = {k: f"grid.{k}[{i}]" for k, i in zip(names, idx)}
         protocol = chosen.get("protocol", fixed.get("protocol", "phi"))
         unread = UNREAD.get(protocol, frozenset())
-        values, params = dict(fixed), {}
+        values = {k: v for k, v in fixed.items() if k not in unread}
+        params = {}
         for k, v in chosen.items():
             if k in unread:
                 continue
@@ -344,11 +356,8 @@ def parse_sweep(data: dict, label: str = "<sweep>", text: str = "") -> Sweep:
             raise SweepError([f"{label}: N: not set; give the number of particles as a grid "
                               "axis (grid.N = [256]) or in [defaults]"])
         try:
-            # validated with the blocks' values it does not read too, so that a bad one is
-            # reported; run without them (UNREAD)
+            # (a field this run does not read is validated by the runs that do, above)
             spec = RunSpec.from_flat(values)
-            if unread & set(fixed):
-                spec = RunSpec.from_flat({k: v for k, v in values.items() if k not in unread})
         except pydantic.ValidationError as e:
             keys = {**source, **where}
             for d in e.errors():
