@@ -325,6 +325,13 @@ def test_runs_that_differ_in_more_than_the_seed_are_not_averaged_unless_asked(ti
     rc, out, err = _run(["--results", str(results), "--out", str(tmp_path / "g"),
                          "--only", "fig1a", "--sweep", SWEEP])
     assert rc == 0 and "differ in" not in out + err
+    # a run its sweep's plan no longer lists (the sweep file was edited) is not averaged in
+    (results / "other" / "plan.json").write_text(json.dumps({"runs": [{"run_id": "y"}]}))
+    rc, out, err = _run(["--results", str(results), "--out", str(tmp_path / "h"),
+                         "--only", "fig1a"])
+    assert rc == 0, out + err
+    assert "1 run of sweep other not in its plan.json" in out and "differ in" not in out + err
+    assert f"alpha = 0, N = {N}: 2 runs" in out
 
 
 # --- sweep files ---------------------------------------------------------------------------------

@@ -219,9 +219,9 @@ class Context:
                 if mixed:
                     sweeps = sorted({r.sweep for r in rs})
                     self.mixed.append(
-                        f"alpha = {alpha:g}, N = {n}: the {len(rs)} runs (sweep"
-                        f"{'s' if len(sweeps) != 1 else ''} {', '.join(sweeps)}) differ in "
-                        f"{', '.join(mixed)}")
+                        (f"alpha = {alpha:g}, N = {n}: the {len(rs)} runs (sweep"
+                         f"{'s' if len(sweeps) != 1 else ''} {', '.join(sweeps)}) differ in "
+                         f"{', '.join(mixed)}", len(sweeps) > 1))
 
     # groups ----------------------------------------------------------------------------------
     def phi_keys(self, which="all"):
@@ -1139,13 +1139,16 @@ def main(args=None):
         return 2
     ctx = Context(runs, out, N=ns.N, notes=notes)
     if ctx.mixed and not ns.pool:
-        for line in ctx.mixed:
+        for line, _ in ctx.mixed:
             print(f"jamsweep figures: {line}", file=sys.stderr)
+        select = ("select one sweep with --sweep NAME, or " if any(several for _, several
+                                                                  in ctx.mixed) else "")
         print("jamsweep figures: error: the figures draw one curve per alpha and N, the mean "
-              "over seeds, which would average these different runs; select one sweep with "
-              "--sweep NAME, or pass --pool to average them anyway", file=sys.stderr)
+              f"over seeds, which would average these different runs; {select}pass --pool to "
+              "average them anyway (a notebook can plot them apart: notebooks/query.ipynb)",
+              file=sys.stderr)
         return 2
-    for line in ctx.mixed:
+    for line, _ in ctx.mixed:
         ctx.notes.append(f"{line}, averaged together (--pool)")
     n_phi = sum(r.protocol == "phi" for r in runs)
     print(f"jamsweep figures: {len(runs)} complete runs ({n_phi} phi-protocol, "

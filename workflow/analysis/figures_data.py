@@ -106,12 +106,35 @@ def load_runs(results_dir, sweeps=None, notes=None):
         notes.append(f"catalog unavailable ({type(exc).__name__}: {exc}); reading run files directly")
     if runs is None:
         runs = scan_run_files(results_dir, sweeps, notes)
+    runs = _planned(results_dir, runs, notes)
     if not runs:
         where = f" of sweep(s) {', '.join(sweeps)}" if sweeps else ""
         raise NoRunsError(f"no complete run{where} in {results_dir!s} "
                           "(expected <results>/<sweep>/runs/<run_id>.nc)")
     runs.sort(key=lambda r: (r.protocol, r.alpha, r.N, r.seed, r.sweep, r.run_id))
     return runs
+
+
+def _planned(results_dir, runs, notes):
+    """The runs that their sweep's plan.json lists (written by ``jamsweep run``: the runs of the
+    sweep file as last run); a run file left from an earlier version of the sweep file is left
+    out, with a note, so that it is not averaged with the runs that replaced it. A sweep
+    without a plan.json keeps all its runs."""
+    from workflow.store import Store
+    planned, kept, stale = {}, [], {}
+    for r in runs:
+        if r.sweep not in planned:
+            plan = Store(results_dir, r.sweep).read_plan()
+            planned[r.sweep] = None if plan is None else {x.get("run_id") for x in
+                                                         plan.get("runs", [])}
+        if planned[r.sweep] is None or r.run_id in planned[r.sweep]:
+            kept.append(r)
+        else:
+            stale[r.sweep] = stale.get(r.sweep, 0) + 1
+    for sweep, n in sorted(stale.items()):
+        notes.append(f"{n} run{'s' if n != 1 else ''} of sweep {sweep} not in its plan.json (from "
+                     "an earlier version of the sweep file) left out")
+    return kept
 
 
 def _load_via_catalog(results_dir, sweeps, notes):
