@@ -245,30 +245,27 @@ def _frame(records: list[dict], results_dir) -> pd.DataFrame:
         row["path"] = str(root / record["file"])
         rows.append(row)
     names = list(dict.fromkeys(k for row in rows for k in row))
+    if rows:  # (a field no run sets is still a column, all missing)
+        names += sorted(rec.OPTIONAL_NUMBERS - set(names))
     params = [c for c in LEADING_PARAMETERS if c in names] + sorted(
         c for c in names if c not in rec.NON_PARAMETER_COLUMNS and c not in LEADING_PARAMETERS)
     order = (["run_id", "sweep", "status"] + params
              + ["n_states", "total_wall_time", "error", "path"]
              + [c for c in rec.PROVENANCE_COLUMNS if c in names])
     order += [c for c in names if c not in order]
-    df = pd.DataFrame({c: _column([row.get(c) for row in rows]) for c in order})
+    df = pd.DataFrame({c: _column([row.get(c) for row in rows], c in rec.OPTIONAL_NUMBERS)
+                       for c in order})
     if len(df):
         df = df.sort_values(["sweep", "run_id"], kind="stable").reset_index(drop=True)
     return df
 
 
-def _column(values: list) -> pd.Series:
-    """A typed column from plain Python values, None meaning missing.
-
-    A run file stores an unset optional RunSpec field (``relax_time_max``, ``p_min``, ...: all
-    numbers) as the attribute "none" (netCDF has no null; ``engine.driver.spec_attrs``), so in a
-    column whose other values are all numbers "none" is missing too: the column stays numeric.
-    """
-    numbers = [v for v in values if isinstance(v, (int, float)) and not isinstance(v, bool)]
-    if numbers and all(v == UNSET or isinstance(v, (int, float)) and not isinstance(v, bool)
-                       or rec.is_missing(v) for v in values):
-        values = [None if v == UNSET else v for v in values]
+def _column(values: list, number: bool = False) -> pd.Series:
+    """A typed column from plain Python values, None meaning missing (``number``: a numeric
+    column even when every value is missing)."""
     real = [v for v in values if not rec.is_missing(v)]
+    if number and not real:
+        return pd.Series([np.nan] * len(values), dtype="float64")
     full = len(real) == len(values)
     if real and all(isinstance(v, bool) for v in real):
         return pd.Series(values, dtype=bool if full else "boolean")
@@ -280,9 +277,6 @@ def _column(values: list) -> pd.Series:
     if all(isinstance(v, str) for v in real) and (full or _PANDAS_STR_DTYPE):
         return pd.Series(values, dtype="str" if _PANDAS_STR_DTYPE else object)
     return pd.Series(values, dtype=object)
-
-
-UNSET = "none"  # an unset optional RunSpec field in a run file's attributes (``_column``)
 
 
 def _parameter_columns(df: pd.DataFrame) -> list[str]:

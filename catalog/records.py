@@ -43,6 +43,11 @@ BRANCHES = ("compression", "decompression")
 
 #: Attributes a run file must carry to be "complete".
 REQUIRED_ATTRS = ("run_id", "protocol", "status")
+#: The optional RunSpec fields, all numbers: a run file stores one that is unset as the
+#: attribute UNSET (netCDF has no null; ``engine.driver.spec_attrs``), which the catalog reads as
+#: missing, so that the column stays numeric (tests check this list against RunSpec).
+OPTIONAL_NUMBERS = frozenset({"stop_after_unjammed", "p_min", "relax_time_max", "relax_ke_tol"})
+UNSET = "none"
 #: Per-state variables a run file must carry (DESIGN.md, "Run dataset").
 STATE_VARS = (
     "p", "sigma_xy", "G", "Z", "n_rattlers", "psi", "energy", "kinetic_energy",
@@ -195,7 +200,7 @@ def _read_run_nc(path: Path) -> dict:
         fields = {}
         for key, value in ds.attrs.items():
             scalar = to_scalar(value)
-            if scalar is not None:
+            if scalar is not None and not (key in OPTIONAL_NUMBERS and scalar == UNSET):
                 fields[key] = scalar
         fields["n_states"] = int(ds.sizes["state"])
         fields["data_vars"] = sorted(str(v) for v in ds.data_vars)

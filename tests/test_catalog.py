@@ -585,3 +585,26 @@ def test_an_unset_optional_field_is_missing_in_a_numeric_column(results):
     assert by_id["cap"] == 5000.0 and np.isnan(by_id["default"])
     assert list(runs.query("relax_time_max > 100").run_id) == ["cap"]
     assert list(runs[runs.G_method == "linear_response"].run_id) == ["cap", "default"]
+    # every run unset: still a numeric column, all missing; G_method's legitimate "none" stays
+    (results / "demo" / "runs" / "cap.nc").unlink()
+    write_run(results, run_dataset("no-G", G_method="none", relax_time_max="none"))
+    runs = catalog.open_catalog(results).df
+    assert runs["relax_time_max"].isna().all() and runs.query("relax_time_max > 100").empty
+    assert set(runs.G_method) == {"linear_response", "none"}
+
+
+def test_the_catalog_knows_every_optional_runspec_field():
+    """records.OPTIONAL_NUMBERS is the set of RunSpec fields that may be None (all numbers)."""
+    import typing
+    from catalog.records import OPTIONAL_NUMBERS
+    from engine.spec import RunSpec, flat_paths
+    optional = set()
+    for name, path in flat_paths().items():
+        model = RunSpec
+        for p in path[:-1]:
+            model = model.model_fields[p].annotation
+        ann = model.model_fields[path[-1]].annotation
+        if type(None) in typing.get_args(ann):
+            optional.add(name)
+            assert set(typing.get_args(ann)) - {type(None)} <= {int, float}, name
+    assert optional == OPTIONAL_NUMBERS
