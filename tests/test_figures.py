@@ -140,9 +140,10 @@ def test_emt_fit_and_collapse_numbers(tiny):
     meta = json.loads((tiny["out"] / "fig3c_collapse.json").read_text())
     comp = [ds.isel(state=np.flatnonzero(ds["branch"].values == "compression"))
             for ds in _phi_runs(tiny, 0.0)]
+    G = np.concatenate([d["G"].values for d in comp])
     Pi0, E0, info = emt.fit_marginal(np.concatenate([d["Z"].values for d in comp]),
                                      np.concatenate([d["p"].values for d in comp]),
-                                     np.concatenate([d["G"].values for d in comp]))
+                                     np.where(G < 0, np.nan, G))  # (emt_fit's docstring)
     assert meta["Pi0"] == pytest.approx(Pi0, rel=1e-12)
     assert meta["E0"] == pytest.approx(E0, rel=1e-12)
     assert (meta["n_p"], meta["n_G"]) == (info["n_p"], info["n_G"])
@@ -422,7 +423,16 @@ def test_emt_fit_recovers_synthetic_coefficients():
                     attrs=dict(protocol="phi", alpha=0.0, N=100, seed=1, p_tol=1e-7))
     fit = fd.emt_fit([fd._run_from_dataset(ds, "r", "s")])
     assert fit["Pi0"] == pytest.approx(Pi0, rel=1e-12) and fit["E0"] == pytest.approx(E0, rel=1e-12)
-    assert fit["n_p"] == int(np.sum(dZ < 1.0))
+    assert fit["n_p"] == int(np.sum(dZ < 1.0)) and fit["n_G_negative"] == 0
+    # two states unstable to shear (G < 0, as small packings near a rearrangement have) are
+    # left out of E0, which least squares would let them pull down by a third
+    G = E0 * dZ
+    G[[3, 9]] = -4 * E0 * dZ[[3, 9]]
+    fit = fd.emt_fit([fd._run_from_dataset(ds.assign(G=("state", G)), "r", "s")])
+    assert fit["E0"] == pytest.approx(E0, rel=1e-12) and fit["n_G_negative"] == 2
+    assert fit["n_G"] == int(np.sum(dZ < 1.0)) - 2
+    _, E0_all, _ = emt.fit_marginal(6.0 + dZ, Pi0 * dZ**2, G)
+    assert E0_all < 0.8 * E0
 
 
 def test_run_attributes_are_the_runspec_fields_and_the_catalog_grid_their_varying_ones(tiny):

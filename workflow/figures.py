@@ -44,8 +44,8 @@ Curves of unjammed states (Z = 0: no contact network) are left out of the Z - Z_
 vDOS-area plots.
 
 EMT (Fig. 3, S9): Pi0 and E0 are fitted on the repulsive compression states with
-0 < Z - Z_iso < 1 (``workflow.analysis.figures_data.emt_fit``); p_c(Z) = Pi0 (Z - Z_iso)^2 and
-G_0(Z) = E0 (Z - Z_iso). The collapse quality is the RMS deviation of the seed-mean points
+0 < Z - Z_iso < 1, E0 on those with G >= 0 (``workflow.analysis.figures_data.emt_fit``);
+p_c(Z) = Pi0 (Z - Z_iso)^2 and G_0(Z) = E0 (Z - Z_iso). The collapse quality is the RMS deviation of the seed-mean points
 from sqrt(x) over 0 <= x <= 1, i.e. 0 <= p <= p_c (``workflow.analysis.emt.collapse_quality``),
 also given over the individual states, and over the seed means with any x >= 0, which adds
 the states under tension (p < 0, x > 1; near isostaticity their x and y grow without bound,
@@ -560,8 +560,8 @@ def _paired(data, xvar, yvar):
 
 
 def _fit_meta(fit):
-    return {k: fit[k] for k in ("Pi0", "E0", "Pi0_se", "E0_se", "n_p", "n_G", "Z_iso", "dZ_max",
-                                "source")} | {"fit_runs": fit["runs"]}
+    return {k: fit[k] for k in ("Pi0", "E0", "Pi0_se", "E0_se", "n_p", "n_G", "n_G_negative",
+                                "Z_iso", "dZ_max", "source")} | {"fit_runs": fit["runs"]}
 
 
 def _vdos_choice(ctx, cohesive=True, phi_target=0.60, branch="compression"):
@@ -1093,7 +1093,9 @@ def emt_line(m):
     """One line with the EMT coefficients and the collapse quality."""
     return (f"EMT: Pi0/E = {_g(m['Pi0'])} +- {_g(m['Pi0_se'], '.2g')}, "
             f"E0/E = {_g(m['E0'])} +- {_g(m['E0_se'], '.2g')} "
-            f"(fit on {m['n_p']} / {m['n_G']} states: {m['source']}); collapse RMS "
+            f"(fit on {m['n_p']} / {m['n_G']} states: {m['source']}"
+            + (f"; {m['n_G_negative']} with G < 0 left out of E0" if m.get("n_G_negative") else "")
+            + "); collapse RMS "
             f"{_g(m['collapse_rms'], '.3g')} over {m['collapse_n']} seed-mean points, "
             f"{_g(m['collapse_rms_states'], '.3g')} over {m['collapse_n_states']} states "
             f"(0 <= x <= 1); {_g(m['collapse_rms_all'], '.3g')} over the "

@@ -26,7 +26,11 @@ Decisions (the seed is silent on them)
   seed mean uses the runs where it was found (finite).
 - The EMT coefficients Pi0 and E0 are fitted (:func:`workflow.analysis.emt.fit_marginal`) on the
   individual compression states, 0 < Z - Z_iso < 1, of the repulsive (alpha = 0) runs given:
-  the phi-protocol runs when there are any, else the pressure-protocol ones.
+  the phi-protocol runs when there are any, else the pressure-protocol ones. E0 leaves out the
+  states with G < 0: packings unstable to shear, which small systems meet near rearrangements
+  (Dagois-Bohy et al., PRL 109, 095703 (2012)); G_0 = E0 (Z - Z_iso) describes marginally
+  stable packings, and a few such states, with |G| up to several times G_0, would decide a
+  least-squares E0 (their number is reported as ``n_G_negative``).
 """
 
 from __future__ import annotations
@@ -357,8 +361,8 @@ def interpolate_on_curve(frame, alpha, N, branch, column, phi):
 def emt_fit(runs, Z_iso=Z_ISO, dZ_max=1.0):
     """Pi0 and E0 from the compression states of repulsive runs (module docstring).
 
-    Returns a JSON-ready dict: ``Pi0, E0, Pi0_se, E0_se, n_p, n_G, Z_iso, dZ_max, runs``.
-    Raises ValueError (from fit_marginal) when fewer than two states qualify.
+    Returns a JSON-ready dict: ``Pi0, E0, Pi0_se, E0_se, n_p, n_G, n_G_negative, Z_iso,
+    dZ_max, runs``. Raises ValueError (from fit_marginal) when fewer than two states qualify.
     """
     Z, p, G = [], [], []
     for r in runs:
@@ -366,10 +370,13 @@ def emt_fit(runs, Z_iso=Z_ISO, dZ_max=1.0):
         Z.append(r.ds["Z"].values[on])
         p.append(r.ds["p"].values[on])
         G.append(r.ds["G"].values[on])
-    Pi0, E0, info = emt.fit_marginal(np.concatenate(Z), np.concatenate(p), np.concatenate(G),
-                                     Z_iso=Z_iso, dZ_max=dZ_max)
+    Z, p, G = (np.concatenate(v).astype(float) for v in (Z, p, G))
+    dZ = Z - Z_iso
+    negative = (dZ > 0) & (dZ < dZ_max) & (G < 0)  # unstable to shear (module docstring)
+    Pi0, E0, info = emt.fit_marginal(Z, p, np.where(negative, np.nan, G), Z_iso=Z_iso,
+                                     dZ_max=dZ_max)
     return dict(Pi0=Pi0, E0=E0, Pi0_se=info["Pi0_se"], E0_se=info["E0_se"], n_p=info["n_p"],
-                n_G=info["n_G"], Z_iso=Z_iso, dZ_max=dZ_max,
+                n_G=info["n_G"], n_G_negative=int(negative.sum()), Z_iso=Z_iso, dZ_max=dZ_max,
                 runs=[dict(run_id=r.run_id, sweep=r.sweep, protocol=r.protocol, alpha=r.alpha,
                            N=r.N, seed=r.seed) for r in runs])
 
