@@ -4,7 +4,7 @@ Format
 ------
 ``<results_dir>/catalog-index.json``::
 
-    {"format": "jamsweep-catalog-index", "version": 1, "written": "<ISO time>",
+    {"format": "jamsweep-catalog-index", "version": 2, "written": "<ISO time>",
      "records": [{"file": "<sweep>/runs/<run_id>.nc", "size": ..., "mtime_ns": ...,
                   "ino": ..., "run_id": ..., "sweep": ..., "status": ..., <RunSpec fields>,
                   "error": ..., "n_states": ..., "total_wall_time": ...}, ...]}
@@ -39,7 +39,7 @@ from . import records as rec
 INDEX_NAME = "catalog-index.json"
 INDEX_FORMAT = "jamsweep-catalog-index"
 #: Bump when the way records are derived changes: older indexes are then rebuilt.
-INDEX_VERSION = 1
+INDEX_VERSION = 2  # 2: unset optional fields are missing, not "none" (records.UNSET)
 
 
 def index_path(results_dir) -> Path:

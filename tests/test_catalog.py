@@ -26,7 +26,7 @@ if str(ROOT) not in sys.path:  # the repository root, when jamsweep is not insta
 
 import catalog  # noqa: E402
 from catalog import records as rec  # noqa: E402
-from catalog.index import INDEX_NAME  # noqa: E402
+from catalog.index import INDEX_NAME, INDEX_VERSION  # noqa: E402
 
 UNITS = {
     "p": ("E", "pressure"), "sigma_xy": ("E", "shear stress"), "G": ("E", "shear modulus"),
@@ -360,7 +360,8 @@ def test_rebuild_after_corrupting_the_index(results, damage):
     elif damage == "truncated":
         index.write_text(text[: len(text) // 2])
     elif damage == "wrong_version":
-        index.write_text(text.replace('"version": 1', '"version": 999'))
+        assert f'"version": {INDEX_VERSION}' in text
+        index.write_text(text.replace(f'"version": {INDEX_VERSION}', '"version": 999'))
     else:  # a record that lies about its file: it is re-read from the file
         data = json.loads(text)
         data["records"][0]["status"] = "nonsense"
@@ -369,7 +370,7 @@ def test_rebuild_after_corrupting_the_index(results, damage):
         warnings.simplefilter("ignore")
         after = catalog.open_catalog(results).df
     assert after.equals(before)
-    assert json.loads(index.read_text())["version"] == 1             # repaired
+    assert json.loads(index.read_text())["version"] == INDEX_VERSION  # repaired
 
 
 def test_temporary_files_are_ignored(results):
@@ -585,6 +586,13 @@ def test_an_unset_optional_field_is_missing_in_a_numeric_column(results):
     assert by_id["cap"] == 5000.0 and np.isnan(by_id["default"])
     assert list(runs.query("relax_time_max > 100").run_id) == ["cap"]
     assert list(runs[runs.G_method == "linear_response"].run_id) == ["cap", "default"]
+    # an index written before version 2 kept the attribute's "none": it is rebuilt, not served
+    index = results / INDEX_NAME
+    data = json.loads(index.read_text())
+    for r in data["records"]:
+        r["relax_time_max"] = r.get("relax_time_max", "none")
+    index.write_text(json.dumps(dict(data, version=1)))
+    assert catalog.open_catalog(results).df["relax_time_max"].dtype == np.float64
     # every run unset: still a numeric column, all missing; G_method's legitimate "none" stays
     (results / "demo" / "runs" / "cap.nc").unlink()
     write_run(results, run_dataset("no-G", G_method="none", relax_time_max="none"))
