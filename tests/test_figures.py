@@ -333,6 +333,13 @@ def test_runs_that_differ_in_more_than_the_seed_are_not_averaged_unless_asked(ti
     assert rc == 0, out + err
     assert "1 run of sweep other not in its plan.json" in out and "differ in" not in out + err
     assert f"alpha = 0, N = {N}: 2 runs" in out
+    # a plan.json jamsweep run did not write says nothing about the runs: all are kept
+    for text in ("[]", "{}", '{"runs": null}', '{"runs": ["y"]}'):
+        (results / "other" / "plan.json").write_text(text)
+        rc, out, err = _run(["--results", str(results), "--out", str(tmp_path / "i"),
+                             "--only", "fig1a", "--pool"])
+        assert rc == 0 and "plan.json of sweep other lists no run ids" in out, (text, out + err)
+        assert f"alpha = 0, N = {N}: 3 runs" in out
 
 
 # --- sweep files ---------------------------------------------------------------------------------

@@ -210,7 +210,7 @@ def test_mixed_protocols_share_phi_runs(tmp_path):
                                                                                           0.002}
 
 
-def test_a_block_a_protocol_does_not_read_leaves_its_runs_alone(tmp_path):
+def test_a_block_a_protocol_does_not_read_leaves_its_runs_alone(tmp_path, capsys):
     """Editing [pressure] does not touch the phi runs of a mixed sweep (their run ids stay, so
     their results are kept and shared), nor editing [phi] beyond phi_initial the pressure
     runs; each run keeps the RunSpec defaults there. A bad value in such a block is still an
@@ -244,6 +244,12 @@ def test_a_block_a_protocol_does_not_read_leaves_its_runs_alone(tmp_path):
         "phi_min = 0.5\ndphi = 0.02", "phi_min = 0.64\ndphi = 0.05")
     sw = load_sweep(write(tmp_path, wide, "f.toml"))
     assert len(sw.runs) == 2 * (2 + 1) and "phi_max" in sw.varying
+    # an axis of one value that only the pressure runs read is shown with that value
+    one = load_sweep(write(tmp_path, base.replace("DP", "0.001").replace(
+        'protocol = ["phi", "pressure"]', 'protocol = ["phi", "pressure"]\nA = [20.0]'), "g.toml"))
+    assert "A" not in one.varying
+    assert cli.main(["validate", str(tmp_path / "g.toml")]) == 0
+    assert "A = 20.0" in capsys.readouterr().out
     assert {r.spec.phi.phi_max for r in sw.runs if r.spec.protocol == "phi"} == {0.70, 0.72}
     with pytest.raises(SweepError, match="grid.dphi: a phi-protocol axis, but no run uses"):
         load_sweep(write(tmp_path, GOOD.replace("dphi = 0.02\n", "").replace(

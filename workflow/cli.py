@@ -282,8 +282,9 @@ def cmd_validate(args):
               file=out)
     single = [k for k in sweep.axes if k not in varying]
     if single:
-        flat0 = sweep.runs[0].spec.flat()
-        print("  single-valued axes: " + ", ".join(f"{k} = {_short(flat0[k])}" for k in single),
+        def value(k):  # (from a run that reads the field)
+            return next(r.spec.flat()[k] for r in sweep.runs if reads(r.spec, k))
+        print("  single-valued axes: " + ", ".join(f"{k} = {_short(value(k))}" for k in single),
               file=out)
     costs = [estimate_cost(r.spec) for r in sweep.runs]
     done = set()

@@ -20,8 +20,7 @@ Format
 
     [phi]                         # protocol blocks: the RunSpec's nested sections, same key names
     phi_initial = 0.30            #   phi_initial phi_max phi_min dphi stop_after_unjammed
-    [pressure]                    #   p_max dp p_min A pressure_tol
-    p_max = 0.017
+    # [pressure]                  #   p_max dp p_min A pressure_tol (pressure-protocol runs only)
     [relax]                       #   mode time time_max force_tol ke_tol fire_first  (flat: relax_mode, ...)
     mode = "converged"
     [measure]                     #   G = {method, every, gamma0, omega, cycles}   (flat: G_method, ...)
@@ -41,8 +40,9 @@ Rules
 - Runs of the phi protocol never read the ``[pressure]`` block, and runs of the pressure protocol
   read only ``phi_initial`` of ``[phi]`` (their starting packing), so neither a grid axis nor a
   block value of those fields is applied to them (``UNREAD``): the run keeps the RunSpec default
-  and its run id does not change when they do. A field that no run of the sweep reads is an
-  error (a ``[pressure]`` block in a sweep of phi runs only). Combinations that then coincide are one run (a
+  and its run id does not change when they do. Such a protocol field that no run of the sweep
+  reads is an error (a ``[pressure]`` block in a sweep of phi runs only). (Fields that a run's
+  other settings make moot, such as relax.time_max in the fixed mode, are applied as given.) Combinations that then coincide are one run (a
   grid ``protocol = ["phi", "pressure"]`` x ``p_max = [a, b]`` gives 1 phi run and 2 pressure
   runs). Every other field applies to every run.
 - Everything is validated before anything runs: the file's structure (unknown keys, misplaced
@@ -319,7 +319,8 @@ def parse_sweep(data: dict, label: str = "<sweep>", text: str = "") -> Sweep:
         if all(k in UNREAD.get(p, ()) for p in protocols):
             other = next(p for p in UNREAD if k not in UNREAD[p])
             err(f"{label}: {source[k]} = {_show(fixed[k])}: a {other}-protocol field, but no run "
-                f"uses the {other} protocol; remove it or add \"{other}\" to grid.protocol")
+                f"uses the {other} protocol; remove it, or run the {other} protocol too "
+                f"(grid.protocol)")
     for k in axes:
         if not any(k in unread for unread in UNREAD.values()):
             continue

@@ -27,10 +27,12 @@ Decisions (the seed is silent on them)
 - The EMT coefficients Pi0 and E0 are fitted (:func:`workflow.analysis.emt.fit_marginal`) on the
   individual compression states, 0 < Z - Z_iso < 1, of the repulsive (alpha = 0) runs given:
   the phi-protocol runs when there are any, else the pressure-protocol ones. E0 leaves out the
-  states with G < 0: packings unstable to shear, which small systems meet near rearrangements
-  (Dagois-Bohy et al., PRL 109, 095703 (2012)); G_0 = E0 (Z - Z_iso) describes marginally
-  stable packings, and a few such states, with |G| up to several times G_0, would decide a
-  least-squares E0 (their number is reported as ``n_G_negative``).
+  states with G < 0: packings unstable to shear, which small systems near jamming can be
+  (Dagois-Bohy et al., PRL 109, 095703 (2012)); G_0 = E0 (Z - Z_iso) describes packings stable
+  to shear, and a few such states (in the demo, |G| up to ~14 G_0) would decide a
+  least-squares E0. Their number is reported as ``n_G_negative``. Leaving out only that tail
+  biases E0 up by the states close to, but not past, an instability, far less than keeping it
+  biases E0 down. Their p and Z are unaffected, so Pi0 is fitted on all states.
 """
 
 from __future__ import annotations
@@ -88,7 +90,8 @@ def _run_from_dataset(ds, run_id=None, sweep=None):
 
 
 def load_runs(results_dir, sweeps=None, notes=None):
-    """Every complete run under ``results_dir`` (optionally only the named sweeps).
+    """Every complete run under ``results_dir`` (optionally only the named sweeps) that its
+    sweep's plan.json lists, if it has one (``_planned``).
 
     Uses the catalog when it is importable and works; otherwise reads the files directly
     (:func:`scan_run_files`).  ``notes`` (a list) collects one-line remarks for the user.
@@ -129,8 +132,14 @@ def _planned(results_dir, runs, notes):
     for r in runs:
         if r.sweep not in planned:
             plan = Store(results_dir, r.sweep).read_plan()
-            planned[r.sweep] = None if plan is None else {x.get("run_id") for x in
-                                                         plan.get("runs", [])}
+            listed = plan.get("runs") if isinstance(plan, dict) else None
+            ids = ({x.get("run_id") for x in listed if isinstance(x, dict)}
+                   if isinstance(listed, list) else None)
+            if plan is not None and not ids:
+                notes.append(f"the plan.json of sweep {r.sweep} lists no run ids (not written "
+                             "by jamsweep run?): all its runs kept")
+                ids = None
+            planned[r.sweep] = ids
         if planned[r.sweep] is None or r.run_id in planned[r.sweep]:
             kept.append(r)
         else:
