@@ -333,6 +333,15 @@ def test_runs_that_differ_in_more_than_the_seed_are_not_averaged_unless_asked(ti
     assert rc == 0, out + err
     assert "1 run of sweep other not in its plan.json" in out and "differ in" not in out + err
     assert f"alpha = 0, N = {N}: 2 runs" in out
+    # a run in two sweeps (the same run id: the same RunSpec) is one run, not two seeds
+    (results / "other" / "plan.json").unlink()
+    shutil.copy(results / SWEEP / "runs" / f"{spec.run_id}.nc", other / f"{spec.run_id}.nc")
+    (other / "x.nc").unlink()
+    rc, out, err = _run(["--results", str(results), "--out", str(tmp_path / "j"),
+                         "--only", "fig1a"])
+    assert rc == 0 and f"run {spec.run_id} is in sweeps other and {SWEEP}: counted once" in out
+    assert f"alpha = 0, N = {N}: 2 runs" in out
+    ds.assign_attrs(dphi=0.01, sweep="other", run_id="x").to_netcdf(other / "x.nc")
     # a plan.json jamsweep run did not write says nothing about the runs: all are kept
     for text in ("[]", "{}", '{"runs": null}', '{"runs": ["y"]}'):
         (results / "other" / "plan.json").write_text(text)

@@ -45,12 +45,12 @@ vDOS-area plots.
 
 EMT (Fig. 3, S9): Pi0 and E0 are fitted on the repulsive compression states with
 0 < Z - Z_iso < 1, E0 on those with G >= 0 (``workflow.analysis.figures_data.emt_fit``);
-p_c(Z) = Pi0 (Z - Z_iso)^2 and G_0(Z) = E0 (Z - Z_iso). The collapse quality is the RMS deviation of the seed-mean points
-from sqrt(x) over 0 <= x <= 1, i.e. 0 <= p <= p_c (``workflow.analysis.emt.collapse_quality``),
-also given over the individual states, and over the seed means with any x >= 0, which adds
-the states under tension (p < 0, x > 1; near isostaticity their x and y grow without bound,
-which is why they are not in the first number); all are printed and saved in
-``fig3c_collapse.json``.
+p_c(Z) = Pi0 (Z - Z_iso)^2 and G_0(Z) = E0 (Z - Z_iso). The collapse quality is the RMS
+deviation of the seed-mean points from sqrt(x) over 0 <= x <= 1, i.e. 0 <= p <= p_c
+(``workflow.analysis.emt.collapse_quality``), also given over the individual states, and over
+the seed means with any x >= 0, which adds the states under tension (p < 0, x > 1; near
+isostaticity their x and y grow without bound, which is why they are not in the first number);
+all are printed and saved in ``fig3c_collapse.json``.
 
 A figure whose data are not in the results (no cohesive runs, no vDOS or g(r) blocks, no
 pressure-protocol runs, too few states for the EMT fit, ...) is skipped with a one-line

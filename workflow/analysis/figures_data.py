@@ -114,6 +114,18 @@ def load_runs(results_dir, sweeps=None, notes=None):
     if runs is None:
         runs = scan_run_files(results_dir, sweeps, notes)
     runs = _planned(results_dir, runs, notes)
+    # a run shared by several sweeps (``jamsweep run`` adopts a finished run with the same id,
+    # i.e. the same RunSpec) is one run, not one seed per sweep
+    runs.sort(key=lambda r: (r.sweep, r.run_id))
+    seen, unique = {}, []
+    for r in runs:
+        if r.run_id in seen:
+            notes.append(f"run {r.run_id} is in sweeps {seen[r.run_id]} and {r.sweep}: "
+                         "counted once")
+            continue
+        seen[r.run_id] = r.sweep
+        unique.append(r)
+    runs = unique
     if not runs:
         where = f" of sweep(s) {', '.join(sweeps)}" if sweeps else ""
         raise NoRunsError(f"no complete run{where} in {results_dir!s} "
