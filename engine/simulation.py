@@ -127,6 +127,7 @@ class Simulation:
         self.phi_label = None  # the protocol's nominal phi, for error messages
         self.fire_first_restored = 0  # relaxations where FIRE-first was undone (``relax``)
         self._inner_ok = True  # (``_call``, INNER_MIN_STEPS)
+        self._sub_used = True  # whether MD's last cut gave a sub-list (``_cut``)
         self._pad = None  # (N, 4) arrays of the padded kernels (``_padded``)
         self.rebuild()
         # at a minimum (``relax``, fire_first): handed over at rest, or the last relaxation
@@ -430,9 +431,13 @@ class Simulation:
         """(start, nbr, mid, skin) of the sub-list within 1 + skin of the Verlet list's pairs,
         skin = INNER_SKIN or what is left of the Verlet list's after the moves and the box
         change since its build (see INNER_SKIN). With too little left the Verlet list is
-        rebuilt first, or for MD (``md``) None: the call takes the Verlet list itself and
-        rebuilds it when its drift bound says so, as does a call where the sub-list would not
-        drop INNER_MIN_DROP pairs per particle."""
+        rebuilt first. For MD (``md``) a cut that would not drop INNER_MIN_DROP pairs per
+        particle gives None instead: the call takes the Verlet list itself and rebuilds it
+        when its drift bound says so; and with too little left after such a cut (a gas) MD
+        keeps the Verlet list, None, rather than rebuilding early. (Until 2026-12-21 MD always
+        did so: a packing where a few particles had moved far, in a local rearrangement say,
+        ran on the whole Verlet list, about 16 % more pairs, until the list's own rebuild;
+        docs/benchmarks.md.)"""
         left = self.skin - neighbours.drift_bound(self._max_disp(), self.L, self.box[ig.B_L0],
                                                   self.gamma, self.box[ig.B_GAMMA0], self.r_list)
         if self.skin <= INNER_SKIN:  # (``engine.skin`` set that low) no room for a sub-list
@@ -443,15 +448,17 @@ class Simulation:
                 left = self.skin
             return self.start, self.nbr, self.mid, left
         if left < 0.5 * INNER_SKIN:
-            if md:
+            if md and not self._sub_used:  # (the last cut dropped too few pairs: a gas)
                 return None
             self.rebuild()
             left = self.skin
         skin = min(INNER_SKIN, left)
         start, nbr, mid = neighbours.sublist(self.x, self.start, self.nbr, self.mid, self.L,
                                              self.gamma, 1.0 + skin)
-        if md and self.nbr.size - nbr.size < INNER_MIN_DROP * self.N:
-            return None
+        if md:
+            self._sub_used = self.nbr.size - nbr.size >= INNER_MIN_DROP * self.N
+            if not self._sub_used:
+                return None
         return start, nbr, mid, skin
 
     def _elastic_max_force(self):

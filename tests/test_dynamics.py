@@ -322,6 +322,27 @@ def test_md_on_the_sublist_moves_exactly_as_on_the_verlet_list(jammed, pad4, alp
     assert np.array_equal(a.x, x[:, :3]) and np.array_equal(a.v, v[:, :3])
 
 
+def test_md_of_a_packing_rebuilds_early_rather_than_leave_the_sublist(jammed):
+    """When the fastest particle (of a local rearrangement, say) has used up the room of the
+    sub-list, MD of a packing rebuilds the Verlet list and cuts a new sub-list; before 2026-12-21 it ran on the
+    whole Verlet list until that list's own rebuild (16 % more pairs in the bench's packing).
+    A gas, whose cut drops too few pairs to be used, keeps the Verlet list instead of
+    rebuilding early."""
+    from engine.simulation import INNER_SKIN, Simulation
+    packed = Simulation(jammed(alpha=0.001))
+    assert packed._cut(md=True) is not None
+    packed.disp[0] = [0.5 * (packed.skin - 0.4 * INNER_SKIN), 0.0, 0.0]  # left: 0.4 INNER_SKIN
+    builds = packed.n_builds
+    cut = packed._cut(md=True)
+    assert cut is not None and packed.n_builds == builds + 1 and cut[3] == INNER_SKIN
+    assert not packed.disp.any()  # (the rebuild's new reference positions)
+    gas = Simulation(engine.random_packing(500, 0.05, 4, 0.001))
+    assert gas._cut(md=True) is None  # too few pairs dropped
+    gas.disp[0] = [0.5 * (gas.skin - 0.4 * INNER_SKIN), 0.0, 0.0]
+    builds = gas.n_builds
+    assert gas._cut(md=True) is None and gas.n_builds == builds
+
+
 @pytest.mark.parametrize("alpha", [0.0, 0.001])
 def test_padded_kernel_agrees_with_the_three_component_kernel(jammed, pad4, alpha):
     """The padded kernel (``integrate.kernel(..., padded=True)``, four lanes per particle for
