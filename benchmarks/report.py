@@ -797,6 +797,10 @@ SECTIONS = {"kernel": kernel,
             "series_s18": lambda: series("s18"),
             **{f"kernel_s18_{k}": (lambda k=k: kernel(f"lammps_compare_1core_s18_{k}.json"))
                for k in (1, 4, 8)},
+            "series_s20": lambda: series("s20"),
+            **{f"kernel_s20_{k}": (lambda k=k: kernel(f"lammps_compare_1core_s20_{k}.json"))
+               for k in (1, 2)},
+            "ab_recut": lambda: ab_engine("ab_engine_recut.json"),
             "throughput_s14": lambda: throughput("sweep_throughput_s14.json"),
             "throughput_s14b": lambda: throughput("sweep_throughput_s14b.json"),
             "estimates_quick0": lambda: protocol_estimates("protocol_N500_a0.0.json"),
