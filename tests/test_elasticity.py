@@ -430,10 +430,11 @@ def test_negative_G_near_a_shear_instability_is_the_quasistatic_modulus():
     (lambda ~ 1e-4) turns the run's residual force (force_tol 1e-9) into displacements that
     move G by ~1e-3, so the run's own G is compared loosely. On the relaxed configuration,
     shearing quasistatically by +-1e-7 gives the linear-response G, and M has no negative mode
-    there. States with |G| below G_RESOLUTION are left out: there the stress change of the
-    +-1e-7 shear, ~1e-7 |G|, is within what the residual forces (force_tol 1e-13) leave in
-    the stress, ~1e-13 (a state at the jamming onset had G = -5e-8)."""
-    G_RESOLUTION = 1e-4
+    there. The residual forces (force_tol 1e-13) leave ~1e-13 in the stress, so the +-1e-7
+    shear resolves G to QS_RESOLUTION ~ 1e-13 / 2e-7 absolute: the two routes are compared to
+    1e-4 relative or that, and states with |G| below G_RESOLUTION are left out (a state at the
+    jamming onset had G = -5e-8; one at phi = 0.638, G = -2.3e-3, agreed to 6e-7)."""
+    G_RESOLUTION, QS_RESOLUTION = 1e-4, 1e-6
     phis = [round(0.630 + 0.001 * k, 3) for k in range(11)]
     checked = 0
     for seed in range(2, 14):
@@ -455,7 +456,8 @@ def test_negative_G_near_a_shear_instability_is_the_quasistatic_modulus():
             assert G_lr == pytest.approx(G, rel=1e-2), (seed, float(ds.phi[k]))
             qs = dynamic_moduli.measure(pk, "quasistatic", gamma0=1e-7, force_tol=1e-13,
                                         time_max=1e6)
-            assert G_lr < 0 and qs.value == pytest.approx(G_lr, rel=1e-4), (seed, float(ds.phi[k]))
+            assert G_lr < 0 and qs.value == pytest.approx(G_lr, rel=1e-4, abs=QS_RESOLUTION), \
+                (seed, float(ds.phi[k]))
             w = np.linalg.eigvalsh(hessian(pk, stressed=True, remove_rattlers=True).toarray())
             assert w[0] > -1e-10             # a stable minimum: the negative G is not a saddle
             checked += 1
