@@ -42,9 +42,10 @@ Rules
   block value of those fields is applied to them (``UNREAD``): the run keeps the RunSpec default
   and its run id does not change when they do. Such a protocol field that no run of the sweep
   reads is an error (a ``[pressure]`` block in a sweep of phi runs only). (Fields that a run's
-  other settings make moot, such as relax.time_max in the fixed mode, are applied as given.) Combinations that then coincide are one run (a
-  grid ``protocol = ["phi", "pressure"]`` x ``p_max = [a, b]`` gives 1 phi run and 2 pressure
-  runs). Every other field applies to every run.
+  other settings make moot, such as relax.time_max in the fixed mode, are applied as given.)
+  Combinations that then coincide are one run (a grid ``protocol = ["phi", "pressure"]`` x
+  ``p_max = [a, b]`` gives 1 phi run and 2 pressure runs). Every other field applies to every
+  run.
 - Everything is validated before anything runs: the file's structure (unknown keys, misplaced
   keys, wrong shapes) and then every run's RunSpec. A RunSpec error is reported at the sweep key
   that set the value: ``sweeps/x.toml: grid.alpha[2] = 0.7: alpha must be in [0, 0.5)``.
@@ -311,31 +312,28 @@ def parse_sweep(data: dict, label: str = "<sweep>", text: str = "") -> Sweep:
         raise SweepError([f"{label}: grid: {n} combinations; at most {MAX_RUNS} runs per sweep "
                           f"({' x '.join(f'{k}: {len(v)}' for k, v in axes.items())})"])
 
-    # An axis of fields one protocol does not read is not applied to its runs (module
-    # docstring); check each of its values on its own so that no bad value is ever skipped,
-    # and refuse an axis no run reads.
+    # A field one protocol does not read is applied only to the runs that read it (module
+    # docstring), which validate it; one that no run of the sweep reads is an error, and its
+    # values are checked on their own, so that no bad value goes unreported.
     protocols = set(axes.get("protocol", [fixed.get("protocol", "phi")]))
-    for k in fixed:
-        if all(k in UNREAD.get(p, ()) for p in protocols):
-            other = next(p for p in UNREAD if k not in UNREAD[p])
-            err(f"{label}: {source[k]} = {_show(fixed[k])}: a {other}-protocol field, but no run "
-                f"uses the {other} protocol; remove it, or run the {other} protocol too "
-                f"(grid.protocol)")
-    for k in axes:
-        if not any(k in unread for unread in UNREAD.values()):
+    for k, where, kind, values in (
+            [(k, source[k], "field", [fixed[k]]) for k in fixed]
+            + [(k, f"grid.{k}", "axis", axes[k]) for k in axes]):
+        if not all(k in UNREAD.get(p, ()) for p in protocols):
             continue
-        if all(k in UNREAD.get(p, ()) for p in protocols):
-            other = next(p for p in UNREAD if k not in UNREAD[p])
-            err(f"{label}: grid.{k}: a {other}-protocol axis, but no run uses the {other} "
-                f"protocol; remove it or add \"{other}\" to grid.protocol")
-        for i, v in enumerate(axes[k]):
-            path = FLAT[k]
+        other = next(p for p in UNREAD if k not in UNREAD[p])
+        shown = f"{where} = {_show(values[0])}" if kind == "field" else where
+        err(f"{label}: {shown}: a {other}-protocol {kind}, but no run uses the {other} "
+            f"protocol; remove it, or run the {other} protocol too (grid.protocol)")
+        path = FLAT[k]
+        for i, v in enumerate(values):
             try:
                 _model_at(path[:-1]).model_validate({path[-1]: v})
             except pydantic.ValidationError as e:
                 for d in e.errors():
                     d = {**d, "loc": path[:-1] + tuple(d["loc"])}
-                    err(_translate(d, label, {k: f"grid.{k}[{i}]"}, {})[1])
+                    key = where if kind == "field" else f"grid.{k}[{i}]"
+                    err(_translate(d, label, {k: key}, {})[1])
     if errors:
         raise SweepError(errors)
 
@@ -357,7 +355,7 @@ def parse_sweep(data: dict, label: str = "<sweep>", text: str = "") -> Sweep:
             raise SweepError([f"{label}: N: not set; give the number of particles as a grid "
                               "axis (grid.N = [256]) or in [defaults]"])
         try:
-            # (a field this run does not read is validated by the runs that do, above)
+            # (a field this run does not read is validated by the runs that do)
             spec = RunSpec.from_flat(values)
         except pydantic.ValidationError as e:
             keys = {**source, **where}
