@@ -318,7 +318,7 @@ def test_runs_that_differ_in_more_than_the_seed_are_not_averaged_unless_asked(ti
     rc, out, err = _run(["--results", str(results), "--out", str(tmp_path / "f"),
                          "--only", "fig1a"])
     assert rc == 2, out + err
-    assert f"alpha = 0, N = {N}: the 3 runs (sweeps other, {SWEEP}) differ in dphi" in err
+    assert f"alpha = 0, N = {N}: the 3 runs (2 sweeps: other, {SWEEP}) differ in dphi" in err
     assert "--pool" in err and not (tmp_path / "f").exists()
     rc, out, err = _run(["--results", str(results), "--out", str(tmp_path / "f"),
                          "--only", "fig1a", "--pool"])

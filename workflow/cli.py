@@ -263,11 +263,12 @@ def cmd_validate(args):
     sweep = _load(args.sweep)
     if sweep is None:
         return EXIT_USAGE
-    from .runner import default_workers, n_runs
+    from . import counted
+    from .runner import default_workers
     from .sweep import THROUGHPUT_ATOM_STEPS_PER_S, estimate_cost, reads
     from .store import Store, check_run_file
     out = sys.stdout
-    print(f"sweep {sweep.name} ({sweep.path}): {n_runs(len(sweep.runs))}"
+    print(f"sweep {sweep.name} ({sweep.path}): {counted(len(sweep.runs), 'run')}"
           + (f" - {sweep.description}" if sweep.description else ""), file=out)
     varying = sweep.varying
     for k in varying:
@@ -304,8 +305,7 @@ def cmd_validate(args):
     limit = 200
     _table(out, cols, rows[:limit])
     if len(rows) > limit:
-        k = len(rows) - limit
-        print(f"... and {k} more run{'s' if k != 1 else ''}", file=out)
+        print(f"... and {counted(len(rows) - limit, 'more run')}", file=out)
     lo = sum(c.atom_steps_low for c in costs)
     hi = sum(c.atom_steps_high for c in costs)
     t_lo, t_hi = lo / THROUGHPUT_ATOM_STEPS_PER_S, hi / THROUGHPUT_ATOM_STEPS_PER_S
@@ -321,7 +321,7 @@ def cmd_validate(args):
           f"{_span(max(t_lo / w_eff, longest_lo), max(t_hi / w_eff, longest_hi))} wall time",
           file=out)
     if done:
-        print(f"{len(done)} of {n_runs(len(sweep.runs))} already complete in {results}", file=out)
+        print(f"{len(done)} of {counted(len(sweep.runs), 'run')} already complete in {results}", file=out)
     print("valid; nothing was run", file=out)
     return EXIT_OK
 
@@ -362,7 +362,7 @@ def _table(out, cols, rows):
 # --- status -------------------------------------------------------------------------------------
 
 def cmd_status(args):
-    from .runner import n_runs
+    from . import counted
     from .store import (COMPLETE, CORRUPT, FAILED, PENDING, RUNNING, Store, run_ids_in,
                         sweeps_in)
     results = _results_dir(args.results, must_exist=True)
@@ -392,7 +392,7 @@ def cmd_status(args):
             rows.append([name, rid, status, _status_detail(status, detail), label])
     _table(sys.stdout, ["sweep", "run_id", "status", "progress", "parameters"], rows)
     order = (COMPLETE, RUNNING, PENDING, FAILED, CORRUPT)
-    print(f"{n_runs(len(rows))}: " + ", ".join(f"{counts.get(s, 0)} {s}" for s in order))
+    print(f"{counted(len(rows), 'run')}: " + ", ".join(f"{counts.get(s, 0)} {s}" for s in order))
     # like ``run``: a script can test ``jamsweep status`` for runs that need attention
     return EXIT_FAILED if counts.get(FAILED) or counts.get(CORRUPT) else EXIT_OK
 

@@ -75,6 +75,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.colors import Normalize
 from matplotlib.figure import Figure
 
+from . import counted
 from .analysis import emt
 from .analysis import figures_data as fd
 
@@ -210,8 +211,6 @@ class Context:
         self.pressure_groups = fd.group_runs(runs, "pressure")
         self.phi_main = fd.main_groups(self.phi_groups, N)
         self.pressure_main = fd.main_groups(self.pressure_groups)
-        if N is not None and self.phi_groups and not self.phi_main:
-            self.notes.append(f"--N {N}: no phi-protocol run has N = {N}")
         self.mixed = []  # one line per group whose runs differ in more than the seed
         for groups in (self.phi_main, self.pressure_main):
             for (alpha, n), rs in groups.items():
@@ -219,8 +218,8 @@ class Context:
                 if mixed:
                     sweeps = sorted({r.sweep for r in rs})
                     self.mixed.append(
-                        (f"alpha = {alpha:g}, N = {n}: the {len(rs)} runs (sweep"
-                         f"{'s' if len(sweeps) != 1 else ''} {', '.join(sweeps)}) differ in "
+                        (f"alpha = {alpha:g}, N = {n}: the {len(rs)} runs "
+                         f"({counted(len(sweeps), 'sweep')}: {', '.join(sweeps)}) differ in "
                          f"{', '.join(mixed)}", len(sweeps) > 1))
 
     # groups ----------------------------------------------------------------------------------
@@ -1116,8 +1115,8 @@ def main(args=None):
         return 2
     out = ns.out or os.path.join(ns.results, "figures")
     if os.path.isdir(ns.results):
-        present = sorted(d for d in os.listdir(ns.results)
-                         if os.path.isdir(os.path.join(ns.results, d, "runs")))
+        from .store import sweeps_in
+        present = sweeps_in(ns.results)
         missing = [name for name in ns.sweep or [] if name not in present]
         if missing:
             print(f"jamsweep figures: error: --sweep {', '.join(missing)}: no such sweep in "
@@ -1157,8 +1156,7 @@ def main(args=None):
           f"{len(runs) - n_phi} pressure-protocol) from {ns.results} -> {out}")
     for label, groups in (("phi protocol", ctx.phi_main), ("pressure    ", ctx.pressure_main)):
         for key, rs in groups.items():
-            print(f"  {label}  alpha = {key[0]:g}, N = {key[1]}: {len(rs)} "
-                  f"run{'s' if len(rs) != 1 else ''}")
+            print(f"  {label}  alpha = {key[0]:g}, N = {key[1]}: {counted(len(rs), 'run')}")
     drawn, skipped, failed = [], [], []
     for name, fn, what in figures:
         try:

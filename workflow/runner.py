@@ -45,6 +45,7 @@ import threading
 import time
 import traceback
 
+from . import counted
 from .store import (COMPLETE, FAILED, HEARTBEAT_S, PROGRESS_STALE_S, Store, check_run_file,
                     utcnow)
 from .sweep import estimate_cost
@@ -249,7 +250,7 @@ def run_sweep(sweep, results_dir="results", *, workers=None, scheduler=None, sec
     store.clean_temporaries()
     summary = Summary(sweep.name, len(sweep.runs))
     display = Display(out, sweep, interval=interval)
-    display.event(f"sweep {sweep.name}: {n_runs(len(sweep.runs))}, results in {store.root}")
+    display.event(f"sweep {sweep.name}: {counted(len(sweep.runs), 'run')}, results in {store.root}")
 
     todo = []
     for r in sweep.runs:
@@ -275,10 +276,10 @@ def run_sweep(sweep, results_dir="results", *, workers=None, scheduler=None, sec
             display.event(f"retry    {rid} {display.label(r)}: failed before, running again")
         todo.append(r)
     if summary.skipped:
-        display.event(f"{n_runs(summary.skipped)} already complete, skipped")
+        display.event(f"{counted(summary.skipped, 'run')} already complete, skipped")
     if not todo:
         summary.complete = len(sweep.runs)
-        display.event(f"all {n_runs(len(sweep.runs))} complete" if len(sweep.runs) > 1
+        display.event(f"all {counted(len(sweep.runs), 'run')} complete" if len(sweep.runs) > 1
                       else "the run is complete")
         display.close()
         return summary
@@ -374,7 +375,7 @@ def _describe_cluster(client, cluster):
     except Exception:
         n = "?"
     where = "embedded LocalCluster" if cluster is not None else "scheduler"
-    return f"{where} {client.scheduler.address}, {n} worker{'s' if n != 1 else ''}"
+    return f"{where} {client.scheduler.address}, {counted(n, 'worker')}"
 
 
 def _wait(futures, store, display, summary, runs):
@@ -626,8 +627,7 @@ class Display:
             parts[0] += f", {s.resumed} resumed from checkpoints"
         parts[0] += ")"
         if s.corrupt:
-            parts.append(f"{s.corrupt} corrupt file{'s' if s.corrupt != 1 else ''} moved aside and "
-                         "recomputed")
+            parts.append(f"{counted(s.corrupt, 'corrupt file')} moved aside and recomputed")
         if s.failed:
             parts.append(f"{len(s.failed)} failed (runs/<run_id>.error.json)")
         if s.lost:
@@ -640,11 +640,6 @@ class Display:
         self._erase()
         with contextlib.suppress(Exception):
             self.out.flush()
-
-
-def n_runs(n):
-    """'1 run', '2 runs'."""
-    return f"{n} run{'' if n == 1 else 's'}"
 
 
 def _progress_text(p):

@@ -29,7 +29,7 @@ Decisions (the seed is silent on them)
   the phi-protocol runs when there are any, else the pressure-protocol ones. E0 leaves out the
   states with G < 0: packings unstable to shear, which small systems near jamming can be
   (Dagois-Bohy et al., PRL 109, 095703 (2012)); G_0 = E0 (Z - Z_iso) describes packings stable
-  to shear, and a few such states (in the demo, |G| up to ~14 G_0) would decide a
+  to shear, and a few such states (in the demo, |G| up to more than ten times G_0) would decide a
   least-squares E0. Their number is reported as ``n_G_negative``. Leaving out only that tail
   biases E0 up by the states close to, but not past, an instability, far less than keeping it
   biases E0 down. Their p and Z are unaffected, so Pi0 is fitted on all states.
@@ -45,6 +45,7 @@ import numpy as np
 import pandas as pd
 import xarray as xr
 
+from .. import counted
 from . import emt, hysteresis
 
 Z_ISO = 6.0
@@ -157,8 +158,8 @@ def _planned(results_dir, runs, notes):
         else:
             stale[r.sweep] = stale.get(r.sweep, 0) + 1
     for sweep, n in sorted(stale.items()):
-        notes.append(f"{n} run{'s' if n != 1 else ''} of sweep {sweep} not in its plan.json (from "
-                     "an earlier version of the sweep file) left out")
+        notes.append(f"{counted(n, 'run')} of sweep {sweep} not in its plan.json (from an "
+                     "earlier version of the sweep file) left out")
     return kept
 
 
@@ -173,8 +174,7 @@ def _load_via_catalog(results_dir, sweeps, notes):
         df = df[df["sweep"].isin(list(sweeps))]
         bad = bad[bad["sweep"].isin(list(sweeps))]
     if len(bad):
-        notes.append(f"{len(bad)} run{'s' if len(bad) != 1 else ''} not complete (failed or "
-                     "corrupt) left out")
+        notes.append(f"{counted(len(bad), 'run')} not complete (failed or corrupt) left out")
     runs = []
     for row in df[df["status"] == "complete"].itertuples():
         try:
