@@ -436,7 +436,7 @@ class Simulation:
         when its drift bound says so; and with too little left after such a cut (a gas) MD
         keeps the Verlet list, None, rather than rebuilding early. (Until 2026-12-21 MD always
         did so: a packing where a few particles had moved far, in a local rearrangement say,
-        ran on the whole Verlet list, about 16 % more pairs, until the list's own rebuild;
+        ran on the whole Verlet list (see INNER_SKIN) until the list's own rebuild;
         docs/benchmarks.md.)"""
         left = self.skin - neighbours.drift_bound(self._max_disp(), self.L, self.box[ig.B_L0],
                                                   self.gamma, self.box[ig.B_GAMMA0], self.r_list)

@@ -324,10 +324,10 @@ def test_md_on_the_sublist_moves_exactly_as_on_the_verlet_list(jammed, pad4, alp
 
 def test_md_of_a_packing_rebuilds_early_rather_than_leave_the_sublist(jammed):
     """When the fastest particle (of a local rearrangement, say) has used up the room of the
-    sub-list, MD of a packing rebuilds the Verlet list and cuts a new sub-list; before 2026-12-21 it ran on the
-    whole Verlet list until that list's own rebuild (16 % more pairs in the bench's packing).
-    A gas, whose cut drops too few pairs to be used, keeps the Verlet list instead of
-    rebuilding early."""
+    sub-list, MD of a packing rebuilds the Verlet list and cuts a new sub-list; before
+    2026-12-21 it ran on the whole Verlet list until that list's own rebuild
+    (docs/benchmarks.md). A gas, whose cut drops too few pairs to be used, keeps the Verlet
+    list instead of rebuilding early."""
     from engine.simulation import INNER_SKIN, Simulation
     packed = Simulation(jammed(alpha=0.001))
     assert packed._cut(md=True) is not None
