@@ -138,7 +138,8 @@ def run(spec, *, checkpoint=None, progress=None, initial=None, shortcuts=True, s
                                   time_max=rx.time_max, fire_first=rx.fire_first)
             else:
                 relax = protocols.relax_at_pressure(sim, step.p_target, spec)
-            pk, c, row = protocols.measure_state(sim, spec.engine.eta)
+            edot = protocols.box_rate(sim) if spec.protocol == "pressure" else 0.0
+            pk, c, row = protocols.measure_state(sim, spec.engine.eta, edot)
         except EngineError as e:
             raise e.at(phi=round(float(sim.phi), 6), run_id=run_id) from None
         row["phi"] = round(float(sim.phi), protocols.PHI_DECIMALS) if spec.protocol == "pressure" else step.phi

@@ -87,11 +87,12 @@ def _check_no_coincident(pairs, packing):
                          "the force direction is undefined")
 
 
-def pair_forces(packing, pairs=None, eta=0.0, gdot=0.0):
+def pair_forces(packing, pairs=None, eta=0.0, gdot=0.0, edot=0.0):
     """F_ij (force on i from j) for every pair within the cutoff, shape (M, 3).
 
     With eta > 0 the damping force uses the lab-frame relative velocity: peculiar velocities
-    plus the shear flow gdot y_ij e_x (seed Eq. S6).
+    plus the shear flow gdot y_ij e_x and the box flow edot r_ij (seed Eqs. S5-S6, as the step
+    kernels take it).
     """
     from .forces import pair_force
     pairs = pairs_within_cutoff(packing) if pairs is None else pairs
@@ -100,19 +101,20 @@ def pair_forces(packing, pairs=None, eta=0.0, gdot=0.0):
     if eta > 0:
         dv = packing.velocities[pairs.i] - packing.velocities[pairs.j]
         if gdot:
-            dv = dv.copy()
             dv[:, 0] += gdot * pairs.sep[:, 1]
+        if edot:
+            dv += edot * pairs.sep
         vn = np.einsum("ij,ij->i", dv, pairs.sep) / pairs.r
         f = f - eta * vn * (pairs.r < packing.d)
     return (f / pairs.r)[:, None] * pairs.sep if pairs.r.size else np.zeros((0, 3))
 
 
 @takes_packing
-def stress_tensor(packing, *, kinetic=False, eta=0.0, gdot=0.0, pairs=None):
-    """T_ab of the module docstring (3x3); kinetic and damping parts (at shear rate gdot) only
-    when asked."""
+def stress_tensor(packing, *, kinetic=False, eta=0.0, gdot=0.0, edot=0.0, pairs=None):
+    """T_ab of the module docstring (3x3); kinetic and damping parts only when asked, the
+    damping at shear rate gdot and box strain rate edot (``pair_forces``)."""
     pairs = pairs_within_cutoff(packing) if pairs is None else pairs
-    F = pair_forces(packing, pairs, eta, gdot)
+    F = pair_forces(packing, pairs, eta, gdot, edot)
     T = pairs.sep.T @ F
     if kinetic:
         T += packing.velocities.T @ packing.velocities

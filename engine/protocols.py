@@ -2,12 +2,15 @@
 
 phi protocol (seed main text, Supplemental 'Details of numerical simulations'): states at
 phi_k = phi_initial + k dphi up to phi_max (compression), then phi_max - k dphi down to phi_min
-(decompression). Each step rescales L and the positions affinely, relaxes, and measures.
+(decompression), each branch ending on its bound (the last step shorter where dphi does not
+divide it; until 2026-12-21 decompression stopped at the last whole step). Each step rescales L and the positions affinely, relaxes, and measures.
 Decompression stops early once the packing has had no non-rattler contact network for
 ``stop_after_unjammed`` consecutive states (DESIGN.md: a decision the seed leaves open).
 
 pressure protocol (seed Supplemental, 'Scaling plot from pressure-controlled simulations'):
-targets p_k = k dp up to p_max, then back down to p_min. At each target the SLLOD box-rate terms
+targets p_k = k dp up to p_max, then back down to p_min (each branch ends on its bound,
+the last step shorter where dp does not divide it; as for phi, until 2026-12-21 decompression
+stopped short of p_min). At each target the SLLOD box-rate terms
 run with edot = (p - p_target)/A (the stable sign: the box shrinks while p < p_target; the seed
 prints the opposite sign, which runs away), clipped to ``edot_max`` so that no particle moves
 more than skin/20 in one step. While nothing interacts and nothing moves the dynamics is a pure
@@ -28,25 +31,28 @@ from .observables import net_forces, potential_energy, stress_tensor
 PHI_DECIMALS = 10  # phi grids are rounded so that runs with the same dphi share their values
 
 
+def _ladder(start, stop, step, tol):
+    """start, start + step, ... up to stop (or down, step < 0), with stop itself appended where
+    the steps do not land on it (the last step then shorter)."""
+    k = int(np.floor((stop - start) / step + 1e-9))
+    out = start + step * np.arange(k + 1)
+    if abs(stop - out[-1]) > tol:
+        out = np.append(out, stop)
+    return out
+
+
 def phi_grid(phi_initial, phi_max, phi_min, dphi):
-    """(compression, decompression) packing fractions of the phi protocol."""
-    k = int(np.floor((phi_max - phi_initial) / dphi + 1e-9))
-    comp = phi_initial + dphi * np.arange(k + 1)
-    if phi_max - comp[-1] > 1e-12:
-        comp = np.append(comp, phi_max)
-    kd = int(np.floor((phi_max - phi_min) / dphi + 1e-9))
-    decomp = phi_max - dphi * np.arange(1, kd + 1)
+    """(compression, decompression) packing fractions of the phi protocol: phi_initial to
+    phi_max, then down to phi_min, in steps of dphi (each branch ends on its bound)."""
+    comp = _ladder(phi_initial, phi_max, dphi, 1e-12)
+    decomp = _ladder(phi_max, phi_min, -dphi, 1e-12)[1:]
     return np.round(comp, PHI_DECIMALS), np.round(decomp, PHI_DECIMALS)
 
 
 def pressure_targets(dp, p_max, p_min):
-    k = int(np.floor(p_max / dp + 1e-9))
-    up = dp * np.arange(1, k + 1)
-    if p_max - up[-1] > 1e-15:
-        up = np.append(up, p_max)
-    kd = int(np.floor((p_max - p_min) / dp + 1e-9))
-    down = p_max - dp * np.arange(1, kd + 1)
-    return up, down
+    """(compression, decompression) targets of the pressure protocol: dp to p_max, then down to
+    p_min, in steps of dp (each branch ends on its bound)."""
+    return _ladder(0.0, p_max, dp, 1e-15)[1:], _ladder(p_max, p_min, -dp, 1e-15)[1:]
 
 
 @dataclass
@@ -101,18 +107,29 @@ def affine_shrink_to_contact(sim, rate, nsteps):
 
 
 def relax_at_pressure(sim, p_target, spec):
-    """Relax under the barostat for T_P (fixed) or until converged; returns a Relaxation-like dict."""
+    """Relax under the barostat for T_P = relax.time (fixed), or (converged) until at rest at
+    the target: max |F_i| < force_tol, kinetic energy per particle < ke_tol and |p - p_target|
+    < pressure_tol. As in ``Simulation.relax``, a converged-mode state that has no rigid
+    network at T_P (a moving gas) ends there, unconverged; a rigid one goes on to
+    relax.time_max (default 10 T_P). (Until 2026-12-21 a gas went on to time_max too: under
+    the barostat that is ten times the compression per target.) Returns a Relaxation."""
     from .simulation import Relaxation
     rx, pr = spec.relax, spec.pressure
     converged_mode = rx.mode == "converged"
     ke_tol = rx.force_tol**2 if rx.ke_tol is None else rx.ke_tol
     total = (rx.time_max or 10 * rx.time) if converged_mode else rx.time
     nsteps = int(round(total / sim.dt))
+    # T_P first; past it only a rigid packing goes on (to time_max), as in ``Simulation.relax``
+    phase = min(int(round(rx.time / sim.dt)), nsteps)
     done = skipped = 0
     conv = False
     try:
         while done + skipped < nsteps:
-            left = nsteps - done - skipped
+            if done + skipped >= phase and phase < nsteps:
+                if not sim.rigid():
+                    break  # a moving gas: not prolonged (under the barostat, time compresses)
+                phase = nsteps
+            left = phase - done - skipped
             sim._forces_now()
             if sim.out[ig.O_NINTER] == 0 and not np.any(sim.v):
                 rate = max(-p_target / pr.A, -edot_limit(sim)) if p_target > 0 else 0.0
@@ -148,16 +165,26 @@ def relax_at_pressure(sim, p_target, spec):
                       float(np.sqrt(sim.out[ig.O_MAXF2])), float(sim.out[ig.O_KE] / sim.N))
 
 
+def box_rate(sim):
+    """The barostat's box strain rate edot, as the next step's damping takes it (out[O_EDOT]).
+    The lab-frame velocities of a state under the barostat include the box flow edot r, so its
+    pressure does too (``measure_state``): the pressure the barostat holds at p_target."""
+    return float(sim.out[ig.O_EDOT])
+
+
 def measure_pressure(sim):
     pk = sim.packing()
-    return float(np.trace(stress_tensor(pk, kinetic=True, eta=sim.eta)) / 3.0)
+    return float(np.trace(stress_tensor(pk, kinetic=True, eta=sim.eta, edot=box_rate(sim))) / 3.0)
 
 
-def measure_state(sim, eta):
-    """The per-state observables of the run dataset (DESIGN.md 'Run dataset')."""
+def measure_state(sim, eta, edot=0.0):
+    """The per-state observables of the run dataset (DESIGN.md 'Run dataset'); ``edot``: the
+    box strain rate of a state under the barostat (``box_rate``), in the damping's lab-frame
+    velocities. (Until 2026-12-21 the pressure protocol's p left that term out: off by
+    -eta edot sum_{r<d} r^2 / 3V, a tenth of p - p_target at an unconverged state.)"""
     pk = sim.packing()
     pairs = sim.pairs()
-    T = stress_tensor(pk, kinetic=True, eta=eta, pairs=pairs)
+    T = stress_tensor(pk, kinetic=True, eta=eta, edot=edot, pairs=pairs)
     c = sim.contacts()  # contacts(pk, pairs), computed once per state
     F = net_forces(pk, pairs)
     return pk, c, {

@@ -17,7 +17,10 @@ Decisions where the seed is silent (see DESIGN.md):
   (off by default) is a different protocol: FIRE at once after each small step from a minimum,
   much cheaper, but it lands in other minima than the seed's damped dynamics (docs/accuracy.md
   "FIRE at once");
-- the pressure protocol steps p_target from dp up to p_max and back down to p_min (default dp).
+- the pressure protocol steps p_target from dp up to p_max and back down to p_min (default dp),
+  each branch ending on its bound (``protocols.pressure_targets``); in the converged mode a
+  state with no rigid network at T_P = relax.time (a moving gas) ends there, as in the phi
+  protocol.
 """
 
 import hashlib

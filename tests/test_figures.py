@@ -37,7 +37,9 @@ def _phi_spec(alpha, seed):
 def _pressure_spec(alpha):
     return engine.RunSpec(
         N=N, alpha=alpha, seed=1, protocol="pressure", phi=dict(phi_initial=0.30),
-        pressure=dict(p_max=0.008, dp=0.002, A=10.0), relax=dict(mode="converged", time=50.0))
+        pressure=dict(p_max=0.008, dp=0.002, A=10.0),
+        # T_P long enough for the gas to jam by the second target (a gas is not prolonged)
+        relax=dict(mode="converged", time=200.0, time_max=500.0))
 
 
 def _run(argv):

@@ -94,3 +94,42 @@ def test_checkpoint_resume_is_bitwise_identical(tmp_path, resume_run):
                          check=box_rate_pending)
     for name in ("p", "Z", "phi", "relax_steps", "energy"):
         np.testing.assert_array_equal(ref[name].values, resumed[name].values)
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.001])
+def test_measured_pressure_is_the_one_the_barostat_holds(jammed, alpha):
+    """The stored p of a state under the barostat is the kernel's: kinetic plus virial with the
+    damping on the lab-frame velocities, box flow edot r_ij included (``stress_tensor(edot=)``,
+    a second implementation of the kernel's sum). Without that term it would differ by
+    eta edot sum r^2 / 3V, which the test also requires to be resolved."""
+    pk = jammed(N=128, phi=0.66, alpha=alpha)
+    rng = np.random.default_rng(3)
+    pk = pk.with_(velocities=1e-3 * rng.standard_normal(pk.positions.shape))
+    sim = Simulation(pk, eta=1.0, dt=0.05)
+    edot = -2e-3
+    sim.out[ig.O_EDOT] = edot
+    x0, v0 = sim.packing(), sim.v.copy()
+    sim.advance(1, barostat=(1e-2, 10.0, 1.0, 0.0))
+    kernel_p = sim.out[ig.O_PRESSURE]  # from the state before the step, at the old edot
+    start = x0.with_(velocities=v0)
+    with_flow = np.trace(engine.stress_tensor(start, kinetic=True, eta=1.0, edot=edot)) / 3
+    without = np.trace(engine.stress_tensor(start, kinetic=True, eta=1.0)) / 3
+    assert with_flow == pytest.approx(kernel_p, rel=1e-10)
+    assert abs(without - kernel_p) > 1e-3 * abs(kernel_p)
+
+
+def test_stored_pressure_includes_the_box_flow(jammed):
+    """A fixed-mode state ends with the box still moving: the run stores the pressure with the
+    box flow, as ``measure_state`` gives it at the barostat's last rate, which here changes p
+    by more than the barostat's tolerance."""
+    pk = jammed(N=128, phi=0.66, alpha=0.0)
+    spec = pressure_spec(relax=dict(mode="fixed", time=50.0),
+                         pressure=dict(dp=2e-3, p_max=4e-3, A=10.0, pressure_tol=1e-7))
+    ds = engine.run(spec, initial=pk)
+    sim = Simulation(pk, eta=spec.engine.eta, dt=spec.engine.dt, skin=spec.engine.skin)
+    protocols.relax_at_pressure(sim, 2e-3, spec)
+    edot = protocols.box_rate(sim)
+    assert edot != 0.0
+    assert protocols.measure_state(sim, spec.engine.eta, edot)[2]["p"] == float(ds.p[0])
+    without = protocols.measure_state(sim, spec.engine.eta)[2]["p"]
+    assert abs(without - float(ds.p[0])) > spec.pressure.pressure_tol

@@ -2,8 +2,10 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 
 import engine
+from engine import protocols
 from engine.driver import VARIABLES
 
 
@@ -165,3 +167,24 @@ def test_every_variable_and_coordinate_has_units_and_long_name():
     missing = [k for k in ds.variables
                if not {"units", "long_name"} <= set(ds[k].attrs)]
     assert not missing, missing
+
+
+@settings(max_examples=200, deadline=None)
+@given(lo=st.floats(0.01, 0.5), span=st.floats(1e-3, 0.3), steps=st.floats(1.0, 200.0),
+       landing=st.booleans())
+def test_protocol_ladders_end_on_their_bounds(lo, span, steps, landing):
+    """Both grids step by exactly dphi (dp) from where their branch starts and end on their
+    bounds, the last step shorter where the step does not divide the range (decompression
+    stopped short of phi_min and p_min before)."""
+    step = span / (np.round(steps) if landing else steps)
+    hi = lo + span
+    comp, decomp = protocols.phi_grid(lo, hi, lo, step)
+    up, down = protocols.pressure_targets(step, hi, lo)
+    # (branch, the state it starts from, its bound)
+    for branch, origin, bound in ((comp[1:], comp[0], hi), (decomp, hi, lo), (up, 0.0, hi),
+                                  (down, hi, lo)):
+        assert branch[-1] == pytest.approx(bound, abs=1e-9)
+        d = np.abs(np.diff(np.concatenate([[origin], branch])))
+        np.testing.assert_allclose(d[:-1], step, atol=1e-9)
+        assert 0 < d[-1] <= step + 1e-9
+    assert comp[0] == pytest.approx(lo, abs=1e-9)
