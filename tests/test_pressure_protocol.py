@@ -133,3 +133,16 @@ def test_stored_pressure_includes_the_box_flow(jammed):
     assert protocols.measure_state(sim, spec.engine.eta, edot)[2]["p"] == float(ds.p[0])
     without = protocols.measure_state(sim, spec.engine.eta)[2]["p"]
     assert abs(without - float(ds.p[0])) > spec.pressure.pressure_tol
+
+
+def test_converged_mode_does_not_prolong_a_gas():
+    """Converged mode: a state without a rigid network at T_P (a gas still compressing) ends
+    there, unconverged, as in the phi protocol; under the barostat more time would be more
+    compression. A rigid state not yet at its target goes on past T_P."""
+    ds = engine.run(pressure_spec(relax=dict(mode="converged", time=400.0, time_max=3000.0,
+                                             force_tol=1e-7)))
+    gas = ds.Z.values == 0
+    assert gas[0] and not gas.all()
+    np.testing.assert_allclose(ds.relax_time.values[gas], 400.0)
+    assert not ds.converged.values[gas].any()
+    assert ds.relax_time.values[~gas].max() > 400.0
