@@ -63,6 +63,9 @@ def annotate(ds, spec, rows, extra):
                             vdos_phi=("vdos_state", [e[2] for e in extra["vdos"]]))
         for k in v.data_vars:
             ds[k] = v[k]
+            # how D is normalised, the log of S, the zero-mode tolerance, the rattler rule:
+            # on the spectra's variables, as for g(r) below
+            ds[k].attrs.update(blocks[0].attrs)
         for k in ("vdos_index", "vdos_branch", "vdos_phi", "omega"):
             ds.coords[k] = v[k]
     if extra["gr"]:

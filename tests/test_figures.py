@@ -222,10 +222,60 @@ def test_spectra_and_gr_data_are_the_run_blocks(tiny):
     assert g["r_repulsive"].iloc[0] == pytest.approx(0.998)
     s = _csv(tiny, "figS8_area_S")
     for row in s.itertuples():
-        vals = [float(ds["S"].values[(ds["vdos_branch"].values == row.branch)
-                                     & np.isclose(ds["vdos_phi"].values, row.phi)][0])
-                for ds in _phi_runs(tiny, row.alpha)]
-        assert row.S_mean == pytest.approx(np.mean(vals), rel=1e-12, abs=1e-15)
+        at = [(ds["vdos_branch"].values == row.branch) & np.isclose(ds["vdos_phi"].values, row.phi)
+              for ds in _phi_runs(tiny, row.alpha)]
+        vals = [float(ds["S"].values[k][0]) for ds, k in zip(_phi_runs(tiny, row.alpha), at)
+                if ds["n_modes_M"].values[k][0] > 0]  # (the seeds with a spectrum)
+        assert row.n == len(vals)
+        if vals:
+            assert row.S_mean == pytest.approx(np.mean(vals), rel=1e-12, abs=1e-15)
+        else:
+            assert math.isnan(row.S_mean)
+
+
+def test_seed_means_of_spectra_leave_out_states_without_one(tiny):
+    """A seed whose vDOS state has no contact network is stored with D = 0, S = 0 and
+    n_modes_M = 0: the seed means of the vDOS, of S and of p and Z at those states are over
+    the seeds with a spectrum (averaging the zeros in would give int D d omega < 1 and bias S
+    towards 0 near jamming, where some seeds are jammed and some not)."""
+    a, b = _phi_runs(tiny, 0.001)
+    k = 0
+    assert int(a["n_modes_M"][k]) > 0 and int(b["n_modes_M"][k]) > 0
+    empty = b.copy(deep=True)
+    for name in ("D_M", "D_Mun", "S", "S_modes", "n_modes_M", "n_modes_Mun"):
+        empty[name][k] = 0
+    runs = [fd.Run(f"r{i}", SWEEP, "phi", 0.001, N, i, 1e-7, ds)
+            for i, ds in enumerate((a, empty))]
+    groups = {(0.001, N): runs}
+    branch, phi = str(a["vdos_branch"].values[k]), round(float(a["vdos_phi"].values[k]), 10)
+    s = fd.area_frame(groups)
+    row = s[(s["branch"] == branch) & (s["phi"] == phi)].iloc[0]
+    assert row["n"] == 1
+    assert row["S_mean"] == float(a["S"][k]) and row["S_modes_mean"] == float(a["S_modes"][k])
+    assert row["p_mean"] == float(a["p"][int(a["vdos_index"][k])])
+    v = fd.vdos_frame(groups)
+    v = v[(v["branch"] == branch) & (v["phi"] == phi)]
+    np.testing.assert_array_equal(v["D_M_mean"], a["D_M"].values[k])
+    assert (v["n"] == 1).all()
+    # with both seeds empty: no mean at all (NaN), not a spectrum of zeros
+    both = fd.vdos_frame({(0.001, N): [runs[1], fd.Run("r2", SWEEP, "phi", 0.001, N, 2, 1e-7,
+                                                          empty)]})
+    both = both[(both["branch"] == branch) & (both["phi"] == phi)]
+    assert both["D_M_mean"].isna().all() and (both["n"] == 0).all()
+
+
+def test_run_dataset_keeps_the_vdos_metadata(tiny):
+    """How D is normalised, which log S takes and which rattlers were removed travel with the
+    spectra's variables into the file."""
+    from engine.spectra import ZERO_TOL
+    spec = next(sp for sp, _ in tiny["runs"].values() if sp.protocol == "phi")
+    with xr.open_dataset(tiny["results"] / SWEEP / "runs" / f"{spec.run_id}.nc") as ds:
+        for name in ("D_M", "D_Mun", "S", "S_modes"):
+            attrs = ds[name].attrs
+            assert attrs["vdos_log_base"] == "e"
+            assert attrs["vdos_normalisation"].startswith("int D d omega = 1")
+            assert attrs["vdos_remove_rattlers"] == "True"
+            assert attrs["vdos_zero_tol"] == ZERO_TOL
 
 
 def test_pressure_collapse_data(tiny):

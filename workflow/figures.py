@@ -24,7 +24,7 @@ figS4_gr                   g(r) of cohesive packings with the regimes shaded (Fi
 figS5_psi_p                Psi against p for cohesive packings (Fig. S5)
 figS6_vdos_repulsive       D(omega) of M and M_un, repulsive (Fig. S6)
 figS7_vdos_cohesive        D(omega) of M and M_un, cohesive (Fig. S7)
-figS8_area_S               area S against p^{1/2} (Fig. S8)
+figS8_area_S               area S against p^{1/2} (Fig. S8): bin-free S_modes, binned S as crosses
 figS9_pressure_collapse    EMT collapse of pressure-protocol runs, all alpha (Fig. S9)
 =========================  ======================================================================
 
@@ -984,14 +984,18 @@ def figS8(ctx):
     for (alpha, n) in sorted({(x, y) for x, y in zip(a["alpha"], a["N"])}):
         for branch in fd.BRANCHES:
             t = a[(a["alpha"] == alpha) & (a["N"] == n) & (a["branch"] == branch) & a["plotted"]]
-            points(ax, t["sqrt_p"], t["S_mean"], yerr=t["S_sem"], alpha=alpha, branch=branch,
-                   label=_label((alpha, n), branch))
+            points(ax, t["sqrt_p"], t["S_modes_mean"], yerr=t["S_modes_sem"], alpha=alpha,
+                   branch=branch, label=_label((alpha, n), branch))
+            ax.plot(t["sqrt_p"], t["S_mean"], "x", color=colour(alpha), ms=3, mew=0.6, zorder=2)
+    ax.plot([], [], "x", color="0.3", ms=3, mew=0.6, label="binned (measure.vdos.bins)")
     ax.set_xlabel(LABEL["sqrtp"])
     ax.set_ylabel(LABEL["S"])
     ax.set_xlim(left=0)
     ax.axhline(0.0, color="0.5", lw=0.5)
     legend(ax)
-    meta = {"S": "int d(ln omega tau) [D_M - D_Mun] (engine.spectra), seed mean per (branch, phi)",
+    meta = {"S": "int d(ln omega tau) [D_M - D_Mun] (engine.spectra), seed mean per (branch, phi) "
+                 "over the seeds with a spectrum: symbols S_modes, the integral without bins; "
+                 "crosses S on the run's log bins, exactly 0 where no mode crosses a bin edge",
             "left_out": int((~a["plotted"]).sum()),
             "left_out_reason": "p < -p_tol (p^(1/2) undefined) or no contact network"}
     return ctx.save("figS8_area_S", fig, a, meta)

@@ -455,27 +455,40 @@ def has_block(run, dim):
     return dim in run.ds.dims and run.ds.sizes[dim] > 0
 
 
+def _spectrum_exists(ds):
+    """Per vdos_state: has the spectrum vibrational modes? A state without a contact network
+    is stored with D = 0, S = 0 and n_modes_M = 0 (``engine.spectra``): no spectrum, which the
+    seed means leave out rather than average in as zeros."""
+    if "n_modes_M" not in ds:
+        return np.ones(ds.sizes["vdos_state"], bool)
+    return np.asarray(ds["n_modes_M"].values, int).reshape(-1) > 0
+
+
 def vdos_frame(groups):
-    """Seed mean of the vDOS at equal (branch, phi): ``alpha, N, branch, phi, omega,
-    D_M_mean, D_M_sem, D_Mun_mean, D_Mun_sem, n``.  Empty without vdos blocks."""
+    """Seed mean of the vDOS at equal (branch, phi) over the seeds whose state has a spectrum
+    (``_spectrum_exists``): ``alpha, N, branch, phi, omega, D_M_mean, D_M_sem, D_Mun_mean,
+    D_Mun_sem, n`` (seeds with a spectrum; the means are NaN where none has one).  Empty
+    without vdos blocks."""
     rows = []
     for (alpha, n), runs in groups.items():
         for r in runs:
             if not has_block(r, "vdos_state"):
                 continue
             ds = r.ds
+            exists = _spectrum_exists(ds)
             for k in range(ds.sizes["vdos_state"]):
                 v = ds.isel(vdos_state=k)
+                D = {m: v[m].values if exists[k] else np.full(ds.sizes["omega"], np.nan)
+                     for m in ("D_M", "D_Mun")}
                 rows.append(pd.DataFrame({
                     "alpha": alpha, "N": n, "branch": str(v["vdos_branch"].values),
                     "phi": round(float(v["vdos_phi"].values), 10), "run_id": r.run_id,
-                    "omega": ds["omega"].values, "D_M": v["D_M"].values,
-                    "D_Mun": v["D_Mun"].values}))
+                    "omega": ds["omega"].values, **D}))
     if not rows:
         return pd.DataFrame()
     t = pd.concat(rows, ignore_index=True)
     g = t.groupby(["alpha", "N", "branch", "phi", "omega"], sort=True)
-    out = g.size().rename("n").reset_index()
+    out = g["D_M"].count().rename("n").reset_index()
     for v in ("D_M", "D_Mun"):
         out[f"{v}_mean"] = g[v].mean().values
         out[f"{v}_sem"] = g[v].sem(ddof=1).values
@@ -484,8 +497,10 @@ def vdos_frame(groups):
 
 
 def area_frame(groups):
-    """Seed mean of the area S and of p at the vDOS states: ``alpha, N, branch, phi, S_mean,
-    S_sem, p_mean, p_sem, n``.  Empty without vdos blocks."""
+    """Seed mean of the area S, its bin-free value S_modes, and of p and Z at the vDOS states,
+    over the seeds whose state has a spectrum (``_spectrum_exists``): ``alpha, N, branch, phi,
+    S_mean, S_sem, S_modes_mean, S_modes_sem, p_mean, p_sem, Z_mean, Z_sem, n`` (n: seeds with
+    a spectrum; NaN means where none has one).  Empty without vdos blocks."""
     rows = []
     for (alpha, n), runs in groups.items():
         for r in runs:
@@ -493,17 +508,20 @@ def area_frame(groups):
                 continue
             ds = r.ds
             idx = ds["vdos_index"].values.astype(int)
+            # (the seeds without a spectrum: NaN, so that every mean is over the same seeds)
+            nan = np.where(_spectrum_exists(ds), 0.0, np.nan)
+            S_modes = ds["S_modes"].values.astype(float) if "S_modes" in ds else np.nan
             rows.append(pd.DataFrame({
                 "alpha": alpha, "N": n, "branch": ds["vdos_branch"].values.astype(str),
                 "phi": np.round(ds["vdos_phi"].values.astype(float), 10), "run_id": r.run_id,
-                "S": ds["S"].values.astype(float), "p": ds["p"].values[idx].astype(float),
-                "Z": ds["Z"].values[idx].astype(float)}))
+                "S": ds["S"].values + nan, "S_modes": S_modes + nan,
+                "p": ds["p"].values[idx] + nan, "Z": ds["Z"].values[idx] + nan}))
     if not rows:
         return pd.DataFrame()
     t = pd.concat(rows, ignore_index=True)
     g = t.groupby(["alpha", "N", "branch", "phi"], sort=True)
-    out = g.size().rename("n").reset_index()
-    for v in ("S", "p", "Z"):
+    out = g["S"].count().rename("n").reset_index()
+    for v in ("S", "S_modes", "p", "Z"):
         out[f"{v}_mean"] = g[v].mean().values
         out[f"{v}_sem"] = g[v].sem(ddof=1).values
     return out
