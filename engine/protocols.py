@@ -12,8 +12,8 @@ targets p_k = k dp up to p_max, then back down to p_min (each branch ends on its
 the last step shorter where dp does not divide it; as for phi, until 2026-12-21 decompression
 stopped short of p_min). At each target the SLLOD box-rate terms
 run with edot = (p - p_target)/A (the stable sign: the box shrinks while p < p_target; the seed
-prints the opposite sign, which runs away), clipped to ``edot_max`` so that no particle moves
-more than skin/20 in one step. While nothing interacts and nothing moves the dynamics is a pure
+prints the opposite sign, which runs away), clipped to ``edot_max`` so that the affine move of a
+step stays within skin/10 (``edot_limit``). While nothing interacts and nothing moves the dynamics is a pure
 affine shrink at the constant rate -p_target/A, advanced exactly in whole steps up to the step
 before first contact.
 """
@@ -78,7 +78,10 @@ def plan(spec):
 
 
 def edot_limit(sim):
-    """Largest box strain rate that moves no particle more than skin/20 per step."""
+    """Box strain rate whose affine move per step is skin/20 at |x| = L sqrt(3)/2 from the origin
+    the box scales about; at most skin/10 for positions in [0, L)^3 (particles drift outside it
+    between rebuilds only by less than the skin). Pairs' separations change by far less, edot dt
+    r_list, which the list's drift bound counts."""
     return sim.skin / (20.0 * sim.dt * sim.L * np.sqrt(3.0) / 2.0)
 
 
