@@ -140,22 +140,25 @@ def run(spec, *, checkpoint=None, progress=None, initial=None, shortcuts=True, s
                 relax = protocols.relax_at_pressure(sim, step.p_target, spec)
             edot = protocols.box_rate(sim) if spec.protocol == "pressure" else 0.0
             pk, c, row = protocols.measure_state(sim, spec.engine.eta, edot)
+            G, G_info = mechanics.measure_G_at(pk, spec, i, c)  # (its errors, too, name the
+            mechanics.measure_extras(pk, spec, step, i, extra)   # state's phi and the run)
         except EngineError as e:
-            raise e.at(phi=round(float(sim.phi), 6), run_id=run_id) from None
-        row["phi"] = round(float(sim.phi), protocols.PHI_DECIMALS) if spec.protocol == "pressure" else step.phi
+            raise e.at(phi=float(f"{sim.phi:.6g}"), run_id=run_id) from None
+        # (a pressure run's measured phi to PHI_DECIMALS significant digits: a box expanded
+        # under tension reaches phi far below the phi grid's 10 decimals)
+        row["phi"] = (float(f"{sim.phi:.{protocols.PHI_DECIMALS}g}") if spec.protocol == "pressure"
+                      else step.phi)
         row["branch"] = step.branch
         row["p_target"] = step.p_target
         row.update(relax_time=relax.time, relax_steps=relax.steps, relax_skipped=relax.skipped,
                    converged=relax.converged)
-        G, G_info = mechanics.measure_G_at(pk, spec, i, c)
         row["G"] = G
         for k, v in G_info.items():
             row[k] = v
-        mechanics.measure_extras(pk, spec, step, i, extra)
         bad = [k for k, v in row.items() if isinstance(v, float) and not np.isfinite(v)
                and k not in ("G", "p_target", "phi", "G_residual")]
         if bad:
-            raise EngineError(f"non-finite {', '.join(bad)} measured", phi=step.phi, run_id=run_id)
+            raise EngineError(f"non-finite {', '.join(bad)} measured", phi=row["phi"], run_id=run_id)
         row["wall_time"] = clock()
         for k, v in row.items():
             rows.setdefault(k, []).append(v)

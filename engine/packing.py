@@ -124,8 +124,8 @@ def random_packing(N, phi, seed, alpha=0.0):
     if not isinstance(N, (int, np.integer)) or N < 2:
         raise ValueError(f"N = {N!r}: N must be an integer >= 2")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**64:
-        raise ValueError(f"seed = {seed!r}: must be an integer in [0, 2**64) (RunSpec.seed's "
-                         "range)")
+        raise ValueError(f"seed = {seed!r}: must be an integer in [0, 2**64) (numpy's PCG64; "
+                         "RunSpec.seed takes [0, 2**63), which netCDF and pandas store)")
     if not (np.isfinite(phi) and 0.0 < phi <= PHI_RANDOM_MAX):
         raise ValueError(
             f"phi = {phi!r}: random placement needs phi in (0, {PHI_RANDOM_MAX}]; "

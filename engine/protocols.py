@@ -29,14 +29,16 @@ from .errors import EngineError
 from .observables import net_forces, potential_energy, stress_tensor
 
 PHI_DECIMALS = 10  # phi grids are rounded so that runs with the same dphi share their values
+LADDER_SNAP = 1e-3  # a branch ends on its bound, or within this fraction of dphi (dp) of it
 
 
-def _ladder(start, stop, step, tol):
+def _ladder(start, stop, step):
     """start, start + step, ... up to stop (or down, step < 0), with stop itself appended where
-    the steps do not land on it (the last step then shorter)."""
+    the last whole step ends more than LADDER_SNAP of a step short of it (the last step then
+    shorter), so that no two states fall within the grid's rounding of each other."""
     k = int(np.floor((stop - start) / step + 1e-9))
     out = start + step * np.arange(k + 1)
-    if abs(stop - out[-1]) > tol:
+    if abs(stop - out[-1]) > LADDER_SNAP * abs(step):
         out = np.append(out, stop)
     return out
 
@@ -44,15 +46,15 @@ def _ladder(start, stop, step, tol):
 def phi_grid(phi_initial, phi_max, phi_min, dphi):
     """(compression, decompression) packing fractions of the phi protocol: phi_initial to
     phi_max, then down to phi_min, in steps of dphi (each branch ends on its bound)."""
-    comp = _ladder(phi_initial, phi_max, dphi, 1e-12)
-    decomp = _ladder(phi_max, phi_min, -dphi, 1e-12)[1:]
+    comp = _ladder(phi_initial, phi_max, dphi)
+    decomp = _ladder(phi_max, phi_min, -dphi)[1:]
     return np.round(comp, PHI_DECIMALS), np.round(decomp, PHI_DECIMALS)
 
 
 def pressure_targets(dp, p_max, p_min):
     """(compression, decompression) targets of the pressure protocol: dp to p_max, then down to
     p_min, in steps of dp (each branch ends on its bound)."""
-    return _ladder(0.0, p_max, dp, 1e-15)[1:], _ladder(p_max, p_min, -dp, 1e-15)[1:]
+    return _ladder(0.0, p_max, dp)[1:], _ladder(p_max, p_min, -dp)[1:]
 
 
 @dataclass

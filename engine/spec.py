@@ -37,6 +37,7 @@ from .packing import PHI_RANDOM_MAX, box_length
 MAX_STATES = 10_000_000       # states of one run (a finer dphi or dp would not fit its memory)
 MAX_STEPS_PER_STATE = 10**9   # MD steps a state may take: its relaxation cap or oscillatory G
 PHI_TOP_PRESSURE = 0.74  # highest phi a pressure-protocol run is sized for (box-size check)
+PHI_LOWEST = 1e-4  # lowest phi_initial, phi_min: six significant digits on the rounded grid
 P_MAX_SAFE = 0.05       # p_max above which phi could exceed PHI_TOP_PRESSURE (p(0.74) ~ 0.06 E)
 
 _CFG = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
@@ -47,9 +48,10 @@ Branch = Literal["compression", "decompression", "both"]
 class PhiProtocol(BaseModel):
     """phi-controlled compression then decompression (seed main text and Supplemental)."""
     model_config = _CFG
-    phi_initial: float = Field(0.01, gt=0.0, le=PHI_RANDOM_MAX)
+    # (phi >= PHI_LOWEST: the grid is rounded to PHI_DECIMALS decimals, protocols.phi_grid)
+    phi_initial: float = Field(0.01, ge=PHI_LOWEST, le=PHI_RANDOM_MAX)
     phi_max: float = Field(0.68, gt=0.0, lt=0.9)
-    phi_min: float = Field(0.50, gt=0.0, lt=0.9)
+    phi_min: float = Field(0.50, ge=PHI_LOWEST, lt=0.9)
     dphi: float = Field(1e-4, gt=0.0, le=0.1)
     stop_after_unjammed: Optional[int] = Field(None, ge=1, le=10**9)
 
@@ -77,7 +79,7 @@ class Relax(BaseModel):
 class GMeasure(BaseModel):
     model_config = _CFG
     method: Literal["linear_response", "oscillatory", "quasistatic", "none"] = "linear_response"
-    every: int = Field(1, ge=1)
+    every: int = Field(1, ge=1, le=10**9)
     gamma0: float = Field(1e-4, gt=0.0, le=0.1)
     omega: float = Field(1e-4, gt=0.0, le=10.0)
     cycles: int = Field(4, ge=1, le=1000)
@@ -120,7 +122,7 @@ class RunSpec(BaseModel):
     protocol: Literal["phi", "pressure"] = "phi"
     N: int = Field(ge=2, le=10_000_000)
     alpha: float = Field(0.0, ge=0.0, lt=0.5)
-    seed: int = Field(0, ge=0, le=2**64 - 1)  # (what numpy's generators and netCDF take)
+    seed: int = Field(0, ge=0, le=2**63 - 1)  # (what netCDF's and pandas' int64 hold)
     phi: PhiProtocol = PhiProtocol()
     pressure: PressureProtocol = PressureProtocol()
     relax: Relax = Relax()
@@ -231,6 +233,9 @@ class RunSpec(BaseModel):
                                  f"{g.cycles * per_cycle:.3g} steps; at most "
                                  f"{MAX_STEPS_PER_STATE:.0e}, so omega >= "
                                  f"{g.omega * g.cycles * per_cycle / MAX_STEPS_PER_STATE:.3g}")
+        if g.method in ("oscillatory", "quasistatic") and self.engine.eta == 0:
+            raise ValueError(f"engine.eta = 0: measure.G.method = {g.method!r} runs the damped "
+                             "dynamics and needs eta > 0 (or G method linear_response)")
         if g.method == "quasistatic":
             check_quasistatic_strain(g.gamma0, rx.force_tol,
                                      ("measure.G.gamma0", "relax.force_tol"))

@@ -146,3 +146,16 @@ def test_converged_mode_does_not_prolong_a_gas():
     np.testing.assert_allclose(ds.relax_time.values[gas], 400.0)
     assert not ds.converged.values[gas].any()
     assert ds.relax_time.values[~gas].max() > 400.0
+
+
+def test_phi_of_an_expanded_box_keeps_its_digits():
+    """Under tension (negative targets) the barostat expands a cohesive box without bound; its
+    phi, far below the phi grid's 10 decimals, is stored to 10 significant digits (it was
+    rounded to 10 decimals: 3e-10, then 0)."""
+    spec = engine.RunSpec(N=64, alpha=0.01, protocol="pressure", phi=dict(phi_initial=0.3),
+                          pressure=dict(p_max=0.05, dp=0.05, p_min=-1.0, A=1e-3),
+                          relax=dict(mode="fixed", time=2000.0), measure=dict(G=dict(method="none")))
+    ds = engine.run(spec)
+    phi = 64 * np.pi * (1 - 0.01) ** 3 / (6 * ds.L.values ** 3)
+    assert phi.min() < 1e-9
+    np.testing.assert_allclose(ds.phi.values, phi, rtol=1e-9)

@@ -174,8 +174,9 @@ def test_every_variable_and_coordinate_has_units_and_long_name():
        landing=st.booleans())
 def test_protocol_ladders_end_on_their_bounds(lo, span, steps, landing):
     """Both grids step by exactly dphi (dp) from where their branch starts and end on their
-    bounds, the last step shorter where the step does not divide the range (decompression
-    stopped short of phi_min and p_min before)."""
+    bounds (within LADDER_SNAP of a step), the last step shorter where the step does not
+    divide the range (decompression stopped short of phi_min and p_min before), but not so
+    short that two states fall within the grid's rounding of each other."""
     step = span / (np.round(steps) if landing else steps)
     hi = lo + span
     comp, decomp = protocols.phi_grid(lo, hi, lo, step)
@@ -183,8 +184,8 @@ def test_protocol_ladders_end_on_their_bounds(lo, span, steps, landing):
     # (branch, the state it starts from, its bound)
     for branch, origin, bound in ((comp[1:], comp[0], hi), (decomp, hi, lo), (up, 0.0, hi),
                                   (down, hi, lo)):
-        assert branch[-1] == pytest.approx(bound, abs=1e-9)
+        assert branch[-1] == pytest.approx(bound, abs=protocols.LADDER_SNAP * step + 1e-9)
         d = np.abs(np.diff(np.concatenate([[origin], branch])))
         np.testing.assert_allclose(d[:-1], step, atol=1e-9)
-        assert 0 < d[-1] <= step + 1e-9
+        assert protocols.LADDER_SNAP * step - 1e-9 < d[-1] <= step + 1e-9
     assert comp[0] == pytest.approx(lo, abs=1e-9)

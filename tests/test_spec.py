@@ -39,11 +39,17 @@ def test_gr_within_half_box_accepted():
 
 @pytest.mark.parametrize("kw, field", [
     (dict(protocol="pressure", pressure=dict(A=1e10)), "pressure.A"),
-    (dict(seed=2**64), "seed"),
+    (dict(seed=2**63), "seed"),  # (the catalog's int64 columns)
+    (dict(measure=dict(G=dict(every=10**20))), "measure.G.every"),
+    (dict(phi=dict(phi_initial=1e-12)), "phi.phi_initial"),  # (rounded to 0 on the grid)
+    (dict(phi=dict(phi_min=1e-12)), "phi.phi_min"),
+    (dict(engine=dict(eta=0.0), measure=dict(G=dict(method="quasistatic"))), "engine.eta"),
+    (dict(engine=dict(eta=0.0), measure=dict(G=dict(method="oscillatory"))), "engine.eta"),
     (dict(phi=dict(stop_after_unjammed=10**20)), "phi.stop_after_unjammed"),
 ])
 def test_out_of_range_fields_are_named(kw, field):
-    """A too large to move the box within a run, integers netCDF cannot store."""
+    """A too large to move the box within a run, integers netCDF cannot store, a phi the
+    grid's rounding would take to 0, a G method that needs the damping without it."""
     with pytest.raises(ValueError) as e:
         engine.RunSpec(N=256, **kw)
     assert field in str(e.value).replace("\n  ", ".")

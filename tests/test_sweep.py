@@ -55,7 +55,7 @@ INVALID = [
      "grid.sede: unknown RunSpec field (did you mean 'seed'?)"),
     ("int-as-float", edit("N = [100]", "N = [100.5]"), "grid.N[0] = 100.5: N must be an integer"),
     ("bool-as-int", edit("seed = [1, 2]", "seed = [true]"),
-     "grid.seed[0] = true: seed must be an integer in [0, 18446744073709551615], not a boolean"),
+     "grid.seed[0] = true: seed must be an integer in [0, 9223372036854775807], not a boolean"),
     ("string-as-number", edit("time = 10.0", 'time = "10"'),
      'relax.time = "10": relax_time must be a number in (0, 1e7]'),
     ("negative-size", edit("N = [100]", "N = [-5]"),

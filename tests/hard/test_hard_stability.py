@@ -221,3 +221,20 @@ def test_drift_monitor_silent_on_a_healthy_warm_nve_run(jammed):
             # the run is healthy: the energy leapfrog conserves stays within 1e-4 (DRIFT_TOL)
             assert abs(integer_time_energy(sim) - E0) < 1e-4 * abs(E0)
     assert not [w for w in rec if issubclass(w.category, engine.EnergyDriftWarning)]
+
+
+def test_a_failed_G_measurement_names_the_run_and_phi(monkeypatch):
+    """An EngineError from the measurements after a state's relaxation (here the G solve,
+    patched to fail as a quasistatic relaxation that does not converge would) carries the run
+    id and the state's phi like the relaxation's own errors."""
+    from engine import mechanics
+
+    def fail(*a, **k):
+        raise engine.EngineError("quasistatic G: relaxation not converged")
+
+    monkeypatch.setattr(mechanics, "measure_G_at", fail)
+    spec = engine.RunSpec(N=64, phi=dict(phi_initial=0.3, phi_max=0.5, phi_min=0.4, dphi=0.1),
+                          relax=dict(mode="fixed", time=10.0))
+    with pytest.raises(engine.EngineError, match="not converged") as err:
+        engine.run(spec)
+    assert err.value.run_id == spec.run_id and err.value.phi == pytest.approx(0.3)
