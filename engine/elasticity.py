@@ -171,6 +171,9 @@ def _solve_direct(H, Xi, symmetric=True):
     return u
 
 
+SOLVERS = ("auto", "cg", "direct")  # of the linear response (``_solve``)
+
+
 def _solve(M, Xi, scale=None, solver="auto", stats=None):
     """u with M u = Xi and the residual ||M u - Xi|| / max(||Xi||, scale).
 
@@ -190,7 +193,7 @@ def _solve(M, Xi, scale=None, solver="auto", stats=None):
     if n < 2:
         stats["solver"] = "none"
         return np.zeros_like(Xi), 0.0
-    if solver not in ("auto", "cg", "direct"):
+    if solver not in SOLVERS:
         raise ValueError(f"solver = {solver!r}: must be 'auto', 'cg' or 'direct'")
     nb = max(np.linalg.norm(Xi), 0.0 if scale is None else scale)
     if solver == "auto":
@@ -297,9 +300,11 @@ def shear_modulus_details(packing, method="linear_response", *, planes="xy",
     if method not in ("linear_response", "oscillatory", "quasistatic"):
         raise ValueError(f"method = {method!r}: must be 'linear_response', 'oscillatory' or "
                          "'quasistatic'")
-    names = list(PLANES) if planes == "all" else [planes]
-    if any(n not in PLANES for n in names):
+    if not (isinstance(planes, str) and (planes == "all" or planes in PLANES)):
         raise ValueError(f"planes = {planes!r}: must be one of 'xy', 'xz', 'yz', 'all'")
+    names = list(PLANES) if planes == "all" else [planes]
+    if solver not in SOLVERS:
+        raise ValueError(f"solver = {solver!r}: must be one of {', '.join(map(repr, SOLVERS))}")
     if method == "linear_response":
         if options:
             raise ValueError(f"{', '.join(sorted(options))}: not an option of the linear-response "

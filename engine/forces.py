@@ -63,7 +63,10 @@ def _sign_v(r, alpha):
 
 
 def check_alpha(alpha):
-    """Validate the attraction strength: a float in [0, 0.5)."""
+    """Validate the attraction strength: a real number in [0, 0.5)."""
+    kind = np.asarray(alpha).dtype.kind if not isinstance(alpha, str) else "U"
+    if np.ndim(alpha) != 0 or kind not in "iuf":  # (a number, also numpy's; not bool or str)
+        raise ValueError(f"alpha = {alpha!r}: alpha must be a finite number in [0, 0.5)")
     a = float(alpha)
     if not np.isfinite(a) or not 0.0 <= a < 0.5:
         raise ValueError(f"alpha = {alpha!r}: alpha must be a finite number in [0, 0.5)")
@@ -72,7 +75,14 @@ def check_alpha(alpha):
 
 def _apply(kernel, r, alpha):
     a = check_alpha(alpha)
-    out = kernel(np.asarray(r, dtype=np.float64), a)
+    try:
+        r = np.asarray(r, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"r = {r!r}: distances must be finite numbers >= 0") from None
+    if r.size and not (np.all(np.isfinite(r)) and r.min() >= 0.0):
+        bad = r[~(np.isfinite(r) & (r >= 0.0))].flat[0]
+        raise ValueError(f"r: distances must be finite numbers >= 0, got {float(bad)!r}")
+    out = kernel(r, a)
     return float(out) if np.ndim(out) == 0 else out
 
 

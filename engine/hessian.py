@@ -172,8 +172,11 @@ def hessian_blocks(packing, stressed=True, remove_rattlers=False):
     """(H, pairs, blocks, keep, (i, j)) as ``hessian_parts``, with M as a ``PairHessian`` H
     (not assembled). ``remove_rattlers``: False, True (the Z rule) or "floppy" (module
     docstring)."""
-    if remove_rattlers not in (False, True, "floppy"):
+    if not isinstance(remove_rattlers, (bool, str)) or remove_rattlers not in (False, True,
+                                                                            "floppy"):
         raise ValueError(f"remove_rattlers = {remove_rattlers!r}: must be False, True or 'floppy'")
+    if not isinstance(stressed, (bool, np.bool_)):
+        raise ValueError(f"stressed = {stressed!r}: must be True (M) or False (M_un)")
     pairs = pairs_within_cutoff(packing)
     if pairs.r.size and pairs.r.min() == 0.0:
         raise ValueError("positions: two particles coincide (r = 0): the Hessian is undefined")

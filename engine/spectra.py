@@ -68,7 +68,7 @@ def classify(lam, zero_tol=ZERO_TOL):
 def edges(bins, omega_min=None, omega_max=None):
     lo = DEFAULT_OMEGA_MIN if omega_min is None else float(omega_min)
     hi = DEFAULT_OMEGA_MAX if omega_max is None else float(omega_max)
-    if not (isinstance(bins, (int, np.integer)) and bins >= 1):
+    if isinstance(bins, bool) or not (isinstance(bins, (int, np.integer)) and bins >= 1):
         raise ValueError(f"bins = {bins!r}: must be an integer >= 1")
     if not (np.isfinite(lo) and np.isfinite(hi) and 0 < lo < hi):
         raise ValueError(f"omega_min = {omega_min!r}, omega_max = {omega_max!r}: need "
@@ -92,6 +92,9 @@ def from_eigenvalues(lam_M, lam_Mun, bins=60, omega_min=None, omega_max=None,
                      zero_tol=ZERO_TOL):
     """The vDOS dataset of two eigenvalue spectra (the work of ``vdos`` after the eigensolves)."""
     e = edges(bins, omega_min, omega_max)
+    if not (isinstance(zero_tol, (int, float, np.floating)) and 0.0 <= zero_tol < 1.0):
+        raise ValueError(f"zero_tol = {zero_tol!r}: must be a number in [0, 1) (relative to "
+                         "max |lambda|)")
     centres = np.sqrt(e[:-1] * e[1:])
     dlog = np.diff(np.log(e))
     ds = xr.Dataset(coords={

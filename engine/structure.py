@@ -77,7 +77,7 @@ def pair_distribution(packing, bins=300, r_max=None, method="auto"):
         r_max = min(R_MAX_DEFAULT, float(np.nextafter(packing.L / 2, 0.0)))
     if method not in ("auto", "cells", "all"):
         raise ValueError(f"method = {method!r}: must be 'auto', 'cells' or 'all'")
-    if not (isinstance(bins, (int, np.integer)) and bins >= 1):
+    if isinstance(bins, bool) or not (isinstance(bins, (int, np.integer)) and bins >= 1):
         raise ValueError(f"bins = {bins!r}: must be an integer >= 1")
     if not (np.isfinite(r_max) and r_max > 0):
         raise ValueError(f"r_max = {r_max!r}: must be a finite number > 0")

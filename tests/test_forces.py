@@ -70,7 +70,15 @@ def test_koeze_force_law_is_the_seed_force_law(alpha):
     np.testing.assert_allclose(engine.pair_force(r, alpha), koeze, rtol=0, atol=1e-15)
 
 
-@pytest.mark.parametrize("bad", [-0.1, 0.5, 0.7, float("nan"), float("inf")])
+@pytest.mark.parametrize("bad", [-0.1, 0.5, 0.7, float("nan"), float("inf"), "0.1", True, [0.1]])
 def test_bad_alpha_rejected(bad):
     with pytest.raises(ValueError, match="alpha"):
         engine.pair_force(0.5, bad)
+
+
+@pytest.mark.parametrize("func", [engine.pair_force, engine.pair_energy, engine.stiffness_sign])
+@pytest.mark.parametrize("bad", [[0.5, -1.0], [float("nan")], [0.9, float("inf")], "a"])
+def test_impossible_distances_rejected(func, bad):
+    """A distance is a finite number >= 0: NaN gave f = 0 and r < 0 a force, silently."""
+    with pytest.raises(ValueError, match="r.*finite numbers >= 0"):
+        func(bad, 0.1)

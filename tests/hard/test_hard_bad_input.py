@@ -371,3 +371,20 @@ def test_runspec_takes_numpy_numbers_and_stays_strict_otherwise():
     for bad in (dict(N="64"), dict(N=np.bool_(True)), dict(N=64, seed=np.float64(1.0))):
         with pytest.raises(ValueError):
             engine.RunSpec(**bad)
+
+
+@pytest.mark.parametrize("call, field", [
+    (lambda pk: engine.shear_modulus(pk, planes=["xy"]), "planes"),
+    (lambda pk: engine.shear_modulus(pk, solver="x"), "solver"),
+    (lambda pk: engine.hessian(pk, stressed="no"), "stressed"),
+    (lambda pk: engine.vdos(pk, zero_tol=float("nan")), "zero_tol"),
+    (lambda pk: engine.vdos(pk, zero_tol=-1.0), "zero_tol"),
+    (lambda pk: engine.vdos(pk, bins=True), "bins"),
+    (lambda pk: engine.pair_distribution(pk, bins=True), "bins"),
+])
+def test_analysis_functions_name_a_bad_argument(jammed, call, field):
+    """Found by an adversarial review: these were a raw TypeError, or accepted (a string as
+    True, NaN as a tolerance nothing passes, True as one bin, an unknown solver on a gas)."""
+    pk = jammed(N=64, phi=0.7)
+    with pytest.raises(ValueError, match=rf"^{field} = "):
+        call(pk)
