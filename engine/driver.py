@@ -158,7 +158,8 @@ def run(spec, *, checkpoint=None, progress=None, initial=None, shortcuts=True, s
         bad = [k for k, v in row.items() if isinstance(v, float) and not np.isfinite(v)
                and k not in ("G", "p_target", "phi", "G_residual")]
         if bad:
-            raise EngineError(f"non-finite {', '.join(bad)} measured", phi=row["phi"], run_id=run_id)
+            raise EngineError(f"non-finite {', '.join(bad)} measured", phi=row["phi"],
+                              run_id=run_id)
         row["wall_time"] = clock()
         for k, v in row.items():
             rows.setdefault(k, []).append(v)

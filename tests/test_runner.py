@@ -470,6 +470,81 @@ def test_display_reports_a_restart_it_saw_only_at_completion():
     assert text.count("restarted slow") == 1
 
 
+def test_display_does_not_count_a_dead_writer_as_running():
+    """A progress file whose writer ran on this host and is no longer a process (its worker
+    was killed) is not shown as running, though its heartbeat is still fresh; the run's next
+    start is reported as a restart."""
+    import socket
+    from types import SimpleNamespace as NS
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    live = {"_mtime": time.time(), "state": 10, "n_states": 105, "host": socket.gethostname(),
+            "pid": os.getpid(), "started": 1, "resumed_from": None}
+    progress = {"alive": live, "killed": dict(live, pid=dead.pid)}
+    d = runner.Display(io.StringIO(), NS(varying=["alpha"]))
+    d.store = NS(read_progress=lambda rid: progress.get(rid))
+    d.runs = {"alive": NS(params={"alpha": 0.0}), "killed": NS(params={"alpha": 0.001})}
+    d._poll(["alive", "killed"])
+    assert set(d.running) == {"alive"}
+    # its next start, elsewhere, is a restart
+    progress["killed"] = dict(live, started=2, resumed_from=30)
+    d._poll(["alive", "killed"])
+    assert set(d.running) == {"alive", "killed"}
+    assert "restarted killed" in d.out.getvalue()
+
+
+def test_a_cluster_without_workers_is_reported(monkeypatch):
+    """While the scheduler has no workers (batch jobs ended, the last worker killed) the queue
+    waits: one line says so, and another when workers are back."""
+    from types import SimpleNamespace as NS
+    monkeypatch.setattr(runner, "NO_WORKERS_NOTE_S", 0.0)
+    monkeypatch.setattr(time, "sleep", lambda s: None)
+    polls = {"n": 0}
+
+    class Future:
+        @property
+        def status(self):
+            polls["n"] += 1
+            return "finished" if polls["n"] > 40 else "pending"
+
+        def result(self):
+            return {"status": "complete", "n_states": 1, "seconds": 0.1}
+
+    class Client:
+        def scheduler_info(self):
+            return {"workers": {} if polls["n"] < 20 else {"w": None}}
+
+    clock = {"t": 0.0}
+    monkeypatch.setattr(time, "monotonic", lambda: clock.__setitem__("t", clock["t"] + 1.0)
+                        or clock["t"])
+    out = io.StringIO()
+    d = runner.Display(out, NS(varying=["alpha"], name="s", runs=[]))
+    d.store = NS(read_progress=lambda rid: None)
+    d.runs = {"r": NS(params={"alpha": 0.0})}
+    d.weights, d.frac, d.frac0 = {"r": 1.0}, {"r": 0.0}, {"r": 0.0}
+    summary = runner.Summary("s", 1)
+    runner._wait({"r": Future()}, None, d, summary, {"r": None}, Client())
+    text = out.getvalue()
+    assert text.count("the scheduler has no workers") == 1
+    assert "1 worker connected again" in text
+    assert text.index("no workers") < text.index("connected again")
+
+
+def test_a_server_that_never_answers_is_a_clear_error(monkeypatch):
+    """--scheduler at a port where something accepts connections but never speaks Dask's
+    protocol (the dashboard's, say) hung for ever: Client's timeout does not cover the
+    handshake. It is now a TimeoutError after twice CONNECT_TIMEOUT_S."""
+    import socket
+    monkeypatch.setattr(runner, "CONNECT_TIMEOUT_S", 1.0)
+    with socket.socket() as server:
+        server.bind(("127.0.0.1", 0))
+        server.listen()
+        t0 = time.monotonic()
+        with pytest.raises(TimeoutError, match="not a Dask scheduler"):
+            runner._connect(f"tcp://127.0.0.1:{server.getsockname()[1]}", None, 1, 1)
+        assert time.monotonic() - t0 < 10
+
+
 def test_dashboard_is_reported_only_where_it_serves(external_cluster, tmp_path):
     """The run's status line names the dashboard only if its page answers: a scheduler started
     with --no-dashboard still has a dashboard_link (from the configuration) and still answers

@@ -46,8 +46,8 @@ import time
 import traceback
 
 from . import counted
-from .store import (COMPLETE, FAILED, HEARTBEAT_S, PROGRESS_STALE_S, Store, check_run_file,
-                    utcnow)
+from .store import (COMPLETE, FAILED, HEARTBEAT_S, PROGRESS_STALE_S, Store, _gone,
+                    check_run_file, utcnow)
 from .sweep import estimate_cost
 
 #: Environment of the embedded cluster's workers: one thread each (DESIGN.md).
@@ -310,7 +310,7 @@ def run_sweep(sweep, results_dir="results", *, workers=None, scheduler=None, sec
                 retries=retries, pure=False,
                 priority=int(min(estimate_cost(r.spec).atom_steps_low / 1e6, 2**31 - 1)))
         display.start(todo, store)
-        _wait(futures, store, display, summary, {r.run_id: r for r in todo})
+        _wait(futures, store, display, summary, {r.run_id: r for r in todo}, client)
     except (KeyboardInterrupt, Interrupted) as e:
         name = e.signum if isinstance(e, Interrupted) else signal.SIGINT
         summary.interrupted = signal.Signals(name).name
@@ -339,12 +339,40 @@ def _raise_interrupted(signum, frame):
     raise Interrupted(signum)
 
 
+CONNECT_TIMEOUT_S = 30.0  # for a Dask scheduler to answer (its handshake as long again: _client_at)
+
+
+def _client_at(scheduler, kw):
+    """A Client of the scheduler at ``scheduler``, or TimeoutError. Client's own timeout covers
+    the TCP connection but not the handshake: a server that accepts and never speaks Dask's
+    protocol (the dashboard's port, say) would hold it for ever, so it waits in a thread."""
+    from distributed import Client
+    box = {}
+
+    def connect():
+        try:
+            box["client"] = Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S}s", **kw)
+        except BaseException as e:  # (handed to the caller's thread)
+            box["error"] = e
+
+    t = threading.Thread(target=connect, name="jamsweep-connect", daemon=True)
+    t.start()
+    t.join(2 * CONNECT_TIMEOUT_S)
+    if t.is_alive():
+        raise TimeoutError(f"no answer in Dask's protocol within {2 * CONNECT_TIMEOUT_S:g} s: "
+                           "something listens there that is not a Dask scheduler (the "
+                           "dashboard's port? schedulers listen on 8786 unless told otherwise)")
+    if "error" in box:
+        raise box["error"]
+    return box["client"]
+
+
 def _connect(scheduler, security, workers, n_todo):
     import dask
     from distributed import Client, LocalCluster
     if scheduler:
         kw = {"security": security} if security is not None else {}
-        return Client(scheduler, timeout="30s", **kw), None
+        return _client_at(scheduler, kw), None
     n = min(workers or default_workers(), n_todo)
     with dask.config.set({"distributed.scheduler.worker-ttl": "1h",
                           "distributed.admin.tick.limit": "1h"}):
@@ -378,9 +406,35 @@ def _describe_cluster(client, cluster):
     return f"{where} {client.scheduler.address}, {counted(n, 'worker')}"
 
 
-def _wait(futures, store, display, summary, runs):
+NO_WORKERS_NOTE_S = 30.0  # a cluster without workers for this long gets a line
+
+
+def _workers(client):
+    """The scheduler's number of workers, or None if it cannot be asked."""
+    try:
+        return len(client.scheduler_info().get("workers", {}))
+    except Exception:
+        return None
+
+
+def _wait(futures, store, display, summary, runs, client=None):
     left = dict(futures)
+    idle_since, noted, next_ask = None, False, 0.0
     while left:
+        if client is not None and time.monotonic() >= next_ask:  # (every few seconds)
+            next_ask = time.monotonic() + 5.0
+            n = _workers(client)
+            if n == 0:
+                idle_since = idle_since or time.monotonic()
+                if not noted and time.monotonic() - idle_since >= NO_WORKERS_NOTE_S:
+                    noted = True
+                    display.event("the scheduler has no workers: the queued runs wait until "
+                                  "one connects (batch jobs ended? docs/running.md, 'SLURM or "
+                                  "PBS')")
+            elif n:
+                if noted:
+                    display.event(f"{counted(n, 'worker')} connected again")
+                idle_since, noted = None, False
         for rid, f in list(left.items()):
             st = f.status
             if st == "finished":
@@ -551,10 +605,13 @@ class Display:
                 continue
             if time.time() - p["_mtime"] > PROGRESS_STALE_S:
                 continue
+            where = (p.get("host"), p.get("pid"), p.get("started"))
+            if _gone(p):  # its worker died: not running, but its next start is a restart
+                self.started.setdefault(rid, where)
+                continue
             running[rid] = p
             n = max(int(p.get("n_states") or 1), 1)
             self.frac[rid] = max(self.frac.get(rid, 0.0), min(int(p.get("state") or 0) / n, 1.0))
-            where = (p.get("host"), p.get("pid"), p.get("started"))
             if self.started.get(rid) != where:
                 again = rid in self.started
                 self.started[rid] = where
