@@ -10,6 +10,7 @@ The catalog only reads files; it never runs the engine.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -208,6 +209,12 @@ class Catalog:
         if runs.empty:
             counts = self._df["status"].value_counts().to_dict()
             raise ValueError(f"no complete run in this selection ({counts or 'empty'})")
+        if len(runs) < len(self._df):
+            other = self._df.loc[self._df["status"] != rec.COMPLETE, "status"]
+            counts = ", ".join(f"{n} {k}" for k, n in other.value_counts().items())
+            warnings.warn(f"to_dataset: {len(other)} of {len(self._df)} selected runs are not "
+                          f"complete and are left out ({counts}); .search(status='complete') "
+                          "selects the complete ones only", stacklevel=2)
         protocols = sorted(runs["protocol"].astype(str).unique())
         if len(protocols) > 1:
             raise ValueError(
@@ -321,7 +328,23 @@ def _common_attrs(runs: pd.DataFrame, dims: list[str]) -> dict:
     return attrs
 
 
+def _check_kind(column: pd.Series, criterion):
+    """A string criterion on a numeric column matched nothing, silently (alpha='0.01')."""
+    if isinstance(criterion, slice):
+        values = [criterion.start, criterion.stop]
+    elif isinstance(criterion, (list, tuple, set, frozenset, np.ndarray, pd.Index, pd.Series)):
+        values = list(criterion)
+    else:
+        values = [criterion]
+    if (pd.api.types.is_numeric_dtype(column) and not pd.api.types.is_bool_dtype(column)
+            and any(isinstance(v, str) for v in values)):
+        raise TypeError(f"{column.name} holds numbers; {criterion!r} has a string: write "
+                        f"{column.name}=0.01 rather than {column.name}='0.01'")
+
+
 def _match(column: pd.Series, criterion) -> pd.Series:
+    if not callable(criterion):
+        _check_kind(column, criterion)
     if isinstance(criterion, slice):
         if criterion.step is not None:
             raise ValueError("a range is slice(lo, hi); a step has no meaning here")

@@ -439,7 +439,8 @@ def test_corrupt_runs_are_reported_never_loaded(results):
     for run_id in corrupt.index:
         with pytest.raises(catalog.RunUnavailableError, match="corrupt"):
             cat.load(run_id)
-    ds = cat.to_dataset()                                             # the good runs only
+    with pytest.warns(UserWarning, match=r"7 of 11 selected runs are not complete .*7 corrupt"):
+        ds = cat.to_dataset()                                         # the good runs only
     assert set(ds.run_id.values.ravel()) == {"a0.0-s1", "a0.0-s2", "a0.001-s1", "a0.001-s2"}
 
 
@@ -467,8 +468,9 @@ def test_failed_runs_are_listed_with_their_error(results):
         cat.load("boom")
     with pytest.raises(KeyError, match="unknown run id 'nope'"):
         cat.load("nope")
-    assert sorted(cat.to_dataset().run_id.values.ravel()) == sorted(
-        cat.search(status="complete").run_ids)
+    with pytest.warns(UserWarning, match=r"2 of 6 .*1 failed, 1 corrupt"):
+        ds = cat.to_dataset()
+    assert sorted(ds.run_id.values.ravel()) == sorted(cat.search(status="complete").run_ids)
     with pytest.raises(ValueError, match="no complete run"):
         cat.search(status="failed").to_dataset()
 
@@ -616,3 +618,13 @@ def test_the_catalog_knows_every_optional_runspec_field():
             optional.add(name)
             assert set(typing.get_args(ann)) - {type(None)} <= {int, float}, name
     assert optional == OPTIONAL_NUMBERS
+
+
+def test_a_string_for_a_number_is_an_error_not_an_empty_selection(results):
+    """alpha='0.01' against the numeric alpha column matched nothing, silently."""
+    grid4(results)
+    cat = catalog.open_catalog(results)
+    for criterion in ("0.001", ["0.001"], slice("0", None)):
+        with pytest.raises(TypeError, match="alpha holds numbers"):
+            cat.search(alpha=criterion)
+    assert len(cat.search(alpha=0.001)) == 2 and len(cat.search(status="complete")) == 4
