@@ -63,7 +63,7 @@ FILE_COLUMNS = ("file", "size", "mtime_ns", "ino")
 HIDDEN_KEYS = FILE_COLUMNS + ("data_vars",)
 CATALOG_COLUMNS = ("run_id", "sweep", "status", "error", "n_states", "total_wall_time")
 #: Scalar attributes that describe the stored file rather than the run's parameters.
-PROVENANCE_COLUMNS = ("spec_json", "jamsweep_version", "git_commit", "created")
+PROVENANCE_COLUMNS = ("spec_json", "jamsweep_version", "git_commit", "engine_sources", "created")
 #: Scalar attributes that are not RunSpec fields either: the run's planned number of states,
 #: and g(r)'s regime boundaries and normalisation, which files written before 2026-12-21 kept
 #: on the dataset (derived from alpha, they would otherwise become false grid axes).

@@ -11,6 +11,7 @@ the unjammed-state counter and what the simulation carries from state to state
 (``Simulation.resume_state``: at rest or not, FIRE-first's predictor, the Verlet list).
 """
 
+import hashlib
 import os
 import subprocess
 import time
@@ -74,6 +75,25 @@ class Checkpoint:
     def remove(self):
         if os.path.exists(self.path):
             os.remove(self.path)
+
+
+_SOURCES = None
+
+
+def engine_sources():
+    """SHA-256 (hex) of the engine's sources, engine/*.py, in this process: the identity of the
+    code that computes a run, also where the working tree differs from ``git_commit`` (stored
+    in each run's attributes, first 16 digits, as ``engine_sources``)."""
+    global _SOURCES
+    if _SOURCES is None:
+        here = os.path.dirname(os.path.abspath(__file__))
+        h = hashlib.sha256()
+        for name in sorted(os.listdir(here)):
+            if name.endswith(".py"):
+                with open(os.path.join(here, name), "rb") as f:
+                    h.update(name.encode() + b"\0" + f.read() + b"\0")
+        _SOURCES = h.hexdigest()
+    return _SOURCES
 
 
 def git_commit():
@@ -204,7 +224,8 @@ def to_dataset(spec, rows, extra, sweep=None):
     mechanics.annotate(ds, spec, rows, extra)
     ds.attrs.update(spec_attrs(spec))
     ds.attrs.update(run_id=spec.run_id, spec_json=spec.canonical_json(), jamsweep_version=VERSION,
-                    git_commit=git_commit(), status="complete",
+                    git_commit=git_commit(), engine_sources=engine_sources()[:16],
+                    status="complete",
                     created=datetime.now(timezone.utc).isoformat(timespec="seconds"))
     if sweep is not None:
         ds.attrs["sweep"] = sweep

@@ -519,7 +519,8 @@ def test_run_attributes_are_the_runspec_fields_and_the_catalog_grid_their_varyin
     measurement block's own attributes (g(r)'s regime boundaries, which follow alpha) sit on
     its variable. So the catalog of these runs, unfiltered, has alpha and seed for its grid
     and nothing derived from them."""
-    metadata = {"run_id", "spec_json", "jamsweep_version", "git_commit", "status", "created",
+    metadata = {"run_id", "spec_json", "jamsweep_version", "git_commit", "engine_sources",
+                "status", "created",
                 "sweep", "total_wall_time", "n_planned_states"}
     for spec, ds in tiny["runs"].values():
         assert set(ds.attrs) - set(spec.flat()) <= metadata

@@ -189,3 +189,16 @@ def test_protocol_ladders_end_on_their_bounds(lo, span, steps, landing):
         np.testing.assert_allclose(d[:-1], step, atol=1e-9)
         assert protocols.LADDER_SNAP * step - 1e-9 < d[-1] <= step + 1e-9
     assert comp[0] == pytest.approx(lo, abs=1e-9)
+
+
+def test_run_records_the_engine_sources_it_ran(spec_factory):
+    """Provenance beside git_commit: the SHA-256 of engine/*.py as this process loaded them, so
+    that runs of an edited working tree are told apart (recomputed here from the files)."""
+    import hashlib
+    from pathlib import Path
+    h = hashlib.sha256()
+    for path in sorted(Path(engine.__file__).parent.glob("*.py"), key=lambda p: p.name):
+        h.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
+    spec = spec_factory(alpha=0.0, phi=dict(phi_initial=0.3, phi_max=0.4, phi_min=0.35,
+                                            dphi=0.05))
+    assert engine.run(spec).attrs["engine_sources"] == h.hexdigest()[:16]

@@ -84,19 +84,8 @@ def engine_stamp():
     """
     global _STAMP
     if _STAMP is None:
-        import hashlib
-        import engine
-        here = os.path.dirname(os.path.abspath(engine.__file__))
-        h = hashlib.sha256()
-        for name in sorted(os.listdir(here)):
-            if name.endswith(".py"):
-                with open(os.path.join(here, name), "rb") as f:
-                    h.update(name.encode() + b"\0" + f.read() + b"\0")
-        try:
-            from engine.driver import VERSION, git_commit
-        except ImportError:
-            VERSION, git_commit = "unknown", (lambda: "unknown")
-        _STAMP = {"sources": h.hexdigest(), "version": VERSION, "git_commit": git_commit()}
+        from engine.driver import VERSION, engine_sources, git_commit
+        _STAMP = {"sources": engine_sources(), "version": VERSION, "git_commit": git_commit()}
     return _STAMP
 
 
