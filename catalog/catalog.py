@@ -75,8 +75,13 @@ class Catalog:
 
     @property
     def df(self) -> pd.DataFrame:
-        """One row per run: ``run_id, sweep, status``, every RunSpec field, ``n_states,
-        total_wall_time, error, path`` and the provenance attributes. A copy."""
+        """One row per run: ``run_id, sweep, status, in_plan``, every RunSpec field, ``n_states,
+        total_wall_time, error, path`` and the provenance attributes. A copy.
+
+        ``in_plan``: the run is one of its sweep's plan.json (the sweep file as last run; True
+        where there is none). A run file left from an earlier version of an edited sweep file
+        is False: ``.search(in_plan=True)`` leaves such runs out, as ``jamsweep figures`` and
+        ``status`` do."""
         return self._df.copy()
 
     @property
@@ -236,6 +241,20 @@ class Catalog:
                                  vars=vars, digits=digits, attrs=attrs)
 
 
+def planned_run_ids(results_dir, sweep) -> set[str] | None:
+    """The run ids that ``<sweep>/plan.json`` lists (``jamsweep run`` writes it: the runs of the
+    sweep file as last run), or None where there is no readable plan.json; an empty set where
+    it lists none."""
+    import json
+    try:
+        plan = json.loads((Path(results_dir) / sweep / "plan.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    listed = plan.get("runs") if isinstance(plan, dict) else None
+    return ({x["run_id"] for x in listed if isinstance(x, dict) and "run_id" in x}
+            if isinstance(listed, list) else set())
+
+
 def _frame(records: list[dict], results_dir) -> pd.DataFrame:
     """The catalog table: one row per (sweep, run id), typed columns in a fixed order."""
     root = Path(results_dir).resolve()
@@ -246,17 +265,21 @@ def _frame(records: list[dict], results_dir) -> pd.DataFrame:
         if old is None or (STATUS_PRIORITY.index(record["status"])
                            < STATUS_PRIORITY.index(old["status"])):
             best[key] = record
-    rows = []
+    rows, planned = [], {}
     for record in best.values():
         row = {k: v for k, v in record.items() if k not in rec.HIDDEN_KEYS}
         row["path"] = str(root / record["file"])
+        sweep = record["sweep"]
+        if sweep not in planned:
+            planned[sweep] = planned_run_ids(root, sweep) or None  # (none listed: all count)
+        row["in_plan"] = planned[sweep] is None or record["run_id"] in planned[sweep]
         rows.append(row)
     names = list(dict.fromkeys(k for row in rows for k in row))
     if rows:  # (a field no run sets is still a column, all missing)
         names += sorted(rec.OPTIONAL_NUMBERS - set(names))
     params = [c for c in LEADING_PARAMETERS if c in names] + sorted(
         c for c in names if c not in rec.NON_PARAMETER_COLUMNS and c not in LEADING_PARAMETERS)
-    order = (["run_id", "sweep", "status"] + params
+    order = (["run_id", "sweep", "status", "in_plan"] + params
              + ["n_states", "total_wall_time", "error", "path"]
              + [c for c in rec.PROVENANCE_COLUMNS if c in names])
     order += [c for c in names if c not in order]

@@ -61,7 +61,8 @@ GRID_COORD = {"phi": "phi", "pressure": "p_target"}
 FILE_COLUMNS = ("file", "size", "mtime_ns", "ino")
 #: Record keys kept in the index but not shown as catalog columns.
 HIDDEN_KEYS = FILE_COLUMNS + ("data_vars",)
-CATALOG_COLUMNS = ("run_id", "sweep", "status", "error", "n_states", "total_wall_time")
+CATALOG_COLUMNS = ("run_id", "sweep", "status", "in_plan", "error", "n_states",
+                   "total_wall_time")
 #: Scalar attributes that describe the stored file rather than the run's parameters.
 PROVENANCE_COLUMNS = ("spec_json", "jamsweep_version", "git_commit", "engine_sources", "created")
 #: Scalar attributes that are not RunSpec fields either: the run's planned number of states,

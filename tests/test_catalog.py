@@ -628,3 +628,20 @@ def test_a_string_for_a_number_is_an_error_not_an_empty_selection(results):
         with pytest.raises(TypeError, match="alpha holds numbers"):
             cat.search(alpha=criterion)
     assert len(cat.search(alpha=0.001)) == 2 and len(cat.search(status="complete")) == 4
+
+
+def test_runs_left_from_an_earlier_sweep_file_are_marked(results):
+    """A run file that its sweep's plan.json no longer lists (the sweep file was edited and run
+    again) is in_plan = False, so that a notebook can leave it out as the figures do; without a
+    plan.json, or one that lists no runs, every run counts."""
+    grid4(results)
+    cat = catalog.open_catalog(results)
+    assert cat.df["in_plan"].all()
+    (results / "demo" / "plan.json").write_text(json.dumps(
+        {"sweep": "demo", "runs": [{"run_id": "a0.0-s1"}, {"run_id": "a0.001-s2"}]}))
+    cat = catalog.open_catalog(results)
+    assert sorted(cat.search(in_plan=True).run_ids) == ["a0.0-s1", "a0.001-s2"]
+    assert len(cat.search(in_plan=False)) == 2
+    assert "in_plan" not in cat.to_dataset(vars=["p"]).dims
+    (results / "demo" / "plan.json").write_text(json.dumps({"sweep": "demo"}))
+    assert catalog.open_catalog(results).df["in_plan"].all()

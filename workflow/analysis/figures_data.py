@@ -140,19 +140,15 @@ def _planned(results_dir, runs, notes):
     sweep file as last run); a run file left from an earlier version of the sweep file is left
     out, with a note, so that it is not averaged with the runs that replaced it. A sweep
     without a plan.json keeps all its runs."""
-    from workflow.store import Store
+    from catalog.catalog import planned_run_ids
     planned, kept, stale = {}, [], {}
     for r in runs:
         if r.sweep not in planned:
-            plan = Store(results_dir, r.sweep).read_plan()
-            listed = plan.get("runs") if isinstance(plan, dict) else None
-            ids = ({x.get("run_id") for x in listed if isinstance(x, dict)}
-                   if isinstance(listed, list) else None)
-            if plan is not None and not ids:
+            ids = planned_run_ids(results_dir, r.sweep)
+            if ids is not None and not ids:
                 notes.append(f"the plan.json of sweep {r.sweep} lists no run ids (not written "
                              "by jamsweep run?): all its runs kept")
-                ids = None
-            planned[r.sweep] = ids
+            planned[r.sweep] = ids or None
         if planned[r.sweep] is None or r.run_id in planned[r.sweep]:
             kept.append(r)
         else:
