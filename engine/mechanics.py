@@ -102,6 +102,12 @@ def snapshot_packing(ds, snapshot=0):
     ``engine.vdos(pk)``."""
     from .packing import Packing
     if "positions" not in getattr(ds, "variables", {}):
+        asked = str(getattr(ds, "attrs", {}).get("snapshot_phi", "[]"))
+        if asked not in ("[]", "none", ""):
+            raise ValueError(f"this run stored no snapshot: none of its snapshot states "
+                             f"(snapshot_phi = {asked} on the "
+                             f"{ds.attrs.get('snapshot_branch', '?')} branch) was reached "
+                             "(decompression ended early: phi.stop_after_unjammed?)")
         raise ValueError("this run stored no snapshot: give its RunSpec measure.snapshot = "
                          "{phi = [...], branch = ...} (sweep file: snapshot_phi, "
                          "snapshot_branch)")

@@ -202,3 +202,19 @@ def test_run_records_the_engine_sources_it_ran(spec_factory):
     spec = spec_factory(alpha=0.0, phi=dict(phi_initial=0.3, phi_max=0.4, phi_min=0.35,
                                             dphi=0.05))
     assert engine.run(spec).attrs["engine_sources"] == h.hexdigest()[:16]
+
+
+def test_a_snapshot_never_reached_is_said_so():
+    """A snapshot selected on the part of decompression that stop_after_unjammed cuts off is
+    never taken: snapshot_packing says so, instead of asking for a measure.snapshot the spec
+    has."""
+    spec = engine.RunSpec(N=64, alpha=0.0, seed=3,
+                          phi=dict(phi_initial=0.30, phi_max=0.70, phi_min=0.40, dphi=0.05,
+                                   stop_after_unjammed=1),
+                          relax=dict(mode="converged", time=20.0),
+                          measure=dict(G=dict(method="none"),
+                                       snapshot=dict(phi=[0.40], branch="decompression")))
+    ds = engine.run(spec)
+    assert ds.phi.values[-1] > 0.40  # (decompression stopped once unjammed)
+    with pytest.raises(ValueError, match=r"none of its snapshot states \(snapshot_phi = \[0.4\]"):
+        engine.snapshot_packing(ds)
