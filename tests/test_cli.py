@@ -126,6 +126,21 @@ def test_status_table(sweep_file, tmp_path, capsys):
     assert "no such sweep" in capsys.readouterr().err
 
 
+def test_status_lists_checkpoints_of_runs_no_longer_planned(sweep_file, tmp_path, capsys):
+    """An unfinished run of an earlier version of the sweep file keeps its checkpoint, which
+    nothing resumes or removes: status shows the run (not in plan.json) and the space."""
+    sw = load_sweep(sweep_file)
+    results = tmp_path / "results"
+    store = Store(results, sw.name)
+    store.prepare(sw)
+    np.savez(store.checkpoint_path("0123456789abcdef"), next=np.array(5))
+    assert cli.main(["status", "--results", str(results)]) == 0
+    out = capsys.readouterr().out
+    row = next(line for line in out.splitlines() if "0123456789abcdef" in line)
+    assert "pending" in row and "checkpoint at state 5" in row and "(not in plan.json)" in row
+    assert "1 checkpoint (" in out and "MB) of runs not in their plan.json" in out
+
+
 def test_a_run_whose_process_is_gone_is_not_running(sweep_file, tmp_path):
     """A fresh progress file written on this host by a process that has exited (a killed
     client's worker) does not make the run "running"; one whose writer lives does."""

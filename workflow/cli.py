@@ -375,7 +375,7 @@ def cmd_status(args):
     if not names:
         print(f"no sweeps in {results}")
         return EXIT_OK
-    rows, counts = [], {}
+    rows, counts, stale_checkpoints = [], {}, []
     for name in names:
         store = Store(results, name)
         plan = store.read_plan() or {}
@@ -389,10 +389,18 @@ def cmd_status(args):
                              if k in varying)
             if rid not in planned:
                 label = "(not in plan.json)"
+                if store.checkpoint_path(rid).exists() and status != COMPLETE:
+                    stale_checkpoints.append(store.checkpoint_path(rid))
             rows.append([name, rid, status, _status_detail(status, detail), label])
     _table(sys.stdout, ["sweep", "run_id", "status", "progress", "parameters"], rows)
     order = (COMPLETE, RUNNING, PENDING, FAILED, CORRUPT)
     print(f"{counted(len(rows), 'run')}: " + ", ".join(f"{counts.get(s, 0)} {s}" for s in order))
+    if stale_checkpoints:
+        size = sum(p.stat().st_size for p in stale_checkpoints) / 1e6
+        print(f"{counted(len(stale_checkpoints), 'checkpoint')} ({size:.3g} MB) of runs not in "
+              "their plan.json (an earlier version of the sweep file): `jamsweep run` of that "
+              "version resumes them; otherwise they can be deleted "
+              f"({stale_checkpoints[0].parent}/<run_id>.*)")
     # like ``run``: a script can test ``jamsweep status`` for runs that need attention
     return EXIT_FAILED if counts.get(FAILED) or counts.get(CORRUPT) else EXIT_OK
 

@@ -401,7 +401,9 @@ def sweeps_in(results_dir):
 
 
 def run_ids_in(store):
-    """Run ids of a sweep directory: those of its plan, then any other file in runs/."""
+    """Run ids of a sweep directory: those of its plan, then any other file in runs/, then any
+    other checkpoint (an unfinished run of an earlier version of the sweep file, whose
+    checkpoint nothing will resume or remove)."""
     ids = []
     plan = store.read_plan()
     if plan:
@@ -418,4 +420,9 @@ def run_ids_in(store):
                     if rid not in seen:
                         seen.add(rid)
                         ids.append(rid)
+    if store.checkpoints.is_dir():
+        for p in sorted(store.checkpoints.glob("*.npz")):
+            if ".tmp" not in p.name and p.stem not in seen:
+                seen.add(p.stem)
+                ids.append(p.stem)
     return ids
