@@ -5,6 +5,7 @@ import os
 import subprocess
 import sys
 import textwrap
+import tomllib
 
 import pytest
 
@@ -424,3 +425,16 @@ def test_the_sample_sweep_files_of_the_docs_are_valid(doc, tmp_path):
     for k, sample in enumerate(samples):
         sw = load_sweep(write(tmp_path, sample, f"{k}.toml"))
         assert sw.runs and not sw.warnings(), (doc, k, sw.warnings())
+
+
+def test_counts_of_cross_field_errors_say_that_each_combination_gives_its_first():
+    """RunSpec's cross-field checks stop at a combination's first failure, so "in 1 of 2 grid
+    combinations" undercounts an error that also holds where another came first: the message
+    says so when there are several."""
+    text = ('name = "p"\n[grid]\nN = [128]\nprotocol = ["pressure"]\nalpha = [0.0, 0.001]\n'
+            '[pressure]\np_min = -0.01\n[measure]\nvdos = { phi = [0.6] }\n')
+    with pytest.raises(SweepError) as e:
+        parse_sweep(tomllib.loads(text), "p.toml", text)
+    lines = [x for x in str(e.value).splitlines() if "grid combinations" in x]
+    assert len(lines) == 2
+    assert all("a combination reports only its first such error" in x for x in lines)

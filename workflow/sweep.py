@@ -378,7 +378,10 @@ def parse_sweep(data: dict, label: str = "<sweep>", text: str = "") -> Sweep:
         if n > 1 and count < n:
             combo_text = ", ".join(f"{k} = {_show(v)}" for k, v in combo.items()
                                    if len(axes[k]) > 1)
-            msg += f" (in {count} of {n} grid combinations, e.g. {combo_text})"
+            # (RunSpec's cross-field checks stop at a combination's first failure)
+            first = "; a combination reports only its first such error" if len(
+                model_errors) > 1 else ""
+            msg += f" (in {count} of {n} grid combinations, e.g. {combo_text}{first})"
         err(msg)
     if errors:
         raise SweepError(errors)
