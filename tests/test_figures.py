@@ -264,17 +264,6 @@ def test_seed_means_of_spectra_leave_out_states_without_one(tiny):
     assert both["D_M_mean"].isna().all() and (both["n"] == 0).all()
 
 
-def test_psi_without_a_network_is_not_averaged_in(tiny):
-    """Psi, a fraction of the network's contacts, is stored 0 where there is no network; the
-    figures' seed means take it as undefined there, as Z - Z_iso."""
-    (ds, _) = _phi_runs(tiny, 0.001)
-    gas = ds["Z"].values == 0
-    assert gas.any() and not gas.all()
-    psi = fd.derived(ds)["psi"].values
-    assert np.isnan(psi[gas]).all()
-    np.testing.assert_array_equal(psi[~gas], ds["psi"].values[~gas])
-
-
 def test_run_dataset_keeps_the_vdos_metadata(tiny):
     """How D is normalised, which log S takes and which rattlers were removed travel with the
     spectra's variables into the file."""

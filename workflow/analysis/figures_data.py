@@ -254,8 +254,7 @@ def derived(ds, Pi0=None, E0=None, Z_iso=Z_ISO):
 
     ``dZ`` = Z - Z_iso, NaN where there is no contact network (Z = 0: every particle a
     rattler; the coordination of a network that does not exist is undefined, and averaging
-    its 0 with other seeds' Z ~ 6 would make states that exist in no run), and ``psi`` NaN
-    there too (the run stores 0, a fraction of no contacts); with Pi0 and E0,
+    its 0 with other seeds' Z ~ 6 would make states that exist in no run); with Pi0 and E0,
     the EMT coordinates ``x`` = (p_c - p)/p_c and ``y`` = (G - G_0)/G_0
     (:func:`workflow.analysis.emt.excess_rigidity`; NaN where Z <= Z_iso).
     """
@@ -264,10 +263,6 @@ def derived(ds, Pi0=None, E0=None, Z_iso=Z_ISO):
     Z = ds["Z"].values.astype(float)
     out["dZ"] = ("state", np.where(Z > 0, Z - Z_iso, np.nan),
                  {"units": "1", "long_name": "Z - Z_iso (NaN without a contact network)"})
-    if "psi" in ds:  # (stored 0 without a network, where the fraction of contacts is 0/0)
-        out["psi"] = ("state", np.where(Z > 0, ds["psi"].values, np.nan),
-                      dict(ds["psi"].attrs, long_name=ds["psi"].attrs.get("long_name", "Psi")
-                           + " (NaN without a contact network)"))
     if Pi0 is not None and E0 is not None:
         x, y = emt.excess_rigidity(ds["G"].values, ds["Z"].values, ds["p"].values, Pi0, E0, Z_iso)
         out["x"] = ("state", x, {"units": "1", "long_name": "(p_c - p)/p_c"})
