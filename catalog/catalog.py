@@ -214,12 +214,15 @@ class Catalog:
         if runs.empty:
             counts = self._df["status"].value_counts().to_dict()
             raise ValueError(f"no complete run in this selection ({counts or 'empty'})")
-        if len(runs) < len(self._df):
-            other = self._df.loc[self._df["status"] != rec.COMPLETE, "status"]
-            counts = ", ".join(f"{n} {k}" for k, n in other.value_counts().items())
-            warnings.warn(f"to_dataset: {len(other)} of {len(self._df)} selected runs are not "
-                          f"complete and are left out ({counts}); .search(status='complete') "
-                          "selects the complete ones only", stacklevel=2)
+        # (a run is one run id: a failed copy in one sweep of a run complete in another is
+        # not left out)
+        other = self._df[~self._df["run_id"].isin(runs["run_id"])].drop_duplicates("run_id")
+        if len(other):
+            counts = ", ".join(f"{n} {k}" for k, n in other["status"].value_counts().items())
+            n_all = self._df["run_id"].nunique()
+            warnings.warn(f"to_dataset: {len(other)} of {n_all} selected runs are not complete "
+                          f"and are left out ({counts}); .search(status='complete') selects the "
+                          "complete ones only", stacklevel=2)
         protocols = sorted(runs["protocol"].astype(str).unique())
         if len(protocols) > 1:
             raise ValueError(
@@ -361,8 +364,9 @@ def _check_kind(column: pd.Series, criterion):
         values = [criterion]
     if (pd.api.types.is_numeric_dtype(column) and not pd.api.types.is_bool_dtype(column)
             and any(isinstance(v, str) for v in values)):
-        raise TypeError(f"{column.name} holds numbers; {criterion!r} has a string: write "
-                        f"{column.name}=0.01 rather than {column.name}='0.01'")
+        raise TypeError(f"{column.name} holds numbers; {criterion!r} has a string: give numbers "
+                        f"({column.name}=0.01, not {column.name}='0.01'; None matches a missing "
+                        "value)")
 
 
 def _match(column: pd.Series, criterion) -> pd.Series:

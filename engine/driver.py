@@ -77,22 +77,24 @@ class Checkpoint:
             os.remove(self.path)
 
 
-_SOURCES = None
+def _hash_sources():
+    here = os.path.dirname(os.path.abspath(__file__))
+    h = hashlib.sha256()
+    for name in sorted(os.listdir(here)):
+        if name.endswith(".py"):
+            with open(os.path.join(here, name), "rb") as f:
+                h.update(name.encode() + b"\0" + f.read() + b"\0")
+    return h.hexdigest()
+
+
+_SOURCES = _hash_sources()  # when the engine is imported (its package imports this module)
 
 
 def engine_sources():
-    """SHA-256 (hex) of the engine's sources, engine/*.py, in this process: the identity of the
-    code that computes a run, also where the working tree differs from ``git_commit`` (stored
-    in each run's attributes, first 16 digits, as ``engine_sources``)."""
-    global _SOURCES
-    if _SOURCES is None:
-        here = os.path.dirname(os.path.abspath(__file__))
-        h = hashlib.sha256()
-        for name in sorted(os.listdir(here)):
-            if name.endswith(".py"):
-                with open(os.path.join(here, name), "rb") as f:
-                    h.update(name.encode() + b"\0" + f.read() + b"\0")
-        _SOURCES = h.hexdigest()
+    """SHA-256 (hex) of the engine's sources, engine/*.py, as they were when the engine was
+    imported: the identity of the code that computes a run, also where the working tree
+    differs from ``git_commit`` (stored in each run's attributes, first 16 digits, as
+    ``engine_sources``). An edit after the import does not change it."""
     return _SOURCES
 
 

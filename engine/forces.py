@@ -64,10 +64,13 @@ def _sign_v(r, alpha):
 
 def check_alpha(alpha):
     """Validate the attraction strength: a real number in [0, 0.5)."""
-    kind = np.asarray(alpha).dtype.kind if not isinstance(alpha, str) else "U"
-    if np.ndim(alpha) != 0 or kind not in "iuf":  # (a number, also numpy's; not bool or str)
+    # (a real number: Python's, numpy's (0-d too), Fraction, Decimal; not a bool or a string)
+    if isinstance(alpha, (str, bytes, bool, np.bool_)) or np.ndim(alpha) != 0:
         raise ValueError(f"alpha = {alpha!r}: alpha must be a finite number in [0, 0.5)")
-    a = float(alpha)
+    try:
+        a = float(alpha)
+    except (TypeError, ValueError):
+        raise ValueError(f"alpha = {alpha!r}: alpha must be a finite number in [0, 0.5)") from None
     if not np.isfinite(a) or not 0.0 <= a < 0.5:
         raise ValueError(f"alpha = {alpha!r}: alpha must be a finite number in [0, 0.5)")
     return a

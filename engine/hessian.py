@@ -168,14 +168,20 @@ def floppy_rattlers(packing, pairs, z_min=4, tol=FLOPPY_TOL, blocks=None):
     return remove_rattlers(N, i, j, z_min, stays=held_in_tension)
 
 
+def _is_flag(value):
+    """True or False as Python, numpy (also 0-d arrays) or the integers 1 and 0 give them."""
+    return np.ndim(value) == 0 and (np.asarray(value).dtype.kind == "b" or (
+        np.asarray(value).dtype.kind in "iu" and value in (0, 1)))
+
+
 def hessian_blocks(packing, stressed=True, remove_rattlers=False):
     """(H, pairs, blocks, keep, (i, j)) as ``hessian_parts``, with M as a ``PairHessian`` H
     (not assembled). ``remove_rattlers``: False, True (the Z rule) or "floppy" (module
     docstring)."""
-    if not isinstance(remove_rattlers, (bool, str)) or remove_rattlers not in (False, True,
-                                                                            "floppy"):
+    if not (remove_rattlers == "floppy" if isinstance(remove_rattlers, str)
+            else _is_flag(remove_rattlers)):
         raise ValueError(f"remove_rattlers = {remove_rattlers!r}: must be False, True or 'floppy'")
-    if not isinstance(stressed, (bool, np.bool_)):
+    if not _is_flag(stressed):
         raise ValueError(f"stressed = {stressed!r}: must be True (M) or False (M_un)")
     pairs = pairs_within_cutoff(packing)
     if pairs.r.size and pairs.r.min() == 0.0:

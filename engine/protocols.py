@@ -3,19 +3,20 @@
 phi protocol (seed main text, Supplemental 'Details of numerical simulations'): states at
 phi_k = phi_initial + k dphi up to phi_max (compression), then phi_max - k dphi down to phi_min
 (decompression), each branch ending on its bound (the last step shorter where dphi does not
-divide it; until 2026-12-21 decompression stopped at the last whole step). Each step rescales L and the positions affinely, relaxes, and measures.
-Decompression stops early once the packing has had no non-rattler contact network for
-``stop_after_unjammed`` consecutive states (DESIGN.md: a decision the seed leaves open).
+divide it; until 2026-12-21 decompression stopped at the last whole step). Each step rescales
+L and the positions affinely, relaxes, and measures. Decompression stops early once the
+packing has had no non-rattler contact network for ``stop_after_unjammed`` consecutive states
+(DESIGN.md: a decision the seed leaves open).
 
 pressure protocol (seed Supplemental, 'Scaling plot from pressure-controlled simulations'):
-targets p_k = k dp up to p_max, then back down to p_min (each branch ends on its bound,
-the last step shorter where dp does not divide it; as for phi, until 2026-12-21 decompression
-stopped short of p_min). At each target the SLLOD box-rate terms
-run with edot = (p - p_target)/A (the stable sign: the box shrinks while p < p_target; the seed
-prints the opposite sign, which runs away), clipped to ``edot_max`` so that the affine move of a
-step stays within skin/10 (``edot_limit``). While nothing interacts and nothing moves the dynamics is a pure
-affine shrink at the constant rate -p_target/A, advanced exactly in whole steps up to the step
-before first contact.
+targets p_k = k dp up to p_max, then back down to p_min (each branch ends on its bound, the
+last step shorter where dp does not divide it; as for phi, until 2026-12-21 decompression
+stopped short of p_min). At each target the SLLOD box-rate terms run with edot =
+(p - p_target)/A (the stable sign: the box shrinks while p < p_target; the seed prints the
+opposite sign, which runs away), clipped to ``edot_max`` so that the affine move of a step
+stays within skin/10 (``edot_limit``). While nothing interacts and nothing moves the dynamics
+is a pure affine shrink at the constant rate -p_target/A, advanced exactly in whole steps up to
+the step before first contact.
 """
 
 import time
@@ -38,7 +39,9 @@ def _ladder(start, stop, step):
     shorter), so that no two states fall within the grid's rounding of each other."""
     k = int(np.floor((stop - start) / step + 1e-9))
     out = start + step * np.arange(k + 1)
-    if abs(stop - out[-1]) > LADDER_SNAP * abs(step):
+    # (and beyond the phi grid's rounding, and the catalog's 12 digits of p_target)
+    tol = max(LADDER_SNAP * abs(step), 10.0**-PHI_DECIMALS, 1e-10 * abs(stop))
+    if abs(stop - out[-1]) > tol:
         out = np.append(out, stop)
     return out
 
@@ -116,8 +119,9 @@ def relax_at_pressure(sim, p_target, spec):
     the target: max |F_i| < force_tol, kinetic energy per particle < ke_tol and |p - p_target|
     < pressure_tol. As in ``Simulation.relax``, a converged-mode state that has no rigid
     network at T_P (a moving gas) ends there, unconverged; a rigid one goes on to
-    relax.time_max (default 10 T_P). (Until 2026-12-21 a gas went on to time_max too: under
-    the barostat that is ten times the compression per target.) Returns a Relaxation."""
+    relax.time_max (default 10 T_P) while it stays rigid (checked every 500 steps). (Until
+    2026-12-21 a gas went on to time_max too: under the barostat that is ten times the
+    compression per target.) Returns a Relaxation."""
     from .simulation import Relaxation
     rx, pr = spec.relax, spec.pressure
     converged_mode = rx.mode == "converged"
@@ -125,16 +129,15 @@ def relax_at_pressure(sim, p_target, spec):
     total = (rx.time_max or 10 * rx.time) if converged_mode else rx.time
     nsteps = int(round(total / sim.dt))
     # T_P first; past it only a rigid packing goes on (to time_max), as in ``Simulation.relax``
-    phase = min(int(round(rx.time / sim.dt)), nsteps)
+    t_p = min(int(round(rx.time / sim.dt)), nsteps)
     done = skipped = 0
     conv = False
     try:
         while done + skipped < nsteps:
-            if done + skipped >= phase and phase < nsteps:
-                if not sim.rigid():
-                    break  # a moving gas: not prolonged (under the barostat, time compresses)
-                phase = nsteps
-            left = phase - done - skipped
+            if done + skipped >= t_p and not sim.rigid():
+                break  # a gas, or unjammed since: not prolonged (time under the barostat
+                #        is compression)
+            left = (t_p if done + skipped < t_p else nsteps) - done - skipped
             sim._forces_now()
             if sim.out[ig.O_NINTER] == 0 and not np.any(sim.v):
                 rate = max(-p_target / pr.A, -edot_limit(sim)) if p_target > 0 else 0.0

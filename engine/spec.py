@@ -151,7 +151,7 @@ class RunSpec(BaseModel):
                              f"{ph.phi_max - ph.phi_initial:.6g}")
         if ph.dphi > ph.phi_max - ph.phi_min + 1e-12:
             raise ValueError(f"phi.dphi = {ph.dphi}: must be <= phi_max - phi_min = "
-                             f"{ph.phi_max - ph.phi_min:.6g} (else decompression is empty)")
+                             f"{ph.phi_max - ph.phi_min:.6g} (a step larger than the range)")
         dt_max = max_stable_dt(self.engine.eta)
         if self.engine.dt >= dt_max:
             raise ValueError(f"engine.dt = {self.engine.dt}: must be in (0, {dt_max:.4f}) for "

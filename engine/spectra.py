@@ -92,7 +92,8 @@ def from_eigenvalues(lam_M, lam_Mun, bins=60, omega_min=None, omega_max=None,
                      zero_tol=ZERO_TOL):
     """The vDOS dataset of two eigenvalue spectra (the work of ``vdos`` after the eigensolves)."""
     e = edges(bins, omega_min, omega_max)
-    if not (isinstance(zero_tol, (int, float, np.floating)) and 0.0 <= zero_tol < 1.0):
+    if not (np.ndim(zero_tol) == 0 and np.asarray(zero_tol).dtype.kind in "iuf"
+            and 0.0 <= float(zero_tol) < 1.0):
         raise ValueError(f"zero_tol = {zero_tol!r}: must be a number in [0, 1) (relative to "
                          "max |lambda|)")
     centres = np.sqrt(e[:-1] * e[1:])

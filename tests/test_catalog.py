@@ -473,6 +473,10 @@ def test_failed_runs_are_listed_with_their_error(results):
     assert sorted(ds.run_id.values.ravel()) == sorted(cat.search(status="complete").run_ids)
     with pytest.raises(ValueError, match="no complete run"):
         cat.search(status="failed").to_dataset()
+    # a failed copy, in another sweep, of a run complete here is not a run left out
+    write_failure(results, "a0.0-s1", sweep="other", alpha=0.0, seed=1)
+    with pytest.warns(UserWarning, match=r"2 of 6 .*1 failed, 1 corrupt"):
+        catalog.open_catalog(results).to_dataset()
 
 
 def test_finished_run_wins_over_stale_failure_record(results):

@@ -218,3 +218,11 @@ def test_a_snapshot_never_reached_is_said_so():
     assert ds.phi.values[-1] > 0.40  # (decompression stopped once unjammed)
     with pytest.raises(ValueError, match=r"none of its snapshot states \(snapshot_phi = \[0.4\]"):
         engine.snapshot_packing(ds)
+
+
+def test_no_two_states_share_a_rounded_phi_at_the_finest_dphi():
+    """dphi = 1e-9 (the finest the state bound allows here): a last step of 3.1e-12 would have
+    rounded onto the state before it (the grid keeps PHI_DECIMALS decimals)."""
+    comp, decomp = protocols.phi_grid(0.3, 0.3000010000031, 0.3, 1e-9)
+    for branch in (comp, decomp):
+        assert np.all(np.abs(np.diff(branch)) > 0)

@@ -476,11 +476,15 @@ def test_display_does_not_count_a_dead_writer_as_running():
     start is reported as a restart."""
     import socket
     from types import SimpleNamespace as NS
-    dead = subprocess.Popen([sys.executable, "-c", "pass"])
-    dead.wait()
+    try:  # a pid no process can have (one of an exited process could be reused)
+        dead_pid = int(Path("/proc/sys/kernel/pid_max").read_text()) + 1
+    except OSError:
+        dead = subprocess.Popen([sys.executable, "-c", "pass"])
+        dead.wait()
+        dead_pid = dead.pid
     live = {"_mtime": time.time(), "state": 10, "n_states": 105, "host": socket.gethostname(),
             "pid": os.getpid(), "started": 1, "resumed_from": None}
-    progress = {"alive": live, "killed": dict(live, pid=dead.pid)}
+    progress = {"alive": live, "killed": dict(live, pid=dead_pid)}
     d = runner.Display(io.StringIO(), NS(varying=["alpha"]))
     d.store = NS(read_progress=lambda rid: progress.get(rid))
     d.runs = {"alive": NS(params={"alpha": 0.0}), "killed": NS(params={"alpha": 0.001})}

@@ -11,6 +11,7 @@ branches).
 import math
 import re
 
+import numpy as np
 import pytest
 from hypothesis import example, given, settings, strategies as st
 
@@ -388,3 +389,20 @@ def test_analysis_functions_name_a_bad_argument(jammed, call, field):
     pk = jammed(N=64, phi=0.7)
     with pytest.raises(ValueError, match=rf"^{field} = "):
         call(pk)
+
+
+def test_the_argument_checks_take_numbers_and_flags_of_every_kind(jammed):
+    """The checks above refuse strings and bools as numbers, but take what numpy and the
+    standard library give: numpy bools and 0-d arrays as flags, Fraction, Decimal and numpy
+    floats as alpha, numpy numbers as tolerances."""
+    from decimal import Decimal
+    from fractions import Fraction
+    pk = jammed(N=64, phi=0.7)
+    ref = engine.hessian(pk).toarray()
+    for flag in (np.True_, np.array(True), 1):
+        np.testing.assert_array_equal(engine.hessian(pk, stressed=flag).toarray(), ref)
+    engine.hessian(pk, remove_rattlers=np.True_)
+    for a in (Fraction(1, 1000), Decimal("0.001"), np.array(0.001), np.float64(0.001)):
+        assert engine.pair_force(0.9995, a) == engine.pair_force(0.9995, 0.001)
+    engine.vdos(pk, zero_tol=np.float64(1e-10))
+    engine.vdos(pk, zero_tol=np.array(0))

@@ -433,7 +433,7 @@ def force_law_frame(alpha=0.1, r_min=None, r_max=None, n=1201):
     "none" beyond the cutoff l_c = 1.  The kinks are included as grid points.
     """
     import engine
-    r_min = 1.0 - 3.5 * alpha if r_min is None else r_min
+    r_min = max(0.0, 1.0 - 3.5 * alpha) if r_min is None else r_min  # (distances are >= 0)
     r_max = 1.0 + 1.0 * alpha if r_max is None else r_max
     r = np.union1d(np.linspace(r_min, r_max, n), [1 - 2 * alpha, 1 - alpha, 1.0])
     r = r[(r >= r_min) & (r <= r_max)]
@@ -474,8 +474,7 @@ def vdos_frame(groups):
             exists = _spectrum_exists(ds)
             for k in range(ds.sizes["vdos_state"]):
                 v = ds.isel(vdos_state=k)
-                D = {m: v[m].values if exists[k] else np.full(ds.sizes["omega"], np.nan)
-                     for m in ("D_M", "D_Mun")}
+                D = {m: np.where(exists[k], v[m].values, np.nan) for m in ("D_M", "D_Mun")}
                 rows.append(pd.DataFrame({
                     "alpha": alpha, "N": n, "branch": str(v["vdos_branch"].values),
                     "phi": round(float(v["vdos_phi"].values), 10), "run_id": r.run_id,
@@ -505,13 +504,14 @@ def area_frame(groups):
             ds = r.ds
             idx = ds["vdos_index"].values.astype(int)
             # (the seeds without a spectrum: NaN, so that every mean is over the same seeds)
-            nan = np.where(_spectrum_exists(ds), 0.0, np.nan)
-            S_modes = ds["S_modes"].values.astype(float) if "S_modes" in ds else np.nan
+            exists = _spectrum_exists(ds)
+            S_modes = ds["S_modes"].values if "S_modes" in ds else np.full(exists.shape, np.nan)
+            values = {"S": ds["S"].values, "S_modes": S_modes, "p": ds["p"].values[idx],
+                      "Z": ds["Z"].values[idx]}
             rows.append(pd.DataFrame({
                 "alpha": alpha, "N": n, "branch": ds["vdos_branch"].values.astype(str),
                 "phi": np.round(ds["vdos_phi"].values.astype(float), 10), "run_id": r.run_id,
-                "S": ds["S"].values + nan, "S_modes": S_modes + nan,
-                "p": ds["p"].values[idx] + nan, "Z": ds["Z"].values[idx] + nan}))
+                **{k: np.where(exists, v.astype(float), np.nan) for k, v in values.items()}}))
     if not rows:
         return pd.DataFrame()
     t = pd.concat(rows, ignore_index=True)
