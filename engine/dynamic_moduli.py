@@ -177,9 +177,9 @@ def oscillatory(packing, *, gamma0, omega, cycles, eta, dt, sample_every=None):
     g_loss = omega / np.pi * (i_sig_c - mean * i_c) / gamma0
     if not (np.isfinite(g_storage) and np.isfinite(g_loss)):
         raise EngineError("oscillatory G: non-finite stress integral")
+    # (exactly 0 where no pair interacted in the cycles, a gas: G = 0 as the other methods give
+    # it, the loss tangent infinite)
     tan_delta = abs(g_loss / g_storage) if g_storage != 0 else np.inf
-    if not np.isfinite(tan_delta):
-        raise EngineError("oscillatory G: zero storage modulus (loss tangent undefined)")
     aff = _affine_from_stress(packing, gamma0)
     return Modulus(float(g_storage), float(tan_delta), aff, "oscillatory",
                    info={"loss_modulus": float(g_loss), "steps": n_total,

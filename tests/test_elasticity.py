@@ -544,3 +544,14 @@ def test_vdos_keeps_the_strings_with_the_floppy_rule():
     pairs = 6 * cells**3
     assert int(floppy.n_zero_Mun) == 3 * pk.N - pairs + 3 * cells**2
     assert int(engine.vdos(pk).n_modes_M) == 0
+
+
+def test_a_gas_has_zero_modulus_by_every_method():
+    """No pair interacts: linear response and quasistatic gave 0, the oscillatory method raised
+    (zero storage modulus, the loss tangent undefined). Now 0 too, with an infinite loss
+    tangent as its residual."""
+    gas = engine.random_packing(64, 0.05, 1)
+    assert engine.shear_modulus(gas) == 0.0
+    assert engine.shear_modulus(gas, "quasistatic", equilibrium_tol=None) == 0.0
+    m = shear_modulus_details(gas, "oscillatory", omega=0.1, cycles=1, equilibrium_tol=None)
+    assert m.value == 0.0 and m.residual == float("inf")
