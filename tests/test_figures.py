@@ -109,10 +109,18 @@ def test_p_and_G_of_phi_are_the_seed_averages(tiny):
 
 
 def test_zero_pressure_states_are_marked_and_left_out_of_fig1a(tiny):
+    """Zero pressure as phi_p0 takes it: the seed mean of p, a granular gas's (no contacts)
+    kinetic pressure counted as 0, below p_tol = 1e-7 (recomputed here from the runs)."""
     t = _csv(tiny, "fig1a_p_phi")
-    zero = np.abs(t["p_mean"]) < 1e-7
-    assert (t["zero_pressure"] == zero).all()
-    assert not t.loc[zero, "plotted"].any()
+    for row in t.itertuples():
+        static = []
+        for ds in _phi_runs(tiny, row.alpha):
+            k = np.flatnonzero((ds["branch"].values == row.branch)
+                               & np.isclose(ds["phi"].values, row.phi))
+            if k.size:
+                static.append(float(ds["p"][k[0]]) if int(ds["n_contacts"][k[0]]) > 0 else 0.0)
+        assert row.zero_pressure == (abs(np.mean(static)) < 1e-7), row
+    assert not t.loc[t["zero_pressure"], "plotted"].any()
 
 
 def test_phi_p0_is_hysteresis_phi_p0_of_the_runs(tiny):

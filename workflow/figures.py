@@ -249,7 +249,7 @@ class Context:
     # frames ----------------------------------------------------------------------------------
     @cached_property
     def hyst(self):
-        return fd.hysteresis_frame(self.phi_main, ["p", "G", "Z", "dZ", "psi"])
+        return fd.hysteresis_frame(self.phi_main, ["p", "G", "Z", "dZ", "psi", "p_static"])
 
     @cached_property
     def phi_p0_runs(self):
@@ -406,12 +406,15 @@ def _hysteresis_figure(ctx, name, var, ylabel, *, omit_zero_pressure, pentagon_c
     cols = ["alpha", "N", "branch", "phi", "n_runs", f"{var}_mean", f"{var}_sem", f"{var}_n"]
     if var != "p":
         cols += ["p_mean"]
+    cols += ["p_static_mean"]
     data = ctx.hyst[ctx.hyst.set_index(["alpha", "N"]).index.isin(keys)][cols].copy()
     data["panel"] = np.where(data["alpha"] > 0, "main", "inset") if inset else "main"
+    # zero pressure as phi_p0 has it: |p| < p_tol, a granular gas's kinetic p counted as 0
+    # (until 2026-12-21 the raw p: gas states with kinetic p above p_tol were drawn)
     zero = np.zeros(len(data), bool)
     for key in keys:
         on = ((data["alpha"] == key[0]) & (data["N"] == key[1])).to_numpy()
-        zero[on] = np.abs(data.loc[on, "p_mean"].to_numpy(float)) < ctx.p_tol(key)
+        zero[on] = np.abs(data.loc[on, "p_static_mean"].to_numpy(float)) < ctx.p_tol(key)
     data["zero_pressure"] = zero
     data["plotted"] = np.isfinite(data[f"{var}_mean"].to_numpy(float))
     if omit_zero_pressure:

@@ -254,7 +254,8 @@ def derived(ds, Pi0=None, E0=None, Z_iso=Z_ISO):
 
     ``dZ`` = Z - Z_iso, NaN where there is no contact network (Z = 0: every particle a
     rattler; the coordination of a network that does not exist is undefined, and averaging
-    its 0 with other seeds' Z ~ 6 would make states that exist in no run); with Pi0 and E0,
+    its 0 with other seeds' Z ~ 6 would make states that exist in no run); ``p_static``, p
+    with the granular gas's kinetic pressure taken as 0, as phi_p0 takes it; with Pi0 and E0,
     the EMT coordinates ``x`` = (p_c - p)/p_c and ``y`` = (G - G_0)/G_0
     (:func:`workflow.analysis.emt.excess_rigidity`; NaN where Z <= Z_iso).
     """
@@ -263,6 +264,8 @@ def derived(ds, Pi0=None, E0=None, Z_iso=Z_ISO):
     Z = ds["Z"].values.astype(float)
     out["dZ"] = ("state", np.where(Z > 0, Z - Z_iso, np.nan),
                  {"units": "1", "long_name": "Z - Z_iso (NaN without a contact network)"})
+    out["p_static"] = hysteresis.static_pressure(ds)["p"].assign_attrs(
+        long_name="pressure, 0 for a granular gas (hysteresis.static_pressure)")
     if Pi0 is not None and E0 is not None:
         x, y = emt.excess_rigidity(ds["G"].values, ds["Z"].values, ds["p"].values, Pi0, E0, Z_iso)
         out["x"] = ("state", x, {"units": "1", "long_name": "(p_c - p)/p_c"})
