@@ -617,3 +617,17 @@ def test_figures_of_runs_that_obey_the_emt_recover_its_coefficients(tmp_path):
     assert slope == pytest.approx(E0 / np.sqrt(Pi0), rel=1e-3)
     line = pd.read_csv(out / "fig3b_G_dZ.G0_line.csv")
     np.testing.assert_allclose(line["G0"], E0 * line["dZ"], rtol=1e-12, atol=1e-15)
+
+
+def test_fig1c_line_is_the_fit_on_the_shear_stable_repulsive_points(tiny):
+    """The G ∝ p^(1/2) line: least squares through the origin on the repulsive seed means with
+    p >= p_tol and G >= 0 (the points with G < 0 left out, as from the EMT fit), recomputed
+    here from the figure's CSV."""
+    t = _csv(tiny, "fig1c_G_sqrtp")
+    meta = json.loads((tiny["out"] / "fig1c_G_sqrtp.json").read_text())
+    rep = t[(t["alpha"] == 0) & t["plotted"] & ~t["zero_pressure"]]
+    assert meta["n_G_negative"] == int((rep["G_mean"] < 0).sum())
+    rep = rep[rep["G_mean"] >= 0]
+    x, y = rep["sqrt_p"].to_numpy(), rep["G_mean"].to_numpy()
+    assert meta["n"] == len(rep) >= 2
+    assert meta["slope"] == pytest.approx(np.dot(x, y) / np.dot(x, x), rel=1e-12)

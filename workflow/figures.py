@@ -461,10 +461,11 @@ def fig1b(ctx):
 def fig1c(ctx):
     keys = ctx.need_phi()
     data = ctx.hyst[ctx.hyst.set_index(["alpha", "N"]).index.isin(keys)][
-        ["alpha", "N", "branch", "phi", "n_runs", "p_mean", "p_sem", "G_mean", "G_sem", "G_n"]].copy()
+        ["alpha", "N", "branch", "phi", "n_runs", "p_mean", "p_sem", "G_mean", "G_sem", "G_n",
+         "p_static_mean"]].copy()
     tol = np.array([ctx.p_tol((a, n)) for a, n in zip(data["alpha"], data["N"])])
     p = data["p_mean"].to_numpy(float)
-    data["zero_pressure"] = np.abs(p) < tol
+    data["zero_pressure"] = np.abs(data["p_static_mean"].to_numpy(float)) < tol  # (as Fig. 1a)
     data["sqrt_p"] = np.where(p > -tol, np.sqrt(np.clip(p, 0.0, None)), np.nan)
     data["plotted"] = np.isfinite(data["sqrt_p"]) & np.isfinite(data["G_mean"].to_numpy(float))
     if not data["plotted"].any():
@@ -473,8 +474,11 @@ def fig1c(ctx):
     ax = fig.add_subplot()
     _group_points(ax, data, keys, "sqrt_p", "G")
     meta = {"line": "G = c p^(1/2), least squares through the origin on the repulsive seed-mean "
-                    "points with p >= p_tol (both branches)"}
+                    "points with p >= p_tol (both branches) and G >= 0 (as the EMT fit leaves "
+                    "out packings unstable to shear)"}
     rep = data[(data["alpha"] == 0) & data["plotted"] & ~data["zero_pressure"]]
+    meta["n_G_negative"] = int((rep["G_mean"].to_numpy(float) < 0).sum())
+    rep = rep[rep["G_mean"].to_numpy(float) >= 0]
     line = pd.DataFrame(columns=["sqrt_p", "G"])
     if len(rep) >= 2:
         x, y = rep["sqrt_p"].to_numpy(float), rep["G_mean"].to_numpy(float)
