@@ -65,10 +65,12 @@ CATALOG_COLUMNS = ("run_id", "sweep", "status", "in_plan", "error", "n_states",
                    "total_wall_time")
 #: Scalar attributes that describe the stored file rather than the run's parameters.
 PROVENANCE_COLUMNS = ("spec_json", "jamsweep_version", "git_commit", "engine_sources", "created")
-#: Scalar attributes that are not RunSpec fields either: the run's planned number of states,
-#: and g(r)'s regime boundaries and normalisation, which files written before 2026-12-21 kept
-#: on the dataset (derived from alpha, they would otherwise become false grid axes).
-DERIVED_COLUMNS = ("n_planned_states", "r_repulsive", "r_stabilising", "r_cutoff",
+#: Scalar attributes that are not RunSpec fields either: the run's planned number of states
+#: and what ended it ("plan", "stop_after_unjammed" or "tensile_failure"; files before
+#: 2026-12-22 lack it), and g(r)'s regime boundaries and normalisation, which files written
+#: before 2026-12-21 kept on the dataset (derived from alpha, they would otherwise become
+#: false grid axes).
+DERIVED_COLUMNS = ("n_planned_states", "ended_by", "r_repulsive", "r_stabilising", "r_cutoff",
                    "gr_normalisation")
 NON_PARAMETER_COLUMNS = frozenset(HIDDEN_KEYS + CATALOG_COLUMNS + PROVENANCE_COLUMNS
                                   + DERIVED_COLUMNS + ("path",))

@@ -22,6 +22,7 @@ import xarray as xr
 
 from . import protocols
 from .errors import EngineError
+from .observables import percolates
 from .packing import random_packing
 from .simulation import Simulation
 
@@ -132,6 +133,7 @@ def run(spec, *, checkpoint=None, progress=None, initial=None, shortcuts=True, s
                      run_id=run_id, shortcuts=shortcuts, specialise=specialise)
     rows, extra = {}, {"vdos": [], "gr": [], "snapshot": []}
     first, unjammed = 0, 0
+    ended_by = "plan"  # or what ended it before its last planned state (attribute ``ended_by``)
     wall_before = 0.0  # wall time of the earlier sessions up to the checkpoint resumed from
     state = checkpoint.load() if checkpoint is not None else None
     if state is not None:
@@ -188,7 +190,16 @@ def run(spec, *, checkpoint=None, progress=None, initial=None, shortcuts=True, s
         if step.branch == "decompression" and spec.protocol == "phi":
             unjammed = 0 if c.rigid else unjammed + 1
             if spec.phi.stop_after_unjammed and unjammed >= spec.phi.stop_after_unjammed:
+                ended_by = "stop_after_unjammed"
                 break
+        if (spec.protocol == "pressure" and step.p_target < 0
+                and not percolates(pk, sim.pairs())):
+            # a tensile failure: a network that does not wrap the box (a gas, or clusters,
+            # rigid or not) holds no tension across it, and the barostat would expand the box
+            # around it at edot_max for every target left (README, "Decisions the seed leaves
+            # open")
+            ended_by = "tensile_failure"
+            break
         if checkpoint is not None and checkpoint.due() and i + 1 < len(steps):
             data = {"x": sim.x, "v": sim.v, "box": sim.box, "next": i + 1, "unjammed": unjammed,
                     "wall_before": wall_before + time.perf_counter() - t_run}
@@ -201,6 +212,7 @@ def run(spec, *, checkpoint=None, progress=None, initial=None, shortcuts=True, s
     # checkpoint: the states after it were computed again)
     ds.attrs["total_wall_time"] = wall_before + time.perf_counter() - t_run
     ds.attrs["n_planned_states"] = len(steps)
+    ds.attrs["ended_by"] = ended_by
     return ds
 
 

@@ -184,6 +184,69 @@ def remove_rattlers(N, i, j, z_min=4, stays=None):
         alive_pair &= ~(rattler[i] | rattler[j])
 
 
+@njit(cache=True)
+def _wraps(N, i, j, n):
+    """Weighted union-find over the pairs (i_k, j_k) whose image of j_k next to i_k is j_k's
+    position minus the image vector n_k (three integers): True once two paths reach one
+    particle in different images of the box (a cluster that wraps it)."""
+    parent = np.arange(N)
+    off = np.zeros((N, 3), np.int64)  # a particle's image relative to its parent's
+
+    def find(a):
+        o0 = o1 = o2 = 0
+        b = a
+        while parent[b] != b:
+            o0 += off[b, 0]
+            o1 += off[b, 1]
+            o2 += off[b, 2]
+            b = parent[b]
+        root = b
+        c0, c1, c2 = o0, o1, o2
+        b = a
+        while b != root:  # path compression: each node on the path onto the root
+            nxt = parent[b]
+            d0, d1, d2 = off[b, 0], off[b, 1], off[b, 2]
+            parent[b] = root
+            off[b, 0], off[b, 1], off[b, 2] = c0, c1, c2
+            c0, c1, c2 = c0 - d0, c1 - d1, c2 - d2
+            b = nxt
+        return root, o0, o1, o2
+
+    for k in range(i.size):
+        ri, a0, a1, a2 = find(i[k])
+        rj, b0, b1, b2 = find(j[k])
+        # image of j_k next to i_k: label(j) = label(i) - n_k
+        t0, t1, t2 = a0 - n[k, 0], a1 - n[k, 1], a2 - n[k, 2]
+        if ri == rj:
+            if b0 != t0 or b1 != t1 or b2 != t2:
+                return True
+        else:
+            parent[rj] = ri
+            off[rj, 0], off[rj, 1], off[rj, 2] = t0 - b0, t1 - b1, t2 - b2
+    return False
+
+
+@takes_packing
+def percolates(packing, pairs=None):
+    """Whether the network of interacting pairs (r < ell_c, the contacts' rule) wraps the
+    periodic box: a closed path of pairs that goes from a particle to one of its own images
+    (in any direction). Only such a network can hold a stress across the box; a finite
+    cluster, rigid or not, leaves the box free to expand around it (a tensile failure of the
+    pressure protocol, ``engine.driver.run``). Each pair's image vector is the lattice vector
+    between its minimum-image and raw separations (Lees–Edwards images included, ``box``)."""
+    pairs = pairs_within_cutoff(packing) if pairs is None else pairs
+    inter = pairs.r < 1.0
+    i, j = pairs.i[inter], pairs.j[inter]
+    if not i.size:
+        return False
+    x, L = packing.positions, packing.L
+    t = pairs.sep[inter] - (x[i] - x[j])  # a lattice vector: n_x L e_x + n_y (off, L, 0) + n_z L e_z
+    ny = np.rint(t[:, 1] / L)
+    off = (packing.strain - np.floor(packing.strain + 0.5)) * L
+    n = np.stack([np.rint((t[:, 0] - ny * off) / L), ny, np.rint(t[:, 2] / L)], 1)
+    return bool(_wraps(packing.N, i.astype(np.int64), j.astype(np.int64), n.astype(np.int64)))
+
+
 @takes_packing
 def contacts(packing, pairs=None):
     """The contact network of the module docstring as a ``Contacts`` record: ``Z`` (2 N_pair /

@@ -16,7 +16,10 @@ stopped short of p_min). At each target the SLLOD box-rate terms run with edot =
 opposite sign, which runs away), clipped to ``edot_max`` so that the affine move of a step
 stays within skin/10 (``edot_limit``). While nothing interacts and nothing moves the dynamics
 is a pure affine shrink at the constant rate -p_target/A, advanced exactly in whole steps up to
-the step before first contact.
+the step before first contact. At a negative target the run ends (``engine.driver.run``,
+attribute ``ended_by = "tensile_failure"``) at the first state whose network of interacting
+pairs does not wrap the box (``observables.percolates``): nothing then holds the tension, and
+the box would expand at edot_max for every target left (until 2026-12-22 it did, to phi ~ 1e-10).
 """
 
 import time

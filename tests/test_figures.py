@@ -518,7 +518,7 @@ def test_run_attributes_are_the_runspec_fields_and_the_catalog_grid_their_varyin
     and nothing derived from them."""
     metadata = {"run_id", "spec_json", "jamsweep_version", "git_commit", "engine_sources",
                 "status", "created",
-                "sweep", "total_wall_time", "n_planned_states"}
+                "sweep", "total_wall_time", "n_planned_states", "ended_by"}
     for spec, ds in tiny["runs"].values():
         assert set(ds.attrs) - set(spec.flat()) <= metadata
         if "gr" in ds:

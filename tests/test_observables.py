@@ -2,9 +2,11 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import engine
-from engine.observables import net_forces, remove_rattlers
+from engine.observables import net_forces, percolates, remove_rattlers
 
 
 @pytest.mark.parametrize("alpha", [0.0, 0.001, 0.1])
@@ -181,3 +183,54 @@ def test_simulation_contacts_follow_the_positions(jammed):
     sim.rebuild()
     ref = contacts(sim.packing())
     assert sim.contacts().Z == ref.Z and sim.contacts().n_interacting == ref.n_interacting
+
+
+def _wraps_by_replicas(pk, reach=2):
+    """Brute force for ``percolates``: the (2 reach + 1)^3 images of the box around it as one
+    open (non-periodic) set of points, Lees–Edwards shifts included; the network wraps when a
+    particle of the central box is connected to one of its own images."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+    L, N = pk.L, pk.N
+    off = (pk.strain - np.floor(pk.strain + 0.5)) * L
+    rng = range(-reach, reach + 1)
+    cells = [(a, b, c) for a in rng for b in rng for c in rng]
+    pts = np.concatenate([pk.positions + [a * L + b * off, b * L, c * L] for a, b, c in cells])
+    ij = cKDTree(pts).query_pairs(1.0 - 1e-12, output_type="ndarray")
+    g = coo_matrix((np.ones(len(ij)), (ij[:, 0], ij[:, 1])), shape=(len(pts),) * 2)
+    _, label = connected_components(g, directed=False)
+    label = label.reshape(len(cells), N)
+    centre = cells.index((0, 0, 0))
+    return bool(np.any(np.delete(label, centre, axis=0) == label[centre]))
+
+
+@settings(max_examples=60, deadline=None)
+@given(L=st.floats(3.2, 5.0), eta=st.floats(0.15, 0.6), strain=st.floats(-0.5, 0.5),
+       seed=st.integers(0, 2**31))
+def test_percolates_matches_the_images_of_the_box(L, eta, strain, seed):
+    """``percolates`` (a weighted union-find over the pairs' image vectors) against the open
+    set of the box's images around it: continuum percolation of spheres of reach ell_c at
+    reduced densities eta = N pi / 6 L^3 around its threshold (~0.34), so both answers occur,
+    in sheared and unsheared boxes."""
+    rng = np.random.default_rng(seed)
+    N = max(2, round(eta * 6 * L**3 / np.pi))
+    pk = engine.Packing(rng.uniform(0, L, (N, 3)), L, alpha=0.01, strain=strain)
+    assert percolates(pk) == _wraps_by_replicas(pk)
+
+
+def test_percolates_on_chains_and_clusters(jammed):
+    """A chain of bonded particles across the box wraps it; with one bond cut it does not; a
+    vertical chain stops wrapping once the Lees–Edwards shift moves its top image away; a
+    jammed packing wraps, and the same particles as one cluster in a large box do not."""
+    n, a = 10, 0.995
+    x = np.zeros((n, 3)) + 2.0
+    x[:, 0] = 0.1 + a * np.arange(n)
+    assert percolates(engine.Packing(x, n * a, alpha=0.01))
+    assert not percolates(engine.Packing(x[:-1], n * a, alpha=0.01))
+    y = x[:, [1, 0, 2]]
+    assert percolates(engine.Packing(y, n * a, alpha=0.01, strain=0.0))
+    assert not percolates(engine.Packing(y, n * a, alpha=0.01, strain=0.3))
+    pk = jammed(N=128, phi=0.66, alpha=0.0)
+    assert percolates(pk)
+    assert not percolates(pk.with_(L=3 * pk.L))  # the same positions, now one cluster

@@ -149,13 +149,45 @@ def test_converged_mode_does_not_prolong_a_gas():
 
 
 def test_phi_of_an_expanded_box_keeps_its_digits():
-    """Under tension (negative targets) the barostat expands a cohesive box without bound; its
-    phi, far below the phi grid's 10 decimals, is stored to 10 significant digits (it was
-    rounded to 10 decimals: 3e-10, then 0)."""
+    """Under a tension it cannot hold the barostat expands a cohesive box at its largest rate
+    until the network breaks; the phi of the last state, far below the phi grid's 10
+    decimals, is stored to 10 significant digits (it was rounded to 10 decimals: 3e-10,
+    then 0)."""
     spec = engine.RunSpec(N=64, alpha=0.01, protocol="pressure", phi=dict(phi_initial=0.3),
                           pressure=dict(p_max=0.05, dp=0.05, p_min=-1.0, A=1e-3),
                           relax=dict(mode="fixed", time=2000.0), measure=dict(G=dict(method="none")))
     ds = engine.run(spec)
     phi = 64 * np.pi * (1 - 0.01) ** 3 / (6 * ds.L.values ** 3)
-    assert phi.min() < 1e-9
+    assert phi.min() < 1e-5
     np.testing.assert_allclose(ds.phi.values, phi, rtol=1e-9)
+
+
+def test_a_network_that_stops_wrapping_the_box_ends_the_run(jammed, monkeypatch):
+    """Tensile failure: decompression to negative targets goes on while the network of
+    interacting pairs wraps the periodic box (a stretched cohesive network holds tension) and
+    ends at the first negative target whose state's network does not (clusters in an
+    expanding box). Each state's answer is checked against the brute force over the box's
+    images (tests/test_observables.py); the run records the target it failed at."""
+    from engine import driver
+    from test_observables import _wraps_by_replicas
+    seen = []
+
+    original = driver.percolates
+
+    def recorded(pk, pairs=None):
+        out = original(pk, pairs)
+        seen.append((out, _wraps_by_replicas(pk)))
+        return out
+
+    monkeypatch.setattr(driver, "percolates", recorded)
+    pk = jammed(N=128, phi=0.66, alpha=0.01)
+    spec = pressure_spec(alpha=0.01, pressure=dict(p_max=0.004, dp=0.002, p_min=-0.05, A=10.0),
+                         relax=dict(mode="fixed", time=200.0))
+    ds = engine.run(spec, initial=pk)
+    negative = ds.p_target.values < 0
+    assert [a for a, _ in seen] == [b for _, b in seen]  # the union-find against brute force
+    assert len(seen) == negative.sum()  # asked at every negative target, and only there
+    assert all(a for a, _ in seen[:-1]) and not seen[-1][0]
+    assert ds.sizes["state"] < ds.attrs["n_planned_states"]
+    assert ds.attrs["ended_by"] == "tensile_failure" and ds.p_target.values[-1] < -0.002
+    assert ds.p.values[negative].min() < 0  # the wrapping network held a tension

@@ -27,6 +27,7 @@ def test_schema(runs, spec_factory, alpha):
         assert k in ds.attrs
     assert ds.attrs["run_id"] == spec.run_id
     assert ds["G"].attrs["method"] == "linear_response"
+    assert ds.attrs["ended_by"] == "plan" and ds.sizes["state"] == ds.attrs["n_planned_states"]
     # no NaN anywhere but G where not measured
     for name in VARIABLES:
         if name != "G":
@@ -111,6 +112,8 @@ def test_stop_after_unjammed_ends_decompression(spec_factory):
     dec = ds.where(ds.branch == "decompression", drop=True)
     assert dec.phi.min() > 0.3 + 1e-9  # stopped before phi_min
     assert (dec.n_contacts.values[-2:] == 0).all()
+    assert ds.attrs["ended_by"] == "stop_after_unjammed"
+    assert ds.sizes["state"] < ds.attrs["n_planned_states"]
 
 
 def test_checkpoint_resume_is_bitwise_identical(tmp_path, spec_factory, resume_run):
