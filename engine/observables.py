@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 from . import neighbours
 from .box import le_offset, min_image
@@ -158,11 +160,22 @@ class Contacts:
     psi: float
     pairs: np.ndarray        # (M, 2) non-rattler interacting pairs
     n_interacting: int       # all interacting pairs, rattlers included
+    wraps: bool              # the non-rattler network wraps the periodic box (``percolates``)
+    one_cluster: bool        # the interacting pairs link every particle into one cluster
 
     @property
     def rigid(self):
-        """True when a non-rattler contact network exists."""
+        """True when a non-rattler contact network exists (DESIGN.md's rigidity: a floating
+        cluster of a cohesive gas counts)."""
         return self.pairs.shape[0] > 0
+
+    @property
+    def solid(self):
+        """True when the particles form one solid: a non-rattler network that wraps the box
+        (a jammed packing or a gel, whose rattlers alone move, in their cages), or one
+        cluster that holds every particle (a collapsed cohesive system). Rigid clusters
+        floating in a granular gas are rigid but not solid."""
+        return self.rigid and (self.wraps or self.one_cluster)
 
 
 def remove_rattlers(N, i, j, z_min=4, stays=None):
@@ -236,11 +249,15 @@ def percolates(packing, pairs=None):
     between its minimum-image and raw separations (Lees–Edwards images included, ``box``)."""
     pairs = pairs_within_cutoff(packing) if pairs is None else pairs
     inter = pairs.r < 1.0
-    i, j = pairs.i[inter], pairs.j[inter]
+    return _network_wraps(packing, pairs.i[inter], pairs.j[inter], pairs.sep[inter])
+
+
+def _network_wraps(packing, i, j, sep):
+    """``percolates`` for the pairs (i, j) with minimum-image separations sep."""
     if not i.size:
         return False
     x, L = packing.positions, packing.L
-    t = pairs.sep[inter] - (x[i] - x[j])  # a lattice vector: n_x L e_x + n_y (off, L, 0) + n_z L e_z
+    t = sep - (x[i] - x[j])  # a lattice vector: n_x L e_x + n_y (off, L, 0) + n_z L e_z
     ny = np.rint(t[:, 1] / L)
     off = (packing.strain - np.floor(packing.strain + 0.5)) * L
     n = np.stack([np.rint((t[:, 0] - ny * off) / L), ny, np.rint(t[:, 2] / L)], 1)
@@ -253,7 +270,9 @@ def contacts(packing, pairs=None):
     N_non-rattler, 0 without a network), ``n_rattlers`` and the boolean mask ``rattler``
     (iteratively fewer than 4 interacting neighbours), ``psi`` (fraction of the non-rattler
     contacts in the destabilising regime), ``pairs`` ((M, 2) non-rattler interacting pairs),
-    ``n_interacting`` (all interacting pairs) and ``rigid`` (a network exists)."""
+    ``n_interacting`` (all interacting pairs), ``rigid`` (a network exists), ``wraps`` (it
+    wraps the periodic box, ``percolates``), ``one_cluster`` (the interacting pairs link all
+    particles) and ``solid`` (``Contacts.solid``)."""
     pairs = pairs_within_cutoff(packing) if pairs is None else pairs
     inter = pairs.r < 1.0  # the same rule as the Hessian and the MD kernels (s != 0)
     i, j, r = pairs.i[inter], pairs.j[inter], pairs.r[inter]
@@ -263,4 +282,8 @@ def contacts(packing, pairs=None):
     npair = int(keep.sum())
     Z = 2.0 * npair / n_nr if n_nr > 0 else 0.0
     psi = float(np.mean(r[keep] >= packing.d)) if npair else 0.0
-    return Contacts(Z, int(rattler.sum()), rattler, psi, np.stack([i[keep], j[keep]], 1), int(inter.sum()))
+    wraps = _network_wraps(packing, i[keep], j[keep], pairs.sep[inter][keep]) if npair else False
+    one = npair > 0 and connected_components(
+        coo_matrix((np.ones(i.size), (i, j)), shape=(packing.N,) * 2), directed=False)[0] == 1
+    return Contacts(Z, int(rattler.sum()), rattler, psi, np.stack([i[keep], j[keep]], 1),
+                    int(inter.sum()), wraps, bool(one))

@@ -120,9 +120,10 @@ def affine_shrink_to_contact(sim, rate, nsteps):
 def relax_at_pressure(sim, p_target, spec):
     """Relax under the barostat for T_P = relax.time (fixed), or (converged) until at rest at
     the target: max |F_i| < force_tol, kinetic energy per particle < ke_tol and |p - p_target|
-    < pressure_tol. As in ``Simulation.relax``, a converged-mode state that has no rigid
-    network at T_P (a moving gas) ends there, unconverged; a rigid one goes on to
-    relax.time_max (default 10 T_P) while it stays rigid (checked every 500 steps). (Until
+    < pressure_tol. As in ``Simulation.relax``, a converged-mode state that is not a solid at
+    T_P (a moving gas, with or without rigid clusters, ``observables.Contacts.solid``) ends
+    there, unconverged; a solid goes on to relax.time_max (default 10 T_P) while it stays one
+    (checked every 500 steps). (Until
     2026-12-21 a gas went on to time_max too: under the barostat that is ten times the
     compression per target.) Returns a Relaxation."""
     from .simulation import Relaxation
@@ -131,13 +132,13 @@ def relax_at_pressure(sim, p_target, spec):
     ke_tol = rx.force_tol**2 if rx.ke_tol is None else rx.ke_tol
     total = (rx.time_max or 10 * rx.time) if converged_mode else rx.time
     nsteps = int(round(total / sim.dt))
-    # T_P first; past it only a rigid packing goes on (to time_max), as in ``Simulation.relax``
+    # T_P first; past it only a solid goes on (to time_max), as in ``Simulation.relax``
     t_p = min(int(round(rx.time / sim.dt)), nsteps)
     done = skipped = 0
     conv = False
     try:
         while done + skipped < nsteps:
-            if done + skipped >= t_p and not sim.rigid():
+            if done + skipped >= t_p and not sim.solid():
                 break  # a gas, or unjammed since: not prolonged (time under the barostat
                 #        is compression)
             left = (t_p if done + skipped < t_p else nsteps) - done - skipped

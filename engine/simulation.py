@@ -85,7 +85,7 @@ RECUT = -1
 # above phi = 0.17; a packing handed over is at rest if max |F_i| < AT_REST_FORCE and its
 # kinetic energy per particle < AT_REST_FORCE^2 (the converged mode's default ke_tol).
 FIRE_FIRST_MAX_STRAIN = 2e-3
-# ... and for a packing without a rigid network, whose bonds must not change (``_fire_first``),
+# ... and for a packing that is not a solid, whose bonds must not change (``_fire_first``),
 # |d ln L| <= 1e-2: the seed's dphi = 1e-4 from phi = 0.0033, the quick sweeps' 1e-3 from 0.033
 FIRE_FIRST_MAX_STRAIN_GAS = 1e-2
 AT_REST_FORCE = 1e-6
@@ -285,7 +285,7 @@ class Simulation:
 
         ``barostat`` = (p_target, A, edot_max, p_tol) switches on the box-rate terms. ``on_chunk`` is
         called with the steps done after each kernel call. ``kemask_rattlers`` leaves the rattlers
-        of a rigid packing out of the at-rest kinetic-energy criterion (refreshed every chunk of
+        of a solid out of the at-rest kinetic-energy criterion (refreshed every chunk of
         ``MONITOR_EVERY`` steps, the energy-drift monitor's interval).
         Returns (steps integrated, steps skipped exactly, converged).
         """
@@ -509,7 +509,7 @@ class Simulation:
 
         ``fixed``: integrate exactly ``time`` (with exact shortcuts where nothing interacts).
         ``converged``: stop as soon as the packing is at rest — max |F_i| < force_tol and kinetic
-        energy per particle (rattlers of a rigid packing excluded) < ke_tol (default
+        energy per particle (rattlers of a solid excluded) < ke_tol (default
         force_tol^2).
 
         - ``fire_first`` (off by default; ``relax.fire_first``): a small protocol step of a
@@ -517,11 +517,12 @@ class Simulation:
           far fewer steps than damped dynamics. FIRE then runs at once when the packing was at
           rest before the step (``at_rest``: the last relaxation converged, or it was handed
           over with max |F_i| < AT_REST_FORCE and kinetic energy per particle <
-          AT_REST_FORCE^2) and either is rigid (has a non-rattler contact network) and the
-          rescales since then sum to |d ln L| <= FIRE_FIRST_MAX_STRAIN, or is not rigid but
+          AT_REST_FORCE^2) and either is a solid (``observables.Contacts.solid``: a
+          non-rattler network that wraps the box, or one cluster of all particles) and the
+          rescales since then sum to |d ln L| <= FIRE_FIRST_MAX_STRAIN, or is not a solid but
           has bonded clusters (a cohesive gas) and |d ln L| <= FIRE_FIRST_MAX_STRAIN_GAS
           (``_fire_first``). The result is kept, converged or out of FIRE time, only if the
-          packing is still rigid (for clusters: has exactly the bonds it had at rest).
+          packing is still a solid (for clusters: has exactly the bonds it had at rest).
           Otherwise (the step unjammed it, a bond broke or formed) the state is restored
           exactly and relaxed as below, so that a packing that unjams becomes a moving gas as
           in the seed's dynamics, never a frozen one. Far from a minimum (a random placement,
@@ -533,9 +534,10 @@ class Simulation:
           gel's compression reaches p > 0 at a lower phi).
         - Otherwise the seed's damped dynamics run for at most ``time``, checked every
           ``check_every`` steps. A granular gas that still moves at ``time`` is not cut short
-          and not prolonged: it stops at ``time`` like the fixed mode (unconverged). A packing
-          with a rigid contact network not yet at rest is then finished by FIRE
-          (``minimize``).
+          and not prolonged: it stops at ``time`` like the fixed mode (unconverged), also when
+          rigid clusters float in it. A solid (``observables.Contacts.solid``) not yet at
+          rest is then finished by FIRE (``minimize``). (Until 2026-12-22 any non-rattler
+          network was, so that a floating cluster had FIRE stop the whole gas.)
 
         FIRE gets at most ``time_max`` (default 10 ``time``) of FIRE time, less the damped time
         already used.
@@ -553,7 +555,7 @@ class Simulation:
                     return r
             done, skipped, conv = self.advance(nsteps, ftol=force_tol, ketol=ke_tol,
                                                check_every=check_every, kemask_rattlers=True)
-            if not conv and self.rigid():
+            if not conv and self.solid():
                 tmax = 10 * time if time_max is None else time_max
                 steps, conv, t_fire = self.minimize(force_tol, max(tmax - time, 0.0))
                 self._forces_now()
@@ -580,8 +582,8 @@ class Simulation:
         """FIRE at once after a small step from a minimum; None (state restored exactly) unless
         the result may stand for the damped dynamics' (``relax``):
 
-        - a rigid packing must end still rigid;
-        - a packing without a rigid network (clusters of a cohesive gas) must end with exactly
+        - a solid must end still a solid;
+        - a packing that is not a solid (clusters of a cohesive gas) must end with exactly
           the interacting pairs it had at rest before the step, which are also those after the
           step: no bond broke and none formed, so there was no collision or break-up whose
           outcome the dynamics would decide; a step that leaves no pair interacting needs no
@@ -598,10 +600,10 @@ class Simulation:
         it does not); FIRE corrects what the predictor got wrong.
         """
         start = self.contacts()
-        if start.n_interacting == 0 or (start.rigid
+        if start.n_interacting == 0 or (start.solid
                                         and self.strain_since_rest > FIRE_FIRST_MAX_STRAIN):
             return None
-        keys = None if start.rigid else self._pair_keys()
+        keys = None if start.solid else self._pair_keys()
         if keys is not None and not (self._rest_pairs is not None
                                      and np.array_equal(keys, self._rest_pairs)):
             return None
@@ -618,7 +620,7 @@ class Simulation:
                     self.x[:] = saved[0]
         self._response = None
         steps, conv, t_fire = self.minimize(force_tol, time_max)
-        if self.rigid() if keys is None else np.array_equal(self._pair_keys(), keys):
+        if self.solid() if keys is None else np.array_equal(self._pair_keys(), keys):
             self._forces_now()
             if conv and self.dlnL_since_rest != 0.0:
                 d = min_image_array(self.x - saved[0], self.L, self.gamma)
@@ -699,15 +701,20 @@ class Simulation:
         return self._per_state("contacts", lambda: contacts(self.packing(), self.pairs()))
 
     def update_kemask(self):
-        """Exclude the rattlers of a rigid packing from the at-rest kinetic-energy criterion."""
+        """Exclude the rattlers of a solid (``observables.Contacts.solid``) from the at-rest
+        kinetic-energy criterion (not those of a gas with rigid clusters: the gas must come
+        to rest)."""
         c = self.contacts()
         self.kemask[:] = 1.0
-        if c.rigid:
+        if c.solid:
             self.kemask[c.rattler] = 0.0
 
-    def rigid(self):
-        """Does a non-rattler contact network exist?"""
-        return self.contacts().rigid
+    def solid(self):
+        """Is the packing one solid (``observables.Contacts.solid``: a non-rattler network that
+        wraps the box, or one cluster of all particles)? Only a solid is finished by FIRE or
+        prolonged past T_R: rigid clusters floating in a moving granular gas are not (FIRE
+        would stop the gas, and with it their collisions)."""
+        return self.contacts().solid
 
     def _forces_now(self):
         """Refresh F and out[] at the current state without moving (a zero-step kernel call)."""

@@ -60,7 +60,7 @@ def test_fire_first_reaches_the_damped_first_state_in_fewer_steps(jammed, alpha)
 class _SeenUnjammed(Simulation):
     """Reports every packing as unjammed after FIRE: forces the restore of FIRE-first."""
 
-    def rigid(self):
+    def solid(self):
         return False
 
 
@@ -103,7 +103,7 @@ def test_fire_first_only_from_a_minimum_and_for_small_steps(jammed):
             sim = make()
             if name == "large step":
                 sim.rescale(0.72)  # |d ln L| = 9e-3
-            assert sim.rigid(), name
+            assert sim.solid(), name
             r = sim.relax(50.0, mode="converged", force_tol=1e-9, fire_first=fire_first)
             runs.append((r, sim.x.copy()))
         assert runs[0][0] == runs[1][0], name
@@ -115,7 +115,7 @@ def test_fire_first_relaxes_a_bonded_cohesive_gas_like_the_dynamics():
     bonds unchanged) and the damped dynamics end in the same state."""
     sim0 = Simulation(engine.random_packing(300, 0.1, 3, 0.01))
     sim0.relax(100.0, mode="converged", force_tol=1e-12)
-    assert sim0.at_rest and not sim0.rigid() and sim0.contacts().n_interacting > 0
+    assert sim0.at_rest and not sim0.contacts().rigid and sim0.contacts().n_interacting > 0
     rest = sim0.packing()
     out = {}
     for fire_first in (True, False):
@@ -225,3 +225,28 @@ def test_fire_with_a_skin_below_the_sublist_skin_uses_the_verlet_list(jammed):
     sim = Simulation(pk, skin=0.5 * INNER_SKIN)
     steps, conv, _ = sim.minimize(1e-9, 2000.0)
     assert conv and sim._elastic_max_force() < 1e-9 and sim.n_builds > 1
+
+
+def test_converged_mode_leaves_a_gas_with_floating_clusters_moving():
+    """A cohesive gas with rigid clusters (a non-rattler network that neither wraps the box
+    nor holds every particle) is a moving gas, not a solid to finish by FIRE: the converged
+    mode runs it for T_R exactly as the fixed mode does, bitwise, instead of stopping every
+    particle (referee review, 2026-12-22). Once the network wraps the box, FIRE finishes it
+    (velocities 0)."""
+    import copy
+    sim = Simulation(engine.random_packing(200, 0.30, 5, alpha=0.05))
+    seen = set()
+    for phi in np.round(np.arange(0.30, 0.385, 0.01), 2):
+        sim.rescale(phi)
+        twin = copy.deepcopy(sim)
+        twin.relax(100.0, mode="fixed")
+        r = sim.relax(100.0, mode="converged")
+        c = sim.contacts()
+        seen.add((c.rigid, c.solid))
+        if not c.solid:
+            assert r.time == 100.0 and not r.converged
+            assert np.array_equal(sim.x, twin.x) and np.array_equal(sim.v, twin.v), phi
+            assert np.any(sim.v != 0)
+        else:
+            assert not np.any(sim.v) and r.time > 100.0
+    assert {(True, False), (True, True)} <= seen  # floating clusters, then a wrapping network
