@@ -291,3 +291,28 @@ def test_unreachable_scheduler_exit_1(sweep_file, tmp_path, capsys, monkeypatch)
                    "tcp://127.0.0.1:1"])
     assert rc == 1
     assert "cannot connect to the scheduler at tcp://127.0.0.1:1" in capsys.readouterr().err
+
+
+def test_a_plan_that_drops_runs_or_changes_file_is_announced(sweep_file, tmp_path):
+    """Two sweep files with one name share a results directory, and a run of either replaces
+    the other's plan.json, leaving the other's runs out of figures and in_plan: the run says
+    so, and says how many runs of the earlier plan the new one drops (new-user review)."""
+    import io
+    from workflow.runner import run_sweep
+    results = tmp_path / "results"
+    first = load_sweep(sweep_file)
+    Store(results, first.name).prepare(first)
+    other = tmp_path / "copy.toml"
+    other.write_text(SWEEP.replace("alpha = [0.0, 0.001]", "alpha = [0.0]")
+                     .replace("seed = [1, 2, 3]", "seed = [1]"))
+    second = load_sweep(other)
+    store = Store(results, second.name)
+    _complete_run(second.specs[0], store)  # so the run below computes nothing
+    out = io.StringIO()
+    run_sweep(second, results, out=out)
+    text = out.getvalue()
+    assert f"was last run from {sweep_file.resolve()}, now from {other.resolve()}" in text
+    assert "note: 5 runs of the earlier plan of sweep c are not in this one" in text
+    out = io.StringIO()
+    run_sweep(second, results, out=out)  # the same file again: nothing to announce
+    assert "note:" not in out.getvalue()

@@ -631,3 +631,23 @@ def test_fig1c_line_is_the_fit_on_the_shear_stable_repulsive_points(tiny):
     x, y = rep["sqrt_p"].to_numpy(), rep["G_mean"].to_numpy()
     assert meta["n"] == len(rep) >= 2
     assert meta["slope"] == pytest.approx(np.dot(x, y) / np.dot(x, x), rel=1e-12)
+
+
+def test_sizes_left_out_of_the_figures_get_a_note(tmp_path):
+    """The figures draw one N per alpha (the largest, or --N): the runs of the other sizes
+    are named in a note with their count, not dropped silently (new-user review)."""
+    from types import SimpleNamespace
+    ds = xr.Dataset()
+
+    def run(alpha, N, protocol="phi"):
+        return SimpleNamespace(protocol=protocol, alpha=alpha, N=N, ds=ds, sweep="s")
+    runs = [run(0.0, 256), run(0.0, 128), run(0.0, 128), run(0.005, 128), run(0.0, 64, "pressure"),
+            run(0.0, 512, "pressure")]
+    notes = figures.Context(runs, tmp_path).notes
+    assert notes == ["phi protocol alpha = 0, N = 128: 2 runs not drawn: the figures draw one N "
+                     "per alpha, the largest unless --N is given (--N picks it)",
+                     "pressure protocol alpha = 0, N = 64: 1 run not drawn: the figures draw "
+                     "one N per alpha, the largest unless --N is given"]
+    notes = figures.Context(runs, tmp_path, N=128).notes
+    assert [n.split(":")[0] for n in notes] == ["phi protocol alpha = 0, N = 256",
+                                                "pressure protocol alpha = 0, N = 64"]

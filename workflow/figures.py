@@ -211,6 +211,15 @@ class Context:
         self.pressure_groups = fd.group_runs(runs, "pressure")
         self.phi_main = fd.main_groups(self.phi_groups, N)
         self.pressure_main = fd.main_groups(self.pressure_groups)
+        for protocol, groups, main in (("phi", self.phi_groups, self.phi_main),
+                                       ("pressure", self.pressure_groups, self.pressure_main)):
+            for (alpha, n), rs in groups.items():
+                if (alpha, n) not in main:  # (a new user missed their smaller runs)
+                    how = " (--N picks it)" if protocol == "phi" else ""
+                    self.notes.append(
+                        f"{protocol} protocol alpha = {alpha:g}, N = {n}: "
+                        f"{counted(len(rs), 'run')} not drawn: the figures draw one N per "
+                        f"alpha, the largest unless --N is given{how}")
         self.mixed = []  # one line per group whose runs differ in more than the seed
         for groups in (self.phi_main, self.pressure_main):
             for (alpha, n), rs in groups.items():

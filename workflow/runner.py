@@ -235,11 +235,21 @@ def run_sweep(sweep, results_dir="results", *, workers=None, scheduler=None, sec
     """
     out = out or sys.stdout
     store = Store(results_dir, sweep.name)
-    store.prepare(sweep)
+    change = store.prepare(sweep)
     store.clean_temporaries()
     summary = Summary(sweep.name, len(sweep.runs))
     display = Display(out, sweep, interval=interval)
     display.event(f"sweep {sweep.name}: {counted(len(sweep.runs), 'run')}, results in {store.root}")
+    if change.source:
+        display.event(f"note: sweep {sweep.name} was last run from {change.source}, now from "
+                      f"{os.path.abspath(sweep.path)}: sweep files that share a name share "
+                      "its results directory and replace each other's plan")
+    if change.dropped:
+        display.event(f"note: {counted(change.dropped, 'run')} of the earlier plan of sweep "
+                      f"{sweep.name} {'is' if change.dropped == 1 else 'are'} not in this one: "
+                      "the files stay, but figures and the catalog's in_plan leave them out "
+                      "(jamsweep status lists them); running the earlier sweep file again "
+                      "restores them")
 
     todo = []
     for r in sweep.runs:

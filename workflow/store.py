@@ -53,7 +53,9 @@ import shutil
 import socket
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Optional
 
 import dask
 import numpy as np
@@ -155,6 +157,20 @@ def _gone(progress):
     return False
 
 
+@dataclass(frozen=True)
+class PlanChange:
+    """What writing a sweep's new plan.json changed: ``dropped``, the number of run ids of the
+    earlier plan that the new one does not list (their files stay, "not in plan.json"), and
+    ``source``, the earlier plan's sweep file where it was another file (two sweep files with
+    one name share a directory, and each run replaces the other's plan)."""
+    dropped: int = 0
+    source: Optional[str] = None
+
+
+def _source(sweep):
+    return os.path.abspath(sweep.path) if sweep.path else None
+
+
 class Store:
     """The part of a results directory that belongs to one sweep."""
 
@@ -183,9 +199,15 @@ class Store:
 
     # --- setting up --------------------------------------------------------------------------
     def prepare(self, sweep):
-        """Create the directories; write the sweep file's copy and plan.json."""
+        """Create the directories; write the sweep file's copy and plan.json. Returns what the
+        new plan changes for the user to hear of (``PlanChange``)."""
         self.runs.mkdir(parents=True, exist_ok=True)
         self.checkpoints.mkdir(parents=True, exist_ok=True)
+        before = self.read_plan() or {}
+        change = PlanChange(
+            dropped=len({r.get("run_id") for r in before.get("runs", [])} - set(sweep.run_ids)),
+            source=before.get("source") if before.get("source") not in (None, _source(sweep))
+            else None)
         copy = self.root / "sweep.toml"
         if copy.exists():
             old = copy.read_text(encoding="utf-8", errors="replace")
@@ -194,7 +216,9 @@ class Store:
                 os.replace(copy, self.root / f"sweep.{stamp.strftime('%Y%m%dT%H%M%SZ')}.toml")
         if not copy.exists():
             atomic_write_bytes(copy, sweep.text.encode("utf-8"))
-        atomic_write_json(self.root / "plan.json", {"written": utcnow(), **sweep.plan()})
+        atomic_write_json(self.root / "plan.json",
+                          {"written": utcnow(), "source": _source(sweep), **sweep.plan()})
+        return change
 
     def read_plan(self):
         """plan.json of this sweep, or None."""
