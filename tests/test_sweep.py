@@ -438,3 +438,21 @@ def test_counts_of_cross_field_errors_say_that_each_combination_gives_its_first(
     lines = [x for x in str(e.value).splitlines() if "grid combinations" in x]
     assert len(lines) == 2
     assert all("a combination reports only its first such error" in x for x in lines)
+
+
+def test_a_protocol_or_relax_block_left_out_is_warned_of(tmp_path):
+    """A file without the [phi] (or, for pressure runs, [pressure]) or [relax] block that its
+    runs read silently runs RunSpec's defaults, the seed's 8501-state protocol with a fixed
+    T_R: valid, with one warning per block naming the defaults (new-user review)."""
+    base = 'name = "w"\n[grid]\nalpha = [0.0]\nN = [128]\nseed = [1]\n'
+    sw = load_sweep(write(tmp_path, base))
+    lines = sw.warnings()
+    assert len(lines) == 2
+    assert "no [phi] block" in lines[0] and "phi_initial = 0.01" in lines[0]
+    assert "dphi = 0.0001" in lines[0]
+    assert "no [relax] block" in lines[1] and "relax_mode = fixed" in lines[1]
+    given = base + '[phi]\nphi_initial = 0.3\n[relax]\nmode = "converged"\n'
+    assert load_sweep(write(tmp_path, given)).warnings() == []
+    pressure = given.replace("seed = [1]", 'seed = [1]\nprotocol = ["pressure"]')
+    lines = load_sweep(write(tmp_path, pressure)).warnings()
+    assert len(lines) == 1 and "no [pressure] block" in lines[0] and "p_max = 0.017" in lines[0]

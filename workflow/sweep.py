@@ -153,6 +153,25 @@ class Sweep:
                 out.append(name)
         return out
 
+    def _defaulted_blocks(self) -> list:
+        """A protocol or relaxation block that the runs read but the file leaves out entirely:
+        its RunSpec defaults (the seed's full protocol: 8501 states from phi = 0.01, or a
+        fixed T_R) apply silently otherwise (new-user review)."""
+        from engine.spec import flat_paths
+        given = set(self.fixed) | set(self.axes)
+        out = []
+        for block in ("phi", "pressure", "relax"):
+            names = [n for n, path in flat_paths().items() if path[0] == block]
+            users = [r for r in self.runs
+                     if any(reads(r.spec, n) for n in names)]
+            if users and not given & set(names):
+                flat = users[0].spec.flat()
+                values = ", ".join(f"{n} = {flat[n]}" for n in names
+                                   if reads(users[0].spec, n) and flat[n] is not None)
+                out.append(f"{self.path}: no [{block}] block: its RunSpec defaults apply "
+                           f"({values})")
+        return out
+
     def warnings(self) -> list:
         """Settings that are valid but likely not what the physicist meant, one line each.
 
@@ -164,7 +183,7 @@ class Sweep:
         network tears apart in one step (the accuracy study does this on purpose, which is why
         it is not an error).
         """
-        out, seen = [], set()
+        out, seen = self._defaulted_blocks(), set()
         for r in self.runs:
             s = r.spec
             if s.protocol != "phi" or s.alpha == 0:
