@@ -49,7 +49,10 @@ class PhiProtocol(BaseModel):
     """phi-controlled compression then decompression (seed main text and Supplemental)."""
     model_config = _CFG
     # (phi >= PHI_LOWEST: the grid is rounded to PHI_DECIMALS decimals, protocols.phi_grid)
-    phi_initial: float = Field(0.01, ge=PHI_LOWEST, le=PHI_RANDOM_MAX)
+    phi_initial: float = Field(0.01, ge=PHI_LOWEST, le=PHI_RANDOM_MAX,
+                               description="particles are placed at random without overlaps, "
+                                           f"possible up to {PHI_RANDOM_MAX}; compress from "
+                                           "there")
     phi_max: float = Field(0.68, gt=0.0, lt=0.9)
     phi_min: float = Field(0.50, ge=PHI_LOWEST, lt=0.9)
     dphi: float = Field(1e-4, gt=0.0, le=0.1)
@@ -120,7 +123,9 @@ class RunSpec(BaseModel):
     """Every parameter of one run (units k = m = ell_c = 1). Raises ValueError on bad input."""
     model_config = _CFG
     protocol: Literal["phi", "pressure"] = "phi"
-    N: int = Field(ge=2, le=10_000_000)
+    N: int = Field(ge=2, le=10_000_000,
+                   description="the box must also be longer than 3 neighbour-list ranges "
+                               "at the densest state, checked with phi")
     alpha: float = Field(0.0, ge=0.0, lt=0.5)
     seed: int = Field(0, ge=0, le=2**63 - 1)  # (what netCDF's and pandas' int64 hold)
     phi: PhiProtocol = PhiProtocol()

@@ -61,6 +61,9 @@ INVALID = [
      'relax.time = "10": relax_time must be a number in (0, 1e7]'),
     ("negative-size", edit("N = [100]", "N = [-5]"),
      "grid.N[0] = -5: N must be in [2, 10000000]"),
+    ("dense-start", edit("phi_initial = 0.3", "phi_initial = 0.5"),
+     "phi.phi_initial = 0.5: phi_initial must be in [0.0001, 0.3] (particles are placed at "
+     "random without overlaps, possible up to 0.3; compress from there)"),
     ("zero-dphi", edit("dphi = 0.02", "dphi = 0.0"), "phi.dphi = 0.0: dphi must be in (0, 0.1]"),
     ("nan", edit("time = 10.0", "time = nan"),
      "relax.time = nan: relax_time must be a finite number in (0, 1e7] (not nan or inf)"),

@@ -494,8 +494,9 @@ def _describe(flat, d, info):
     """'alpha must be in [0, 0.5)' and the like, from the error type and the field's bounds."""
     rng = _range(info)
     t = d["type"]
+    why = f" ({info.description})" if info.description else ""
     if t in ("greater_than", "greater_than_equal", "less_than", "less_than_equal"):
-        return f"{flat} must be {rng}" if rng else f"{flat}: {d['msg']}"
+        return f"{flat} must be {rng}{why}" if rng else f"{flat}: {d['msg']}"
     if t == "literal_error":
         return f"{flat} must be one of {d['ctx']['expected']}"
     if t in _TYPE_WORDS:
@@ -504,7 +505,7 @@ def _describe(flat, d, info):
             what += " (not nan or inf)"
         if isinstance(d.get("input"), bool) and t != "bool_type":
             what += ", not a boolean"
-        return f"{flat} must be {what}"
+        return f"{flat} must be {what}{why if rng else ''}"
     return f"{flat}: {d['msg']}"
 
 
