@@ -110,7 +110,13 @@ def diameter(alpha):
 
 
 def to_koeze(alpha):
-    """Map alpha to the Koeze convention: (sigma, a) with sigma = (1-2 alpha) ell_c, a = alpha/(1-2 alpha)."""
+    """Map alpha to the Koeze convention: (sigma, a) with sigma = (1-2 alpha) ell_c, a = alpha/(1-2 alpha).
+
+    Only lengths and the force law are mapped (seed Supplemental, the force written with sigma
+    and a). Observables defined with another length follow from it: a packing fraction on
+    diameter sigma is phi (sigma/d)^3 = phi ((1 - 2 alpha)/(1 - alpha))^3 of this phi (on
+    d = (1 - alpha) ell_c), and a stress p in units of E = k/ell_c is (1 - 2 alpha) p in
+    units of k/sigma. Which diameter a study's phi uses is that study's convention: check before comparing."""
     a = check_alpha(alpha)
     return 1.0 - 2.0 * a, a / (1.0 - 2.0 * a)
 
