@@ -283,6 +283,11 @@ def test_alignment_of_runs_with_different_phi_grids(results):
 def test_round_grid_is_significant_digits():
     assert catalog.grid.round_grid([0.1 + 0.2, 0.3, 1e-5 * 3, 0.0]).tolist() == [0.3, 0.3, 3e-5, 0.0]
     assert catalog.grid.round_grid([0.5500000000000002])[0] == 0.55
+    # GRID_DIGITS = 10 significant digits, no fewer: the finest phi grids (dphi down to 1e-9,
+    # tests/test_protocol.py) keep their states apart; the 11th digit is dropped
+    phi = np.array([0.3000000013, 0.3000000027, 0.1234567891, 1.234567891e-5])
+    assert catalog.grid.round_grid(phi).tolist() == phi.tolist()
+    assert catalog.grid.round_grid(phi + 3e-11 * np.array([1, 1, 1, 1e-5])).tolist() == phi.tolist()
 
 
 def test_pressure_protocol_and_mixed_protocols(results):
@@ -592,6 +597,11 @@ def test_an_unset_optional_field_is_missing_in_a_numeric_column(results):
     assert by_id["cap"] == 5000.0 and np.isnan(by_id["default"])
     assert list(runs.query("relax_time_max > 100").run_id) == ["cap"]
     assert list(runs[runs.G_method == "linear_response"].run_id) == ["cap", "default"]
+    # None matches the missing value, alone or in a list beside numbers
+    cat = catalog.open_catalog(results)
+    assert cat.search(relax_time_max=None).run_ids == ["default"]
+    assert sorted(cat.search(relax_time_max=[5000.0, None]).run_ids) == ["cap", "default"]
+    assert cat.search(relax_time_max=[5000.0]).run_ids == ["cap"]
     # an index written before version 2 kept the attribute's "none": it is rebuilt, not served
     index = results / INDEX_NAME
     data = json.loads(index.read_text())

@@ -555,3 +555,41 @@ def test_a_gas_has_zero_modulus_by_every_method():
     assert engine.shear_modulus(gas, "quasistatic", equilibrium_tol=None) == 0.0
     m = shear_modulus_details(gas, "oscillatory", omega=0.1, cycles=1, equilibrium_tol=None)
     assert m.value == 0.0 and m.residual == float("inf")
+
+
+@pytest.mark.parametrize("r_c, r_t, held", [(0.55, 0.85, False), (0.79, 0.89, True)])
+def test_floppy_rule_keeps_a_pulled_particle_only_if_its_block_is_positive_definite(r_c, r_t,
+                                                                                    held):
+    """Particle 0 with three pairs (alpha = 0.1): compressed by two along +-x at r_c, pulled by
+    one along y at r_t (stabilising attractive, f < 0). Its diagonal block of M (from the
+    assembled Hessian) is diag(2 - f_t/r_t, 1 - 2 f_c/r_c, -2 f_c/r_c - f_t/r_t): at
+    r_c = 0.55 the z entry is negative (not positive definite, though its largest eigenvalue is
+    > 0), so 0 is a rattler, and then so is 3, left with no pair; at r_c = 0.79 the block is
+    positive definite and 0 stays, held with 3 by their pair in tension. 1 and 2 (one pair
+    each, in compression) are rattlers either way."""
+    alpha, c = 0.1, np.array([5.0, 5.0, 5.0])
+    x = np.array([c, c + [r_c, 0, 0], c - [r_c, 0, 0], c + [0, r_t, 0]])
+    pk = engine.Packing(x, 10.0, alpha)
+    lam = np.linalg.eigvalsh(hessian(pk).toarray()[:3, :3])
+    assert lam[-1] > 0 and (lam[0] > 0) == held
+    rat = floppy_rattlers(pk, pairs_within_cutoff(pk))
+    np.testing.assert_array_equal(rat, [not held, True, True, not held])
+
+
+@pytest.mark.parametrize("gdot", [0.0, 2e-3])
+def test_oscillatory_stress_sample_is_the_stress_tensor(gdot):
+    """The oscillatory method's sigma_xy sample (its own Numba sum) against
+    observables.stress_tensor with the kinetic and damping parts at the same shear rate: an
+    unrelaxed cohesive configuration (all three force regimes) moving under Lees–Edwards strain.
+    The shear flow's damping is what the loss modulus measures."""
+    from engine import neighbours
+    pk = engine.random_packing(150, 0.3, 3, alpha=0.1).rescaled(0.6)
+    rng = np.random.default_rng(2)
+    pk = pk.with_(velocities=1e-2 * rng.standard_normal(pk.positions.shape), strain=0.23)
+    start, nbr = neighbours.build(pk.positions, pk.L, pk.strain, 1.0)
+    got = dynamic_moduli._sigma_xy(pk.positions, pk.velocities, start, nbr, pk.L, pk.strain,
+                                   pk.alpha, 0.7, gdot)
+    want = -engine.stress_tensor(pk, kinetic=True, eta=0.7, gdot=gdot)[0, 1]
+    assert got == pytest.approx(want, rel=1e-10)
+    if gdot:  # the flow term is resolved
+        assert abs(want + engine.stress_tensor(pk, kinetic=True, eta=0.7)[0, 1]) > 1e-6 * abs(want)

@@ -264,3 +264,22 @@ def test_fit_marginal_rejects_too_few_points():
         fit_marginal([5.0, 6.5, 7.5], [0.0, 0.01, 0.02], [0.0, 0.1, 0.2])
     with pytest.raises(ValueError, match="usable points for G"):
         fit_marginal([6.2, 6.5, 6.7], [0.001, 0.002, 0.003], [np.nan, 0.1, np.nan])
+
+
+def test_fit_marginal_is_least_squares_through_the_origin_with_its_standard_error():
+    """Against scipy.optimize.curve_fit of data = c * basis (its covariance from the residual
+    variance with n - 1 degrees of freedom): additive noise on p and G, so the least-squares
+    slope differs from other estimators (e.g. the mean of data / basis, dominated by the
+    states closest to isostaticity)."""
+    from scipy.optimize import curve_fit
+    rng = np.random.default_rng(3)
+    Z = 6 + rng.uniform(0.02, 0.98, 60)
+    dZ = Z - 6
+    p = 0.0067 * dZ**2 + 2e-4 * rng.standard_normal(Z.size)
+    G = 0.0435 * dZ + 2e-3 * rng.standard_normal(Z.size)
+    Pi0, E0, info = fit_marginal(Z, p, G)
+    for got, se, basis, data in ((Pi0, info["Pi0_se"], dZ**2, p), (E0, info["E0_se"], dZ, G)):
+        c, cov = curve_fit(lambda b, k: k * b, basis, data, p0=[1.0])
+        assert got == pytest.approx(c[0], rel=1e-9)
+        assert se == pytest.approx(np.sqrt(cov[0, 0]), rel=1e-6)
+        assert abs(np.mean(data / basis) / c[0] - 1) > 0.01  # the estimators differ here

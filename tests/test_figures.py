@@ -651,3 +651,17 @@ def test_sizes_left_out_of_the_figures_get_a_note(tmp_path):
     notes = figures.Context(runs, tmp_path, N=128).notes
     assert [n.split(":")[0] for n in notes] == ["phi protocol alpha = 0, N = 256",
                                                 "pressure protocol alpha = 0, N = 64"]
+
+
+def test_phi_p0_summary_is_the_mean_and_standard_error_of_the_finite_values():
+    """Against scipy.stats.sem (ddof = 1) of the runs' finite phi_p0, per (alpha, N, branch)."""
+    from scipy import stats
+    vals = [0.601, 0.623, 0.612, np.nan, 0.640]
+    per_run = pd.DataFrame(dict(run_id=[f"r{i}" for i in range(5)], sweep="s", alpha=0.001,
+                                N=128, seed=range(5), branch="decompression", p_tol=1e-7,
+                                phi_p0=vals))
+    s = fd.phi_p0_summary(per_run).iloc[0]
+    finite = [v for v in vals if np.isfinite(v)]
+    assert s["n"] == 4
+    assert s["phi_p0_mean"] == pytest.approx(np.mean(finite), rel=1e-14)
+    assert s["phi_p0_sem"] == pytest.approx(stats.sem(finite), rel=1e-12)

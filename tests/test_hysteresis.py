@@ -239,3 +239,15 @@ def test_loop_summary_of_an_analytic_loop_and_nan_where_undefined():
     area = 2 * h * w / np.pi  # the integral of the sin bump over [0.55, 0.7]
     assert s["loop_p"] == pytest.approx(area, rel=1e-4)
     assert np.isnan(s["loop_G"])
+
+
+def test_loop_area_is_exact_for_piecewise_linear_branches_on_different_grids():
+    """Compression p = phi - 0.5 measured at 0.50 and 0.60 only; decompression a tent with its
+    peak 0.01 at 0.55, a state the compression branch does not have. Both curves are piecewise
+    linear, so the area is exact: int (phi - 0.5) - tent = 0.005 - 0.0005."""
+    run = make_run(np.array([0.50, 0.60]), np.array([0.0, 0.1]),
+                   np.array([0.60, 0.55, 0.50]), np.array([0.0, 0.01, 0.0]))
+    assert loop_area(run) == pytest.approx(0.005 - 0.0005, rel=1e-12)
+    flipped = make_run(np.array([0.50, 0.55, 0.60]), np.array([0.0, 0.01, 0.0]),
+                       np.array([0.60, 0.50]), np.array([0.1, 0.0]))
+    assert loop_area(flipped) == pytest.approx(-(0.005 - 0.0005), rel=1e-12)

@@ -117,7 +117,8 @@ def _contacts_brute_force(pk):
     return Z, pk.N - len(alive), psi
 
 
-@pytest.mark.parametrize("case", ["repulsive", "cohesive", "strongly cohesive", "unrelaxed"])
+@pytest.mark.parametrize("case", ["repulsive", "cohesive", "strongly cohesive", "unrelaxed",
+                                  "unrelaxed with rattlers"])
 def test_Z_rattlers_and_psi_match_the_definitions(jammed, case):
     """Against a brute-force count (``_contacts_brute_force``) on relaxed packings and on an
     unrelaxed one, whose many destabilising contacts (d <= r < ell_c) give Psi well above 0."""
@@ -128,16 +129,21 @@ def test_Z_rattlers_and_psi_match_the_definitions(jammed, case):
     elif case == "strongly cohesive":
         pk = engine.relax(engine.random_packing(200, 0.3, 1, 0.05).rescaled(0.55),
                           force_tol=1e-12)
-    else:
+    elif case == "unrelaxed":
         pk = engine.random_packing(200, 0.3, 4, alpha=0.1).rescaled(0.7)
+    else:  # rattlers with destabilising contacts: Psi is over the non-rattler pairs only
+        pk = engine.random_packing(200, 0.3, 1, alpha=0.1).rescaled(0.55)
     c = engine.contacts(pk)
     Z, n_rattlers, psi = _contacts_brute_force(pk)
     assert c.n_rattlers == n_rattlers
     assert c.Z == pytest.approx(Z, rel=1e-14)
     assert c.psi == pytest.approx(psi, rel=1e-14)
     assert len({tuple(p) for p in c.pairs.tolist()}) == c.pairs.shape[0] > 0
-    if case == "unrelaxed":
+    if case.startswith("unrelaxed"):
         assert c.psi > 0.1
+    if case == "unrelaxed with rattlers":  # the case tells the two fractions apart
+        r = engine.observables.pairs_within_cutoff(pk).r
+        assert c.n_rattlers > 0 and c.psi != np.mean(r[r < 1] >= pk.d)
     if case == "repulsive":
         assert 6.0 < c.Z < 9.0 and c.psi == 0.0  # jammed well above phi_J
 
@@ -234,3 +240,24 @@ def test_percolates_on_chains_and_clusters(jammed):
     pk = jammed(N=128, phi=0.66, alpha=0.0)
     assert percolates(pk)
     assert not percolates(pk.with_(L=3 * pk.L))  # the same positions, now one cluster
+
+
+@pytest.mark.parametrize("r", [0.85, 0.95])
+@pytest.mark.parametrize("gdot, edot", [(0.0, 0.0), (3e-3, 0.0), (0.0, -2e-3), (3e-3, -2e-3)])
+def test_stress_tensor_with_damping_of_one_pair_is_analytic(r, gdot, edot):
+    """Seed Eq. S5 and the stress formula written out for a single pair at alpha = 0.1
+    (d = 0.9): F_01 = [f(r) - eta v_n Theta(d - r)] n with the lab-frame normal velocity
+    v_n = (v_0 - v_1 + gdot y_01 e_x + edot r_01) . n, T = (1/V)[sum_i v_i v_i + r_01 F_01].
+    r = 0.85 is damped; r = 0.95 (locally destabilising, beyond d) carries no damping."""
+    alpha, eta, L = 0.1, 0.7, 5.0
+    n = np.array([0.5, 0.6, 0.2]) / np.linalg.norm([0.5, 0.6, 0.2])
+    r01 = r * n
+    x = np.array([[2.5, 2.5, 2.5], [2.5, 2.5, 2.5]]) - np.array([np.zeros(3), r01])
+    v = np.array([[1e-2, -2e-2, 3e-2], [-4e-2, 1e-2, 2e-2]])
+    pk = engine.Packing(x, L, alpha, velocities=v)
+    f = (1 - 2 * alpha) - r if r < 1 - alpha else r - 1.0
+    vn = (v[0] - v[1] + gdot * r01[1] * np.array([1.0, 0, 0]) + edot * r01) @ n
+    F = (f - eta * vn * (r < 1 - alpha)) * n
+    T = (v.T @ v + np.outer(r01, F)) / L**3
+    got = engine.stress_tensor(pk, kinetic=True, eta=eta, gdot=gdot, edot=edot)
+    np.testing.assert_allclose(got, T, rtol=1e-12, atol=1e-18)

@@ -229,3 +229,32 @@ def test_no_two_states_share_a_rounded_phi_at_the_finest_dphi():
     comp, decomp = protocols.phi_grid(0.3, 0.3000010000031, 0.3, 1e-9)
     for branch in (comp, decomp):
         assert np.all(np.abs(np.diff(branch)) > 0)
+
+
+def test_measured_state_energies_and_force_by_brute_force():
+    """measure_state's per-particle energies and max |F_i| against every pair written out
+    (minimum image, seed Eq. 1 and its energy) on an unrelaxed, moving cohesive packing:
+    energy = sum_<ij> U(r_ij) / N, kinetic_energy = sum_i |v_i|^2 / (2 N) (m = 1),
+    max_force = max_i |sum_j f(r_ij) n_ij|."""
+    from engine.simulation import Simulation
+    pk = engine.random_packing(80, 0.3, 5, alpha=0.1).rescaled(0.6)
+    rng = np.random.default_rng(4)
+    pk = pk.with_(velocities=1e-2 * rng.standard_normal(pk.positions.shape))
+    sim = Simulation(pk, eta=1.0, dt=0.05)
+    _, _, m = protocols.measure_state(sim, 1.0)
+    x, v, L, a = pk.positions, pk.velocities, pk.L, pk.alpha
+    U, F = 0.0, np.zeros_like(x)
+    for i in range(pk.N):
+        d = x[i] - x
+        d -= L * np.round(d / L)
+        r = np.sqrt((d * d).sum(1))
+        r[i] = np.inf
+        f = np.where(r < 1 - a, (1 - 2 * a) - r, np.where(r < 1, r - 1, 0.0))
+        u = np.where(r < 1 - a, 0.5 * ((1 - 2 * a) - r) ** 2 - a * a,
+                     np.where(r < 1, -0.5 * (1 - r) ** 2, 0.0))
+        U += 0.5 * u.sum()
+        F[i] = (f / r) @ d
+    assert m["energy"] == pytest.approx(U / pk.N, rel=1e-12)
+    assert m["kinetic_energy"] == pytest.approx(0.5 * np.sum(v * v) / pk.N, rel=1e-12)
+    assert m["max_force"] == pytest.approx(np.sqrt(np.max(np.sum(F * F, 1))), rel=1e-10)
+    assert m["L"] == L

@@ -177,3 +177,63 @@ def test_S_of_two_single_frequency_spectra_is_analytic():
     assert float(ds.S) == pytest.approx(np.log(q) / (q - 1) * (1 / a1 - 1 / a2), rel=1e-12)
     assert float(ds.S_modes) == pytest.approx(1 / w1 - 1 / w2, rel=1e-12)
     assert int(ds.n_modes_M) == n and int(ds.n_zero_M) == 3
+
+
+def test_modes_outside_the_range_stay_in_the_normalisation():
+    """n modes of M: n_in at omega_1 inside [omega_min, omega_max], the rest at 20 > omega_max;
+    M_un: all n at omega_2. D counts per mode of the whole spectrum (module docstring), so
+    int D_M d omega = n_in / n, S_modes = (n_in / n) / omega_1 - 1 / omega_2, and S (one bin each,
+    of lower edge a_c, ratio q) = ln q / (q - 1) [(n_in / n) / a_1 - 1 / a_2]."""
+    w1, w2, n, n_in = 0.3, 2.0, 60, 45
+    lam_M = np.concatenate([[0.0] * 3, np.full(n_in, w1**2), np.full(n - n_in, 20.0**2)])
+    lam_Mun = np.concatenate([[0.0] * 3, np.full(n, w2**2)])
+    ds = spectra.from_eigenvalues(lam_M, lam_Mun, bins=10, omega_min=0.1, omega_max=10.0)
+    assert int(ds.n_modes_M) == n and int(ds.n_outside_M) == n - n_in
+    width = ds.omega_upper - ds.omega_lower
+    assert float((ds.D_M * width).sum()) == pytest.approx(n_in / n, rel=1e-12)
+    assert float((ds.D_Mun * width).sum()) == pytest.approx(1.0, rel=1e-12)
+    assert float(ds.S_modes) == pytest.approx(n_in / n / w1 - 1 / w2, rel=1e-12)
+    q = 10.0 ** (2 / 10)
+    a1 = 0.1 * q ** np.floor(np.log(w1 / 0.1) / np.log(q))
+    a2 = 0.1 * q ** np.floor(np.log(w2 / 0.1) / np.log(q))
+    assert float(ds.S) == pytest.approx(np.log(q) / (q - 1) * (n_in / n / a1 - 1 / a2), rel=1e-12)
+
+
+@pytest.mark.parametrize("scale", [1e-9, 1.0, 1e6])
+def test_mode_classification_is_relative_to_the_spectrum(scale):
+    """Zero modes are |lambda| <= zero_tol max|lambda| (module docstring): the counts of a
+    spectrum do not change when every eigenvalue is scaled (a stiffness k != 1, or a soft
+    packing with max lambda << 1)."""
+    lam = np.concatenate([[1e-15, -2e-15, 3e-16, -0.5],
+                          np.random.default_rng(1).uniform(1e-3, 4.0, 200)])
+    w, nz, nneg = spectra.classify(scale * lam)
+    assert (w.size, nz, nneg) == (200, 3, 1)
+    np.testing.assert_allclose(w, np.sqrt(scale * lam[4:]), rtol=1e-12)
+
+
+def test_gr_of_a_few_ideal_gas_points_is_one():
+    """g normalises by the N (N - 1) / 2 pairs of the box: for N = 5 uniform points, averaged
+    over 2000 boxes, the pair count within r_max is 1 per expected ideal-gas pair to within
+    its Poisson error (~1.5 %); N^2 / 2 pairs would give 0.8."""
+    rng = np.random.default_rng(11)
+    N, L, r_max, boxes = 5, 8.0, 3.0, 2000
+    g = np.zeros(3)
+    for _ in range(boxes):
+        pk = engine.Packing(rng.random((N, 3)) * L, L)
+        g += engine.pair_distribution(pk, bins=3, r_max=r_max).gr.values / boxes
+    shell = np.diff(np.linspace(0, r_max, 4) ** 3)
+    g_mean = float(np.sum(g * shell) / shell.sum())  # g over the whole sphere r < r_max
+    assert g_mean == pytest.approx(1.0, abs=0.06)
+
+
+def test_gr_coordinate_is_the_bin_centre_at_the_fcc_peak():
+    """FCC with nearest neighbours at r0 a quarter of a bin above a bin's lower edge: the
+    r coordinate of the bin holding every nearest-neighbour pair lies within half a bin of r0."""
+    h = 0.015
+    r0 = 65 * h + 0.25 * h          # bins of width 0.015 on [0, 1.5)
+    alpha = 0.01
+    pk = engine.lattice_packing("fcc", 4, FCC_PHI_CLOSE * ((1 - alpha) / r0) ** 3, alpha)
+    ds = engine.pair_distribution(pk, bins=100, r_max=1.5)
+    k = int(np.argmax(ds.gr_counts.values))
+    assert int(ds.gr_counts[k]) == 6 * pk.N
+    assert abs(float(ds.r[k]) - r0) <= h / 2
