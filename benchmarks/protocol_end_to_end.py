@@ -10,8 +10,8 @@ up to 0.68 (6701 states), then down by 1e-4 to phi_min = 0.50 (1800 states), T_R
 state. ``fixed``: every state runs T_R (the seed; the engine's exact free-flight shortcuts still
 skip whole steps where no pair interacts). ``converged``: the same damped dynamics, stopped as
 soon as the packing is at rest (max |F_i| < force_tol = 1e-10, kinetic energy per non-rattler
-< force_tol^2), a moving gas runs T_R like the fixed mode, a rigid packing not at rest after T_R
-is finished by FIRE (``Simulation.relax``). ``converged:fire`` (``relax.fire_first``): FIRE at
+< force_tol^2), a moving gas runs T_R like the fixed mode, a solid (``Contacts.solid``) not at
+rest after T_R is finished by FIRE (``Simulation.relax``). ``converged:fire`` (``relax.fire_first``): FIRE at
 once after each small step from a minimum, a different protocol (other minima; docs/accuracy.md).
 A fixed-mode run is hours of compute, so the script measures windows and extrapolates:
 

@@ -133,7 +133,8 @@ def run(spec, *, checkpoint=None, progress=None, initial=None, shortcuts=True, s
                      run_id=run_id, shortcuts=shortcuts, specialise=specialise)
     rows, extra = {}, {"vdos": [], "gr": [], "snapshot": []}
     first, unjammed = 0, 0
-    ended_by = "plan"  # or what ended it before its last planned state (attribute ``ended_by``)
+    ended_by = "plan"  # or the rule that ended the run at its last state, even where that is
+    #                    the last planned one (attribute ``ended_by``)
     wall_before = 0.0  # wall time of the earlier sessions up to the checkpoint resumed from
     state = checkpoint.load() if checkpoint is not None else None
     if state is not None:

@@ -89,8 +89,9 @@ particles. In a gas at phi = 0.05 they took the kernel from 50 to 38 us per step
 (docs/benchmarks.md, profile).
 
 The convergence check ("at rest": max |F_i| < ftol and kinetic energy per particle < ketol) weighs
-each particle's kinetic energy by ``kemask``: the caller excludes rattlers of a rigid packing,
-which fly freely inside their cages and carry no force (see ``Simulation.relax``).
+each particle's kinetic energy by ``kemask``: the caller excludes the rattlers of a solid
+(``observables.Contacts``), which fly freely inside their cages and carry no force (see
+``Simulation.relax``).
 """
 
 from contextlib import contextmanager

@@ -17,8 +17,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
 from . import neighbours
 from .box import le_offset, min_image
@@ -153,7 +151,14 @@ def net_forces(packing, pairs=None):
 
 @dataclass(frozen=True)
 class Contacts:
-    """The interacting-contact network after rattler removal."""
+    """The interacting-contact network after rattler removal.
+
+    ``solid``: the particles form one solid: a non-rattler network that wraps the box (a
+    jammed packing or a gel, whose rattlers alone move, in their cages), or a non-rattler
+    network whose interacting pairs, rattlers' included, link every particle into one cluster
+    (a collapsed cohesive system). Rigid clusters floating in a granular gas, or one cluster
+    and a single free particle, are ``rigid`` but not solid.
+    """
     Z: float
     n_rattlers: int
     rattler: np.ndarray      # bool (N,)
@@ -161,21 +166,13 @@ class Contacts:
     pairs: np.ndarray        # (M, 2) non-rattler interacting pairs
     n_interacting: int       # all interacting pairs, rattlers included
     wraps: bool              # the non-rattler network wraps the periodic box (``percolates``)
-    one_cluster: bool        # the interacting pairs link every particle into one cluster
+    solid: bool              # one solid (above)
 
     @property
     def rigid(self):
         """True when a non-rattler contact network exists (DESIGN.md's rigidity: a floating
         cluster of a cohesive gas counts)."""
         return self.pairs.shape[0] > 0
-
-    @property
-    def solid(self):
-        """True when the particles form one solid: a non-rattler network that wraps the box
-        (a jammed packing or a gel, whose rattlers alone move, in their cages), or one
-        cluster that holds every particle (a collapsed cohesive system). Rigid clusters
-        floating in a granular gas are rigid but not solid."""
-        return self.rigid and (self.wraps or self.one_cluster)
 
 
 def remove_rattlers(N, i, j, z_min=4, stays=None):
@@ -198,45 +195,82 @@ def remove_rattlers(N, i, j, z_min=4, stays=None):
 
 
 @njit(cache=True)
-def _wraps(N, i, j, n):
-    """Weighted union-find over the pairs (i_k, j_k) whose image of j_k next to i_k is j_k's
-    position minus the image vector n_k (three integers): True once two paths reach one
-    particle in different images of the box (a cluster that wraps it)."""
+def _root(parent, a):
+    """The root of a in a union-find forest, halving the path on the way."""
+    while parent[a] != a:
+        parent[a] = parent[parent[a]]
+        a = parent[a]
+    return a
+
+
+@njit(cache=True)
+def _network(x, L, off, i, j, sep, r, rattler, clusters):
+    """One pass over the pairs (i_k, j_k) with minimum-image separations sep_k and distances
+    r_k; those with r_k < ell_c interact. Returns (wraps, one_cluster):
+
+    - wraps: the interacting pairs of non-rattlers wrap the box. A union-find whose nodes
+      carry their image of the box relative to their root: pair k puts j_k's image next to
+      i_k at label(i_k) - n_k, with n_k the three integers of the lattice vector
+      sep_k - (x_i - x_j) = n_x L e_x + n_y (off, L, 0) + n_z L e_z (Lees–Edwards images,
+      ``box``); two paths that reach one particle in different images close a cycle around
+      the box.
+    - one_cluster (only with ``clusters`` and where the network does not wrap): all
+      interacting pairs, rattlers' included, link every particle into one cluster.
+    """
+    N = x.shape[0]
     parent = np.arange(N)
-    off = np.zeros((N, 3), np.int64)  # a particle's image relative to its parent's
-
-    def find(a):
-        o0 = o1 = o2 = 0
-        b = a
-        while parent[b] != b:
-            o0 += off[b, 0]
-            o1 += off[b, 1]
-            o2 += off[b, 2]
-            b = parent[b]
-        root = b
-        c0, c1, c2 = o0, o1, o2
-        b = a
-        while b != root:  # path compression: each node on the path onto the root
-            nxt = parent[b]
-            d0, d1, d2 = off[b, 0], off[b, 1], off[b, 2]
-            parent[b] = root
-            off[b, 0], off[b, 1], off[b, 2] = c0, c1, c2
-            c0, c1, c2 = c0 - d0, c1 - d1, c2 - d2
-            b = nxt
-        return root, o0, o1, o2
-
+    img = np.zeros((N, 3), np.int64)  # a particle's image relative to its parent's
+    comp = np.arange(N)  # the plain union-find of the clusters
+    n_comp = N
     for k in range(i.size):
-        ri, a0, a1, a2 = find(i[k])
-        rj, b0, b1, b2 = find(j[k])
-        # image of j_k next to i_k: label(j) = label(i) - n_k
-        t0, t1, t2 = a0 - n[k, 0], a1 - n[k, 1], a2 - n[k, 2]
-        if ri == rj:
-            if b0 != t0 or b1 != t1 or b2 != t2:
-                return True
+        if r[k] >= 1.0:
+            continue
+        a, b = i[k], j[k]
+        if clusters:
+            ca, cb = _root(comp, a), _root(comp, b)
+            if ca != cb:
+                comp[cb] = ca
+                n_comp -= 1
+        if rattler[a] or rattler[b]:
+            continue
+        ny = np.rint((sep[k, 1] - (x[a, 1] - x[b, 1])) / L)
+        n0 = np.int64(np.rint((sep[k, 0] - (x[a, 0] - x[b, 0]) - ny * off) / L))
+        n2 = np.int64(np.rint((sep[k, 2] - (x[a, 2] - x[b, 2])) / L))
+        n1 = np.int64(ny)
+        # the roots of a and b with their images relative to them (path compression)
+        labels = np.zeros((2, 3), np.int64)
+        roots = np.empty(2, np.int64)
+        for m in range(2):
+            q = a if m == 0 else b
+            while parent[q] != q:
+                labels[m] += img[q]
+                q = parent[q]
+            roots[m] = q
+            q = a if m == 0 else b
+            c = labels[m].copy()
+            while q != roots[m]:  # each node on the path onto the root
+                nxt = parent[q]
+                d = img[q].copy()
+                parent[q] = roots[m]
+                img[q] = c
+                c -= d
+                q = nxt
+        t0, t1, t2 = labels[0, 0] - n0, labels[0, 1] - n1, labels[0, 2] - n2
+        if roots[0] == roots[1]:
+            if labels[1, 0] != t0 or labels[1, 1] != t1 or labels[1, 2] != t2:
+                return True, False
         else:
-            parent[rj] = ri
-            off[rj, 0], off[rj, 1], off[rj, 2] = t0 - b0, t1 - b1, t2 - b2
-    return False
+            parent[roots[1]] = roots[0]
+            img[roots[1], 0] = t0 - labels[1, 0]
+            img[roots[1], 1] = t1 - labels[1, 1]
+            img[roots[1], 2] = t2 - labels[1, 2]
+    return False, clusters and n_comp == 1
+
+
+def _network_of(packing, pairs, rattler, clusters):
+    off = (packing.strain - np.floor(packing.strain + 0.5)) * packing.L
+    return _network(packing.positions, packing.L, off, pairs.i.astype(np.int64),
+                    pairs.j.astype(np.int64), pairs.sep, pairs.r, rattler, clusters)
 
 
 @takes_packing
@@ -246,22 +280,10 @@ def percolates(packing, pairs=None):
     (in any direction). Only such a network can hold a stress across the box; a finite
     cluster, rigid or not, leaves the box free to expand around it (a tensile failure of the
     pressure protocol, ``engine.driver.run``). Each pair's image vector is the lattice vector
-    between its minimum-image and raw separations (Lees–Edwards images included, ``box``)."""
+    between its minimum-image and raw separations (Lees–Edwards images included, ``box``;
+    positions may differ from the wrapped ones by lattice vectors, as between list rebuilds)."""
     pairs = pairs_within_cutoff(packing) if pairs is None else pairs
-    inter = pairs.r < 1.0
-    return _network_wraps(packing, pairs.i[inter], pairs.j[inter], pairs.sep[inter])
-
-
-def _network_wraps(packing, i, j, sep):
-    """``percolates`` for the pairs (i, j) with minimum-image separations sep."""
-    if not i.size:
-        return False
-    x, L = packing.positions, packing.L
-    t = sep - (x[i] - x[j])  # a lattice vector: n_x L e_x + n_y (off, L, 0) + n_z L e_z
-    ny = np.rint(t[:, 1] / L)
-    off = (packing.strain - np.floor(packing.strain + 0.5)) * L
-    n = np.stack([np.rint((t[:, 0] - ny * off) / L), ny, np.rint(t[:, 2] / L)], 1)
-    return bool(_wraps(packing.N, i.astype(np.int64), j.astype(np.int64), n.astype(np.int64)))
+    return bool(_network_of(packing, pairs, np.zeros(packing.N, np.bool_), False)[0])
 
 
 @takes_packing
@@ -271,8 +293,8 @@ def contacts(packing, pairs=None):
     (iteratively fewer than 4 interacting neighbours), ``psi`` (fraction of the non-rattler
     contacts in the destabilising regime), ``pairs`` ((M, 2) non-rattler interacting pairs),
     ``n_interacting`` (all interacting pairs), ``rigid`` (a network exists), ``wraps`` (it
-    wraps the periodic box, ``percolates``), ``one_cluster`` (the interacting pairs link all
-    particles) and ``solid`` (``Contacts.solid``)."""
+    wraps the periodic box, ``percolates``) and ``solid`` (it wraps the box, or the
+    interacting pairs link all particles into one cluster; ``Contacts``)."""
     pairs = pairs_within_cutoff(packing) if pairs is None else pairs
     inter = pairs.r < 1.0  # the same rule as the Hessian and the MD kernels (s != 0)
     i, j, r = pairs.i[inter], pairs.j[inter], pairs.r[inter]
@@ -282,8 +304,6 @@ def contacts(packing, pairs=None):
     npair = int(keep.sum())
     Z = 2.0 * npair / n_nr if n_nr > 0 else 0.0
     psi = float(np.mean(r[keep] >= packing.d)) if npair else 0.0
-    wraps = _network_wraps(packing, i[keep], j[keep], pairs.sep[inter][keep]) if npair else False
-    one = npair > 0 and connected_components(
-        coo_matrix((np.ones(i.size), (i, j)), shape=(packing.N,) * 2), directed=False)[0] == 1
+    wraps, one_cluster = _network_of(packing, pairs, rattler, True) if npair else (False, False)
     return Contacts(Z, int(rattler.sum()), rattler, psi, np.stack([i[keep], j[keep]], 1),
-                    int(inter.sum()), wraps, bool(one))
+                    int(inter.sum()), bool(wraps), bool(npair and (wraps or one_cluster)))

@@ -12,15 +12,17 @@ Decisions where the seed is silent (see DESIGN.md):
   network for ``stop_after_unjammed`` consecutive states (``None``: never stop early);
 - ``relax.mode = "converged"`` stops a relaxation early only when max |F_i| < force_tol *and*
   the kinetic energy per particle < ke_tol (default force_tol^2); a moving gas runs the full
-  relax.time as in the fixed mode; a rigid packing not yet at rest is finished by FIRE, up to
+  relax.time as in the fixed mode; a solid not yet at rest (``observables.Contacts``) is
+  finished by FIRE, up to
   ``relax.time_max`` (default 10 relax.time) — see ``Simulation.relax``. ``relax.fire_first``
   (off by default) is a different protocol: FIRE at once after each small step from a minimum,
   much cheaper, but it lands in other minima than the seed's damped dynamics (docs/accuracy.md
   "FIRE at once");
 - the pressure protocol steps p_target from dp up to p_max and back down to p_min (default dp),
   each branch ending on its bound (``protocols.pressure_targets``); in the converged mode a
-  state with no rigid network at T_P = relax.time (a moving gas) ends there, as in the phi
-  protocol.
+  state that is not a solid at T_P = relax.time (a moving gas) ends there, as in the phi
+  protocol; at a negative target a state whose network does not wrap the box ends the run
+  (a tensile failure, ``engine.driver.run``).
 """
 
 import hashlib

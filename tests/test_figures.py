@@ -647,7 +647,7 @@ def test_sizes_left_out_of_the_figures_get_a_note(tmp_path):
     assert notes == ["phi protocol alpha = 0, N = 128: 2 runs not drawn: the figures draw one N "
                      "per alpha, the largest unless --N is given (--N picks it)",
                      "pressure protocol alpha = 0, N = 64: 1 run not drawn: the figures draw "
-                     "one N per alpha, the largest unless --N is given"]
+                     "one N per alpha, the largest (--N applies to the phi protocol only)"]
     notes = figures.Context(runs, tmp_path, N=128).notes
     assert [n.split(":")[0] for n in notes] == ["phi protocol alpha = 0, N = 256",
                                                 "pressure protocol alpha = 0, N = 64"]

@@ -261,3 +261,22 @@ def test_stress_tensor_with_damping_of_one_pair_is_analytic(r, gdot, edot):
     T = (v.T @ v + np.outer(r01, F)) / L**3
     got = engine.stress_tensor(pk, kinetic=True, eta=eta, gdot=gdot, edot=edot)
     np.testing.assert_allclose(got, T, rtol=1e-12, atol=1e-18)
+
+
+def test_solid_is_a_wrapping_network_or_one_cluster_of_all():
+    """``Contacts.solid``: a compressed fcc crystal (nearest neighbours at 0.85 < d = 0.9)
+    wraps the box; the same crystal in a box three times as long is one cluster of every
+    particle (solid without wrapping; its corner particles, with 3 neighbours, are rattlers
+    bonded to it); one more particle, free in the empty part of that box, makes it a rigid
+    cluster beside a gas particle, not a solid."""
+    alpha, r0 = 0.1, 0.85
+    a = r0 * np.sqrt(2)
+    pk = engine.lattice_packing("fcc", 3, 4 * np.pi * (1 - alpha) ** 3 / (6 * a**3), alpha)
+    c = engine.contacts(pk)
+    assert c.rigid and c.wraps and c.solid
+    x = pk.positions + pk.L + 0.1  # (off the lattice's periodic images)
+    c = engine.contacts(engine.Packing(x, 3 * pk.L, alpha))
+    assert c.rigid and c.n_rattlers > 0 and not c.wraps and c.solid
+    lone = np.vstack([x, [0.5 * pk.L] * 3])
+    c = engine.contacts(engine.Packing(lone, 3 * pk.L, alpha))
+    assert c.rigid and not c.wraps and not c.solid

@@ -143,7 +143,7 @@ def _key(obj):
 
 def _relaxed(pk, eta, dt, force_tol, time_max):
     """Relax at fixed box to max |F_i| < force_tol (force criterion only; module docstring):
-    the converged mode, 100 tau of damped dynamics and FIRE for a rigid packing."""
+    the converged mode, 100 tau of damped dynamics and FIRE for a solid."""
     from engine.errors import EngineError
     from engine.simulation import Simulation
     sim = Simulation(pk.with_(velocities=None), eta=eta, dt=dt)

@@ -215,11 +215,12 @@ class Context:
                                        ("pressure", self.pressure_groups, self.pressure_main)):
             for (alpha, n), rs in groups.items():
                 if (alpha, n) not in main:  # (a new user missed their smaller runs)
-                    how = " (--N picks it)" if protocol == "phi" else ""
+                    how = ("the largest unless --N is given (--N picks it)" if protocol == "phi"
+                           else "the largest (--N applies to the phi protocol only)")
                     self.notes.append(
                         f"{protocol} protocol alpha = {alpha:g}, N = {n}: "
                         f"{counted(len(rs), 'run')} not drawn: the figures draw one N per "
-                        f"alpha, the largest unless --N is given{how}")
+                        f"alpha, {how}")
         self.mixed = []  # one line per group whose runs differ in more than the seed
         for groups in (self.phi_main, self.pressure_main):
             for (alpha, n), rs in groups.items():

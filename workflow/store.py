@@ -168,7 +168,10 @@ class PlanChange:
 
 
 def _source(sweep):
-    return os.path.abspath(sweep.path) if sweep.path else None
+    """The sweep file, resolved (symbolic links followed), or None for a sweep not read from a
+    file (``parse_sweep``'s label)."""
+    p = Path(sweep.path) if sweep.path else None
+    return str(p.resolve()) if p is not None and p.is_file() else None
 
 
 class Store:
@@ -204,10 +207,10 @@ class Store:
         self.runs.mkdir(parents=True, exist_ok=True)
         self.checkpoints.mkdir(parents=True, exist_ok=True)
         before = self.read_plan() or {}
+        was, now = before.get("source"), _source(sweep)
         change = PlanChange(
             dropped=len({r.get("run_id") for r in before.get("runs", [])} - set(sweep.run_ids)),
-            source=before.get("source") if before.get("source") not in (None, _source(sweep))
-            else None)
+            source=was if was is not None and now is not None and was != now else None)
         copy = self.root / "sweep.toml"
         if copy.exists():
             old = copy.read_text(encoding="utf-8", errors="replace")
