@@ -204,6 +204,31 @@ def _root(parent, a):
 
 
 @njit(cache=True)
+def _root_and_image(parent, img, a):
+    """The root of a in the union-find with image offsets and a's image relative to it (three
+    integers); compresses the path, each node on it then pointing at the root with its image
+    relative to the root."""
+    o0 = o1 = o2 = 0
+    q = a
+    while parent[q] != q:
+        o0 += img[q, 0]
+        o1 += img[q, 1]
+        o2 += img[q, 2]
+        q = parent[q]
+    root = q
+    c0, c1, c2 = o0, o1, o2
+    q = a
+    while q != root:
+        nxt = parent[q]
+        d0, d1, d2 = img[q, 0], img[q, 1], img[q, 2]
+        parent[q] = root
+        img[q, 0], img[q, 1], img[q, 2] = c0, c1, c2
+        c0, c1, c2 = c0 - d0, c1 - d1, c2 - d2
+        q = nxt
+    return root, o0, o1, o2
+
+
+@njit(cache=True)
 def _network(x, L, off, i, j, sep, r, rattler, clusters):
     """One pass over the pairs (i_k, j_k) with minimum-image separations sep_k and distances
     r_k; those with r_k < ell_c interact. Returns (wraps, one_cluster):
@@ -237,33 +262,15 @@ def _network(x, L, off, i, j, sep, r, rattler, clusters):
         n0 = np.int64(np.rint((sep[k, 0] - (x[a, 0] - x[b, 0]) - ny * off) / L))
         n2 = np.int64(np.rint((sep[k, 2] - (x[a, 2] - x[b, 2])) / L))
         n1 = np.int64(ny)
-        # the roots of a and b with their images relative to them (path compression)
-        labels = np.zeros((2, 3), np.int64)
-        roots = np.empty(2, np.int64)
-        for m in range(2):
-            q = a if m == 0 else b
-            while parent[q] != q:
-                labels[m] += img[q]
-                q = parent[q]
-            roots[m] = q
-            q = a if m == 0 else b
-            c = labels[m].copy()
-            while q != roots[m]:  # each node on the path onto the root
-                nxt = parent[q]
-                d = img[q].copy()
-                parent[q] = roots[m]
-                img[q] = c
-                c -= d
-                q = nxt
-        t0, t1, t2 = labels[0, 0] - n0, labels[0, 1] - n1, labels[0, 2] - n2
-        if roots[0] == roots[1]:
-            if labels[1, 0] != t0 or labels[1, 1] != t1 or labels[1, 2] != t2:
+        ra, a0, a1, a2 = _root_and_image(parent, img, a)
+        rb, b0, b1, b2 = _root_and_image(parent, img, b)
+        t0, t1, t2 = a0 - n0, a1 - n1, a2 - n2  # b's image next to a, relative to ra
+        if ra == rb:
+            if b0 != t0 or b1 != t1 or b2 != t2:
                 return True, False
         else:
-            parent[roots[1]] = roots[0]
-            img[roots[1], 0] = t0 - labels[1, 0]
-            img[roots[1], 1] = t1 - labels[1, 1]
-            img[roots[1], 2] = t2 - labels[1, 2]
+            parent[rb] = ra
+            img[rb, 0], img[rb, 1], img[rb, 2] = t0 - b0, t1 - b1, t2 - b2
     return False, clusters and n_comp == 1
 
 
