@@ -316,3 +316,21 @@ def test_a_plan_that_drops_runs_or_changes_file_is_announced(sweep_file, tmp_pat
     out = io.StringIO()
     run_sweep(second, results, out=out)  # the same file again: nothing to announce
     assert "note:" not in out.getvalue()
+
+
+def test_status_shows_what_a_run_left_out_of_the_plan_was(sweep_file, tmp_path, capsys):
+    """A complete run that the plan no longer lists shows its own values (from its file) of
+    the fields the plan varies, so that one can tell which version of the sweep it came from
+    (new-user review)."""
+    results = tmp_path / "results"
+    first = load_sweep(sweep_file)
+    store = Store(results, first.name)
+    store.prepare(first)
+    _complete_run(first.specs[2], store)  # alpha = 0, seed = 3
+    edited = tmp_path / "c.toml"
+    edited.write_text(SWEEP.replace("alpha = [0.0, 0.001]", "alpha = [0.001]"))
+    store.prepare(load_sweep(edited))
+    assert cli.main(["status", "--results", str(results)]) == 0
+    row = next(line for line in capsys.readouterr().out.splitlines()
+               if first.run_ids[2] in line)
+    assert "complete" in row and row.endswith("(not in plan.json) seed=3")

@@ -387,8 +387,10 @@ def cmd_status(args):
             counts[status] = counts.get(status, 0) + 1
             label = " ".join(f"{k}={_short(v, 20)}" for k, v in params.get(rid, {}).items()
                              if k in varying)
-            if rid not in planned:
-                label = "(not in plan.json)"
+            if rid not in planned:  # its own values of the plan's varying fields, if complete
+                own = detail.get("attrs", {}) if isinstance(detail, dict) else {}
+                label = " ".join(["(not in plan.json)"] + [f"{k}={_short(own[k], 20)}"
+                                                           for k in varying if k in own])
                 if store.checkpoint_path(rid).exists() and status != COMPLETE:
                     stale_checkpoints.append(store.checkpoint_path(rid))
             rows.append([name, rid, status, _status_detail(status, detail), label])

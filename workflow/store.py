@@ -113,7 +113,8 @@ def _jsonable(o):
 def check_run_file(path, run_id=None, info=None):
     """None if ``path`` is a complete run file, else the reason it is not (a short string).
 
-    ``info``: a dict that receives ``n_states`` and ``protocol`` of a complete file.
+    ``info``: a dict that receives ``n_states``, ``protocol`` and ``attrs`` (the dataset's
+    attributes: the flat RunSpec fields) of a complete file.
     """
     import xarray as xr
     try:
@@ -134,7 +135,8 @@ def check_run_file(path, run_id=None, info=None):
             for name in ds.variables:
                 ds[name].load()
             if info is not None:
-                info.update(n_states=int(ds.sizes["state"]), protocol=ds.attrs.get("protocol"))
+                info.update(n_states=int(ds.sizes["state"]), protocol=ds.attrs.get("protocol"),
+                            attrs=dict(ds.attrs))
     except FileNotFoundError:
         return "no such file"
     except Exception as e:   # any damage: unreadable header, truncated data, wrong format
