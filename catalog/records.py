@@ -67,7 +67,7 @@ CATALOG_COLUMNS = ("run_id", "sweep", "status", "in_plan", "error", "n_states",
 PROVENANCE_COLUMNS = ("spec_json", "jamsweep_version", "git_commit", "engine_sources", "created")
 #: Scalar attributes that are not RunSpec fields either: the run's planned number of states
 #: and what ended it ("plan", "stop_after_unjammed" or "tensile_failure"; files before
-#: 2026-12-22 lack it), and g(r)'s regime boundaries and normalisation, which files written
+#: 2026-12-21 lack it), and g(r)'s regime boundaries and normalisation, which files written
 #: before 2026-12-21 kept on the dataset (derived from alpha, they would otherwise become
 #: false grid axes).
 DERIVED_COLUMNS = ("n_planned_states", "ended_by", "r_repulsive", "r_stabilising", "r_cutoff",

@@ -276,8 +276,8 @@ def _network(x, L, off, i, j, sep, r, rattler, clusters):
 
 def _network_of(packing, pairs, rattler, clusters):
     off = (packing.strain - np.floor(packing.strain + 0.5)) * packing.L
-    return _network(packing.positions, packing.L, off, pairs.i.astype(np.int64),
-                    pairs.j.astype(np.int64), pairs.sep, pairs.r, rattler, clusters)
+    return _network(packing.positions, packing.L, off, np.asarray(pairs.i, np.int64),
+                    np.asarray(pairs.j, np.int64), pairs.sep, pairs.r, rattler, clusters)
 
 
 @takes_packing
@@ -313,4 +313,4 @@ def contacts(packing, pairs=None):
     psi = float(np.mean(r[keep] >= packing.d)) if npair else 0.0
     wraps, one_cluster = _network_of(packing, pairs, rattler, True) if npair else (False, False)
     return Contacts(Z, int(rattler.sum()), rattler, psi, np.stack([i[keep], j[keep]], 1),
-                    int(inter.sum()), bool(wraps), bool(npair and (wraps or one_cluster)))
+                    int(inter.sum()), bool(wraps), bool(wraps or one_cluster))

@@ -19,7 +19,7 @@ is a pure affine shrink at the constant rate -p_target/A, advanced exactly in wh
 the step before first contact. At a negative target the run ends (``engine.driver.run``,
 attribute ``ended_by = "tensile_failure"``) at the first state whose network of interacting
 pairs does not wrap the box (``observables.percolates``): nothing then holds the tension, and
-the box would expand at edot_max for every target left (until 2026-12-22 it did, to phi ~ 1e-10).
+the box would expand at edot_max for every target left (until 2026-12-21 it did).
 """
 
 import time
@@ -123,9 +123,8 @@ def relax_at_pressure(sim, p_target, spec):
     < pressure_tol. As in ``Simulation.relax``, a converged-mode state that is not a solid at
     T_P (a moving gas, with or without rigid clusters, ``observables.Contacts.solid``) ends
     there, unconverged; a solid goes on to relax.time_max (default 10 T_P) while it stays one
-    (checked every 500 steps). (Until
-    2026-12-21 a gas went on to time_max too: under the barostat that is ten times the
-    compression per target.) Returns a Relaxation."""
+    (checked every 500 steps). (Until 2026-12-21 a gas went on to time_max too: under the
+    barostat that is ten times the compression per target.) Returns a Relaxation."""
     from .simulation import Relaxation
     rx, pr = spec.relax, spec.pressure
     converged_mode = rx.mode == "converged"

@@ -536,7 +536,7 @@ class Simulation:
           ``check_every`` steps. A granular gas that still moves at ``time`` is not cut short
           and not prolonged: it stops at ``time`` like the fixed mode (unconverged), also when
           rigid clusters float in it. A solid (``observables.Contacts.solid``) not yet at
-          rest is then finished by FIRE (``minimize``). (Until 2026-12-22 any non-rattler
+          rest is then finished by FIRE (``minimize``). (Until 2026-12-21 any non-rattler
           network was, so that a floating cluster had FIRE stop the whole gas.)
 
         FIRE gets at most ``time_max`` (default 10 ``time``) of FIRE time, less the damped time

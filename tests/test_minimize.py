@@ -231,7 +231,7 @@ def test_converged_mode_leaves_a_gas_with_floating_clusters_moving():
     """A cohesive gas with rigid clusters (a non-rattler network that neither wraps the box
     nor holds every particle) is a moving gas, not a solid to finish by FIRE: the converged
     mode runs it for T_R exactly as the fixed mode does, bitwise, instead of stopping every
-    particle (referee review, 2026-12-22). Once the network wraps the box, FIRE finishes it
+    particle (referee review, 2026-12-21). Once the network wraps the box, FIRE finishes it
     (velocities 0)."""
     import copy
     sim = Simulation(engine.random_packing(200, 0.30, 5, alpha=0.05))

@@ -44,7 +44,6 @@ import sys
 import threading
 import time
 import traceback
-from pathlib import Path
 
 from . import counted
 from .store import (COMPLETE, FAILED, HEARTBEAT_S, PROGRESS_STALE_S, Store, _gone,
@@ -243,7 +242,7 @@ def run_sweep(sweep, results_dir="results", *, workers=None, scheduler=None, sec
     display.event(f"sweep {sweep.name}: {counted(len(sweep.runs), 'run')}, results in {store.root}")
     if change.source:
         display.event(f"note: sweep {sweep.name} was last run from {change.source}, now from "
-                      f"{Path(sweep.path).resolve()}: sweep files that share a name share "
+                      f"{change.now}: sweep files that share a name share "
                       "its results directory and replace each other's plan")
     if change.dropped:
         display.event(f"note: {counted(change.dropped, 'run')} of the earlier plan of sweep "

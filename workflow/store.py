@@ -163,10 +163,11 @@ def _gone(progress):
 class PlanChange:
     """What writing a sweep's new plan.json changed: ``dropped``, the number of run ids of the
     earlier plan that the new one does not list (their files stay, "not in plan.json"), and
-    ``source``, the earlier plan's sweep file where it was another file (two sweep files with
-    one name share a directory, and each run replaces the other's plan)."""
+    ``source``, the earlier plan's sweep file where it was another file than ``now``'s (two
+    sweep files with one name share a directory, and each run replaces the other's plan)."""
     dropped: int = 0
     source: Optional[str] = None
+    now: Optional[str] = None
 
 
 def _source(sweep):
@@ -212,7 +213,7 @@ class Store:
         was, now = before.get("source"), _source(sweep)
         change = PlanChange(
             dropped=len({r.get("run_id") for r in before.get("runs", [])} - set(sweep.run_ids)),
-            source=was if was is not None and now is not None and was != now else None)
+            source=was if was is not None and now is not None and was != now else None, now=now)
         copy = self.root / "sweep.toml"
         if copy.exists():
             old = copy.read_text(encoding="utf-8", errors="replace")
@@ -222,7 +223,7 @@ class Store:
         if not copy.exists():
             atomic_write_bytes(copy, sweep.text.encode("utf-8"))
         atomic_write_json(self.root / "plan.json",
-                          {"written": utcnow(), "source": _source(sweep), **sweep.plan()})
+                          {"written": utcnow(), "source": now, **sweep.plan()})
         return change
 
     def read_plan(self):
