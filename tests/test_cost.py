@@ -213,3 +213,81 @@ def test_the_report_goes_under_results_unless_told_otherwise(study, tmp_path, mo
     assert cost.main(["--quick", "--out", "docs"]) == 0
     report = (tmp_path / "docs" / "accuracy.md").read_text()
     assert "Written by `jamsweep cost --quick --out docs`" in report
+
+
+def test_a_converged_mode_is_measured_against_its_own_tightest_state(study):
+    """err_own: the largest relative error of p, G and Z against the same mode's tightest
+    force_tol, recomputed here from the raw task records in the cache."""
+    df, results = study
+    cfg = df.attrs["config"]
+    tasks, _ = cost.plan_tasks(cfg)
+    cache = results / cfg["name"]
+    raw = {}
+    for t in tasks["relax"]:
+        kw = t.kwargs
+        if kw["mode"].startswith("converged"):
+            raw[(kw["ps"]["alpha"], kw["ps"]["state"], kw["mode"], kw["force_tol"])] = \
+                cost.load_record(cache, t.key)
+    tight = min(cfg["relax"]["force_tols"])
+    checked = 0
+    for (a, s, mode, tol), r in raw.items():
+        own = raw[(a, s, mode, tight)]
+        want = max(abs(r[q] - own[q]) / abs(own[q]) for q in ("p", "G", "Z") if own[q] != 0)
+        variant = {"converged": "converged", "converged_fire": "converged, FIRE at once"}[mode]
+        row = df[(df.knob == "relax") & (df.variant == f"{variant} ({s})")
+                 & (df.case == cost._case_label({"alpha": a, "state": s})) & (df.value == tol)]
+        assert len(row) == 1
+        assert row.err_own.iloc[0] == pytest.approx(want, rel=1e-12, abs=0.0)
+        checked += 1
+    assert checked == len(raw) > 0
+    assert df[(df.knob == "relax") & df.variant.str.startswith("fixed")].err_own.isna().all()
+
+
+def test_a_converged_mode_in_another_minimum_is_named_so_not_called_inaccurate():
+    import pandas as pd
+
+    def rows(errors, own):
+        return [cost._row(knob="relax", variant="converged (far)", case="alpha=0.001, far",
+                          setting=f"converged force_tol = {v:g}", value=v, rank=k, error=e,
+                          err_p=e / 2, err_G=e, err_Z=0.0, err_own=o, cpu_s=0.1, converged=1.0)
+                for k, (v, e, o) in enumerate(zip([1e-6, 1e-9, 1e-12], errors, own))]
+    other = pd.DataFrame(rows([0.61, 0.86, 0.86], [0.13, 4e-6, 0.0]))
+    found = cost._other_minima(other)
+    assert len(found) == 1 and "another minimum" in found[0]
+    assert "1e-06: 0.13" in found[0] and "1e-09: 4e-06" in found[0]
+    same = pd.DataFrame(rows([1e-3, 1e-7, 1e-10], [1e-3, 1e-7, 0.0]))
+    assert cost._other_minima(same) == []
+    # and the summary does not report "none reaches error <= 1e-3" for the former
+    for df, says in ((other, "another minimum"), (same, "cheapest with error")):
+        df.attrs.update(config=cost.load_config(None, False), shipped={})
+        relax = [r for r in cost.summary_rows(df) if r[0] == "relax"][0]
+        assert says in relax[2], relax[2]
+    # nor is a fixed T_R called "as accurate" as a mode that ended in another minimum
+    fixed = [cost._row(knob="relax", variant="fixed (far)", case="alpha=0.001, far",
+                       setting=f"fixed T_R = {T:g}", value=T, rank=k, error=e, cpu_s=T / 1e3)
+             for k, (T, e) in enumerate(zip([10.0, 1000.0], [0.3, 1e-8]))]
+    eq = cost._equivalent_fixed(pd.concat([other, pd.DataFrame(fixed)]))
+    assert len(eq) == 1 and "'converged' ends in another minimum, not compared" in eq[0]
+    assert "at least as accurate" not in eq[0]
+    eq = cost._equivalent_fixed(pd.concat([same, pd.DataFrame(fixed)]))
+    assert len(eq) == 1 and "at least as accurate" in eq[0] and "another minimum" not in eq[0]
+
+
+def test_a_fixed_relaxation_through_a_rearrangement_is_named():
+    import pandas as pd
+
+    def fixed(case, forces):
+        return [cost._row(knob="relax", variant="fixed (far)", case=case, value=T, rank=k,
+                          setting=f"fixed T_R = {T:g}", error=0.1, err_p=0.1, err_G=0.1,
+                          err_Z=0.0, max_force=f, cpu_s=T / 1e3)
+                for k, (T, f) in enumerate(zip([10.0, 100.0, 300.0, 1000.0], forces))]
+    df = pd.DataFrame(fixed("alpha=0, far", [1e-4, 1e-5, 1e-6, 1e-9])
+                      + fixed("alpha=0.001, far", [3e-4, 8e-4, 9.7e-4, 5e-10]))
+    df.attrs.update(G_timing=[])
+    text = [f for f in cost._physics_findings(df) if f.startswith("**relax / fixed (far)")]
+    assert len(text) == 1 and text[0].count("rises from") == 1
+    assert "at alpha=0.001, far max |F_i| rises from 0.0003 at T_R = 10 to 0.00097 at T_R = 300" \
+        in text[0]
+    calm = pd.DataFrame(fixed("alpha=0, far", [1e-4, 1e-5, 1e-6, 1e-9]))
+    calm.attrs.update(G_timing=[])
+    assert not any("rises" in f for f in cost._physics_findings(calm))

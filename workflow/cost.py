@@ -671,8 +671,9 @@ def _row(**kw):
     base = dict(knob="", variant="", case="", setting="", value=np.nan, rank=0, reference=False,
                 error=np.nan, error_metric="", err_p=np.nan, err_G=np.nan, err_Z=np.nan,
                 err_phi_p0_compression=np.nan, err_phi_p0_decompression=np.nan,
-                err_loop_p=np.nan, err_loop_G=np.nan, cpu_s=np.nan, wall_s=np.nan, per="state",
-                steps=np.nan, converged=np.nan, shipped="", note="")
+                err_loop_p=np.nan, err_loop_G=np.nan, err_own=np.nan, cpu_s=np.nan,
+                wall_s=np.nan, per="state", steps=np.nan, converged=np.nan, max_force=np.nan,
+                shipped="", note="")
     base.update(kw)
     return base
 
@@ -723,9 +724,13 @@ def rows_relax(cfg, tasks, rec, shipped):
                                   ("converged", k["force_tols"], "converged force_tol = {:g}"),
                                   ("converged_fire", k["force_tols"],
                                    "converged, FIRE at once, force_tol = {:g}")):
+            own = by[(a, s, mode, min(values))] if mode != "fixed" else None
             for rank, v in enumerate(values):
                 r = by[(a, s, mode, v)]
                 e = {q: _rel([r[q]], [ref[q]]) for q in ("p", "G", "Z")}
+                # a converged mode's own convergence: against its tightest force_tol's state
+                e_own = (_max3(*(_rel([r[q]], [own[q]]) for q in ("p", "G", "Z")))
+                         if own is not None else float("nan"))
                 key = {"fixed": "relax_fixed", "converged": "relax_converged"}.get(mode, "")
                 note = f"max|F| {r['max_force']:.2g}, {r['relax_time']:.4g} tau"
                 if mode != "fixed" and not r["converged"]:
@@ -738,9 +743,9 @@ def rows_relax(cfg, tasks, rec, shipped):
                                  setting=fmt.format(v), value=v, rank=rank,
                                  error=_max3(*e.values()),
                                  error_metric="max relative error of p, G, Z at the state",
-                                 err_p=e["p"], err_G=e["G"], err_Z=e["Z"], cpu_s=r["cpu"],
-                                 wall_s=r["wall"], steps=r["steps"],
-                                 converged=float(r["converged"]),
+                                 err_p=e["p"], err_G=e["G"], err_Z=e["Z"], err_own=e_own,
+                                 cpu_s=r["cpu"], wall_s=r["wall"], steps=r["steps"],
+                                 converged=float(r["converged"]), max_force=r["max_force"],
                                  shipped=", ".join(shipped.get(key, {}).get(v, [])), note=note))
     return rows
 
@@ -1184,9 +1189,13 @@ def summary_rows(df):
             tag = "" if monotone(c) else " (not monotone)"
             if monotone(c) and flat(c):
                 tag = " (no improvement)"
+            other = (knob == "relax" and variant.startswith("converged")
+                     and hi["error"] > OTHER_MINIMUM)
             parts.append(f"**{variant}**: {lo['setting']} → {hi['setting']}: error {_e(lo['error'])} → "
                          f"{_e(hi['error'])}, CPU {_t(lo['cpu_s'])} → {_t(hi['cpu_s'])} s/{unit}"
-                         + tag + _cheapest(c, unit))
+                         + tag + ("; ends in another minimum than the reference's, to which "
+                                  "its settings converge (Findings)" if other
+                                  else _cheapest(c, unit)))
         if knob == "vdos":
             ex = df[(df.knob == "vdos") & (df.variant == "exact eigensolve")]
             parts.insert(0, "exact eigensolve only (no cheaper estimate implemented): CPU "
@@ -1204,6 +1213,10 @@ def summary_rows(df):
 
 
 GOOD = 1e-3   # the summary names the cheapest setting whose (worst-case) error is below this
+# a converged mode whose tightest state (force_tol 1e-12) is farther than this from the
+# reference ended in another minimum (in the same minimum they agree to 1e-10 or better:
+# docs/accuracy.md, the relaxation table); ``_other_minima``
+OTHER_MINIMUM = 1e-6
 
 
 def _cheapest(c, unit):
@@ -1230,8 +1243,8 @@ def detail_table(df, knob):
     vi = {v: i for i, v in enumerate(dict.fromkeys(d.variant))}
     d = d.assign(_c=d.case.map(ci), _v=d.variant.map(vi)).sort_values(
         ["_c", "_v", "rank"], kind="stable")
-    cols = ["variant", "case", "setting", "error", "err_p", "err_G", "err_Z", "cpu_s", "wall_s",
-            "shipped", "note"]
+    cols = ["variant", "case", "setting", "error", "err_p", "err_G", "err_Z", "err_own", "cpu_s",
+            "wall_s", "shipped", "note"]
     if knob in ("dphi", "N"):
         cols = ["variant", "case", "setting", "error", "err_phi_p0_compression",
                 "err_phi_p0_decompression", "err_loop_p", "err_loop_G", "err_G", "cpu_s", "wall_s",
@@ -1240,7 +1253,7 @@ def detail_table(df, knob):
                                      "note", "error")
             or np.isfinite(d[c].astype(float)).any()]
     names = {"err_p": "err p", "err_G": "err G" if knob != "N" else "spread G(p*)/G",
-             "err_Z": "err Z", "err_phi_p0_compression": "phi_p0 comp.",
+             "err_Z": "err Z", "err_own": "vs own tightest", "err_phi_p0_compression": "phi_p0 comp.",
              "err_phi_p0_decompression": "phi_p0 decomp.", "err_loop_p": "loop p",
              "err_loop_G": "loop G", "cpu_s": "CPU s", "wall_s": "wall s", "error": "error"}
     rows = []
@@ -1288,11 +1301,14 @@ def findings(df):
             tight = conv[(conv.case == rr.case) & conv.variant.str.startswith(prefix)]
             if len(tight):
                 t = tight.loc[tight.value.astype(float).idxmin()]
+                reach = (f"ends {_e(t.error)} from the reference's state (another minimum, "
+                         "below)" if t.error > OTHER_MINIMUM else
+                         f"reaches the reference's state to {_e(t.error)}")
                 out.append(f"**relax / {rr.case}**: the converged mode ({t.setting}: {how}) "
-                           f"reaches the reference's state to {_e(t.error)} in {_t(t.cpu_s)} s; "
+                           f"{reach} in {_t(t.cpu_s)} s; "
                            f"damped dynamics alone needs {_t(rr.cpu_s)} s "
                            f"({rr.note.split(';')[0].replace('relaxed in ', '')}) for 1e-13.")
-    out += _fire_first_minima(conv)
+    out += _other_minima(conv)
     out += _equivalent_fixed(df)
     if len(ref):
         out.append("**relax / reference**: relaxation to the reference took "
@@ -1307,23 +1323,30 @@ def findings(df):
     return out
 
 
-def _fire_first_minima(conv):
-    """Does FIRE at once land in the damped dynamics' minimum? (its error stops shrinking)"""
+def _other_minima(conv):
+    """Does each converged mode end in the reference's minimum? Where its tightest setting stays
+    farther than OTHER_MINIMUM from the reference, it descended into another minimum: its error
+    there is the difference between two states, and what its settings buy is its own
+    convergence (``err_own``, against its tightest setting's state)."""
     out = []
     for case in dict.fromkeys(conv.case):
         c = conv[conv.case == case]
-        fire = c[c.variant.str.startswith("converged, FIRE")]
-        damped = c[~c.variant.str.startswith("converged, FIRE")]
-        if not len(fire) or not len(damped):
-            continue
-        f = fire.loc[fire.value.astype(float).idxmin()]
-        d = damped.loc[damped.value.astype(float).idxmin()]
-        if f.error > max(100 * d.error, 1e-8):
-            out.append(f"**relax / FIRE at once, {case}**: at {f.setting.split(', ')[-1]} it "
-                       f"stays {_e(f.error)} from the reference (p {_e(f.err_p)}, G {_e(f.err_G)}, "
-                       f"Z {_e(f.err_Z)}) where the damped-first mode reaches {_e(d.error)}: "
-                       "FIRE descended into another minimum than the seed's damped dynamics, so "
-                       "its error is a different state, not a convergence error.")
+        for variant in dict.fromkeys(c.variant):
+            v = c[c.variant == variant].sort_values("value", ascending=False)
+            t = v.iloc[-1]
+            if not t.error > OTHER_MINIMUM:
+                continue
+            tols = [q.split("=")[-1].strip() for q in v.setting]   # loosest first
+            own = ", ".join(f"{q}: {_e(e)}" for q, e in zip(tols[:-1], v.err_own.iloc[:-1]))
+            out.append(f"**relax / {variant.rsplit(' (', 1)[0]}, {case}**: it ends in another "
+                       "minimum than the "
+                       f"reference's. At force_tol = {tols[-1]} it stays {_e(t.error)} from it "
+                       f"(p {_e(t.err_p)}, G {_e(t.err_G)}, Z {_e(t.err_Z)}), while its own "
+                       f"settings converge to its own state (against force_tol = {tols[-1]}: "
+                       f"{own}). Its error against the reference is a difference between two "
+                       "minima, not a convergence error: which minimum a compressed state "
+                       "reaches depends on the path (the seed's damped dynamics alone, damped "
+                       "dynamics for relax.time and then FIRE, or FIRE at once).")
     return out
 
 
@@ -1337,6 +1360,10 @@ def _equivalent_fixed(df):
         conv = c[c.variant.str.startswith("converged")].sort_values("value", ascending=False)
         if not len(fixed) or not len(conv):
             continue
+        # a mode that ended in another minimum is not compared: its error is a state difference
+        other = [v for v in dict.fromkeys(conv.variant)
+                 if conv[conv.variant == v].error.iloc[-1] > OTHER_MINIMUM]
+        conv = conv[~conv.variant.isin(other)]
         parts = []
         for _, q in conv.iterrows():
             ok = fixed[fixed.error.astype(float) <= float(q.error)]
@@ -1349,8 +1376,15 @@ def _equivalent_fixed(df):
                 parts.append(f"{q.setting} (error {_e(q.error)}, {_t(q.cpu_s)} s): no fixed T_R "
                              f"measured; the longest, {f.setting}, is still off by {_e(f.error)} "
                              f"at {f.cpu_s / q.cpu_s:.1f}× the CPU")
-        out.append(f"**relax / equivalent fixed T_R, {case}**: the cheapest fixed T_R at least as "
-                   "accurate as " + "; ".join(parts) + ".")
+        names = " and ".join(f"'{v.rsplit(' (', 1)[0]}'" for v in other)
+        skipped = (f"{names} end{'s' if len(other) == 1 else ''} in another minimum, not "
+                   "compared" if other else "")
+        if parts:
+            out.append(f"**relax / equivalent fixed T_R, {case}**: the cheapest fixed T_R at least "
+                       "as accurate as " + "; ".join(parts) + "." + (f" ({skipped}.)" if other
+                                                                    else ""))
+        elif other:
+            out.append(f"**relax / equivalent fixed T_R, {case}**: {skipped}.")
     return out
 
 
@@ -1381,6 +1415,21 @@ def _physics_findings(df):
             if len(s100):
                 text += (f"; at the shipped T_R = {_fmt(s100.value.iloc[0])}: p {_e(s100.err_p.max())}, "
                          f"G {_e(s100.err_G.max())}, Z {_e(s100.err_Z.max())}")
+            rises = []   # cases whose residual force grows with T_R: a rearrangement on the way
+            for case in dict.fromkeys(g.case):
+                q = g[g.case == case].sort_values("value")
+                f = q.max_force.to_numpy(float)
+                up = np.flatnonzero(np.diff(f) > 0)
+                if up.size:
+                    k0 = up[0]
+                    k1 = k0 + 1 + int(np.argmax(f[k0 + 1:]))
+                    rises.append(f"at {case} max |F_i| rises from {_e(f[k0])} at T_R = "
+                                 f"{_fmt(q.value.iloc[k0])} to {_e(f[k1])} at T_R = "
+                                 f"{_fmt(q.value.iloc[k1])}")
+            if rises:
+                text += ("; " + "; ".join(rises) + ": the damped trajectory passes through a "
+                         "rearrangement, and a T_R that ends inside it leaves the state far from "
+                         "any minimum (the errors do not shrink there)")
             if g.err_G.max() > 3 * g.err_p.max():
                 text += (". G (linear response on the unrelaxed state, as engine.run computes it) "
                          "is the most sensitive: the Hessian of a packing that is not at a force "
