@@ -291,3 +291,20 @@ def test_a_fixed_relaxation_through_a_rearrangement_is_named():
     calm = pd.DataFrame(fixed("alpha=0, far", [1e-4, 1e-5, 1e-6, 1e-9]))
     calm.attrs.update(G_timing=[])
     assert not any("rises" in f for f in cost._physics_findings(calm))
+
+
+def test_the_phi_step_runs_relax_as_the_shipped_phi_sweeps_do():
+    """The dphi and N knobs measure the shipped relaxation: every phi-protocol run of the
+    full study has the [relax] of sweeps/quick-paper.toml and sweeps/paper.toml."""
+    import engine
+    from workflow.sweep import load_sweep
+    cfg = cost.load_config(None, False)
+    tasks, _ = cost.plan_tasks(cfg)
+    specs = [engine.RunSpec.from_flat(t.kwargs["spec_flat"])
+             for knob in ("dphi", "N") for t in tasks[knob]]
+    assert specs
+    for name in ("quick-paper", "paper"):
+        shipped = {s.relax for s in load_sweep(cost.DEFAULT_CONFIG.parent / f"{name}.toml").specs
+                   if s.protocol == "phi"}
+        assert len(shipped) == 1, name
+        assert {s.relax for s in specs} == shipped, name

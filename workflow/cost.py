@@ -529,11 +529,21 @@ def plan_tasks(cfg):
 
 
 def _run_flat(k, *, N, alpha, seed, dphi):
+    relax = {"relax_mode": k.get("relax_mode", "fixed"), "relax_time": k["relax_time"]}
+    if relax["relax_mode"] == "converged":
+        relax.update(relax_time_max=k["relax_time_max"], relax_force_tol=k["force_tol"])
     return {"protocol": "phi", "N": int(N), "alpha": float(alpha), "seed": int(seed),
             "phi_initial": k["phi_initial"], "phi_max": k["phi_max"], "phi_min": k["phi_min"],
-            "dphi": float(dphi), "stop_after_unjammed": k["stop_after_unjammed"],
-            "relax_mode": "fixed", "relax_time": k["relax_time"], "G_method": "linear_response",
-            "G_every": 1, "dt": k["dt"], "eta": k["eta"]}
+            "dphi": float(dphi), "stop_after_unjammed": k["stop_after_unjammed"], **relax,
+            "G_method": "linear_response", "G_every": 1, "dt": k["dt"], "eta": k["eta"]}
+
+
+def _run_relax_text(k):
+    """How the phi-protocol runs of the dphi and N knobs relax each state."""
+    if k.get("relax_mode", "fixed") == "converged":
+        return (f"converged mode: T_R = {k['relax_time']:g} of damped dynamics, FIRE to "
+                f"force_tol = {k['force_tol']:g} for a solid, at most {k['relax_time_max']:g} tau")
+    return f"fixed T_R = {k['relax_time']:g}"
 
 
 def _run_cost(k, N, dphi):
@@ -1471,13 +1481,15 @@ def _physics_findings(df):
         noise = [n for n in dp.note if "below phi_p0" in n]
         med = [float(n.split("median ")[-1].split(",")[0]) for n in noise]
         top = [float(n.split("max ")[-1]) for n in noise]
-        if noise and max(med) > 10 * 1e-7:
+        from .analysis.hysteresis import P_TOL
+        if noise and max(med) > 10 * P_TOL:
             out.append(f"**dphi / phi_p0**: on compression, well below phi_p0 (0.45 < phi < "
-                       f"phi_p0(ref) - 0.02), the states relaxed for a fixed T_R have |p| of median "
-                       f"{min(med):.1g}–{max(med):.1g} and up to {max(top):.1g}, 10–1000 times the "
-                       "level p_tol = 1e-7 of hysteresis.phi_p0: the compression crossing falls "
-                       "wherever that noise first stays above p_tol, so its change with dphi is "
-                       "not a convergence property of dphi.")
+                       f"phi_p0(ref) - 0.02), the states have |p| of median "
+                       f"{min(med):.1g}–{max(med):.1g} and up to {max(top):.1g}, the median up "
+                       f"to {max(med) / P_TOL:.0f} times the level p_tol = {P_TOL:g} of "
+                       "hysteresis.phi_p0: the compression crossing falls wherever that noise "
+                       "first stays above p_tol, so its change with dphi is not a convergence "
+                       "property of dphi.")
         nn = df[(df.knob == "N")]
         if len(nn):
             spread = nn.error.astype(float).min()
@@ -1584,7 +1596,7 @@ def write_report(df, out, command, elapsed=None):
                  f"{cfg['relax']['converged_time_max']:g}, ke_tol = force_tol²)",
         "dphi": "Phi step (phi protocol "
                 f"{cfg['dphi']['phi_initial']} → {cfg['dphi']['phi_max']} → {cfg['dphi']['phi_min']}, "
-                f"fixed T_R = {cfg['dphi']['relax_time']:g}, N = {cfg['dphi']['N']}; errors in phi_p0 "
+                f"{_run_relax_text(cfg['dphi'])}, N = {cfg['dphi']['N']}; errors in phi_p0 "
                 "absolute, loop areas relative)",
         "G_method": "Shear modulus method (per state; errors relative to linear response)",
         "N": "System size (phi protocol as for dphi; seed-to-seed standard deviation)",
