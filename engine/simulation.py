@@ -529,9 +529,10 @@ class Simulation:
           a large step) it is never used: a quench by FIRE stops in the nearest local minimum
           (for strong cohesion a loose network instead of the collapsed cluster the dynamics
           reach). It is a different protocol, not a faster route to the same states: FIRE and
-          the damped dynamics descend into different minima after some steps (measured in
-          docs/accuracy.md: G differs by 3 % near jamming at alpha = 1e-3, and a cohesive
-          gel's compression reaches p > 0 at a lower phi).
+          the damped dynamics descend into different minima after some steps (measured per
+          state in docs/accuracy.md, relax knob: at N = 256 one step of dphi = 1e-3 ends 19 %
+          off in p at alpha = 1e-3 far from jamming and 86 % off in G at alpha = 0 near it;
+          over whole protocols in docs/benchmarks.md, "FIRE-first").
         - Otherwise the seed's damped dynamics run for at most ``time``, checked every
           ``check_every`` steps. A granular gas that still moves at ``time`` is not cut short
           and not prolonged: it stops at ``time`` like the fixed mode (unconverged), also when
