@@ -374,8 +374,8 @@ def equivalent_fixed_time(N, alpha, windows, force_tol=1e-10, ladder_dphi=2e-3, 
     From the ladder state of each window in ``windows`` ((branch, phi0) pairs): one step of
     dphi, then the seed's damped dynamics (no FIRE) until max |F_i| < force_tol and kinetic
     energy per non-rattler < force_tol^2, up to ``time_cap``. This is the T_R a fixed-mode run
-    would need to be as accurate as the converged mode (docs/accuracy.md, relax knob: near
-    jamming a fixed T_R reaches 1e-3 only at 3000 tau).
+    would need to be as accurate as the converged mode (docs/accuracy.md, relax knob: at
+    alpha = 0 near jamming a fixed T_R reaches 1e-3 only at 3000 tau).
     """
     from engine.simulation import Simulation
     out = []

@@ -530,8 +530,8 @@ class Simulation:
           (for strong cohesion a loose network instead of the collapsed cluster the dynamics
           reach). It is a different protocol, not a faster route to the same states: FIRE and
           the damped dynamics descend into different minima after some steps (measured per
-          state in docs/accuracy.md, relax knob: at N = 256 one step of dphi = 1e-3 ends 19 %
-          off in p at alpha = 1e-3 far from jamming and 86 % off in G at alpha = 0 near it;
+          state in docs/accuracy.md, relax knob: at N = 256, alpha = 1e-3, far from jamming, one
+          step of dphi = 1e-3 ends 19 % off in p, where the damped-first mode ends 0.65 % off;
           over whole protocols in docs/benchmarks.md, "FIRE-first").
         - Otherwise the seed's damped dynamics run for at most ``time``, checked every
           ``check_every`` steps. A granular gas that still moves at ``time`` is not cut short

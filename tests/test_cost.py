@@ -246,22 +246,30 @@ def test_a_converged_mode_is_measured_against_its_own_tightest_state(study):
 def test_a_converged_mode_in_another_minimum_is_named_so_not_called_inaccurate():
     import pandas as pd
 
-    def rows(errors, own):
+    def rows(errors, own, n_negative=0):
         return [cost._row(knob="relax", variant="converged (far)", case="alpha=0.001, far",
                           setting=f"converged force_tol = {v:g}", value=v, rank=k, error=e,
-                          err_p=e / 2, err_G=e, err_Z=0.0, err_own=o, cpu_s=0.1, converged=1.0)
+                          err_p=e / 2, err_G=e, err_Z=0.0, err_own=o, cpu_s=0.1, converged=1.0,
+                          n_negative=n_negative, lambda_min=7.5e-3)
                 for k, (v, e, o) in enumerate(zip([1e-6, 1e-9, 1e-12], errors, own))]
     other = pd.DataFrame(rows([0.61, 0.86, 0.86], [0.13, 4e-6, 0.0]))
     found = cost._other_minima(other)
     assert len(found) == 1 and "another minimum" in found[0]
     assert "1e-06: 0.13" in found[0] and "1e-09: 4e-06" in found[0]
+    assert "no negative eigenvalue, its lowest positive one 0.0075" in found[0]
+    saddle = cost._other_minima(pd.DataFrame(rows([0.61, 0.86, 0.86], [0.13, 4e-6, 0.0], 2)))
+    assert "another force-free state" in saddle[0] and "2 negative eigenvalue" in saddle[0]
     same = pd.DataFrame(rows([1e-3, 1e-7, 1e-10], [1e-3, 1e-7, 0.0]))
     assert cost._other_minima(same) == []
+    # still converging: the gap to the reference is what is left of its own convergence
+    slow = pd.DataFrame(rows([1e-2, 1e-4, 2e-5], [1e-2, 1e-4, 0.0]))
+    assert cost._elsewhere(slow) == set() and cost._other_minima(slow) == []
     # and the summary does not report "none reaches error <= 1e-3" for the former
-    for df, says in ((other, "another minimum"), (same, "cheapest with error")):
+    for df, says, not_says in ((other, "another minimum", "none reaches"),
+                               (same, "cheapest with error", "another minimum")):
         df.attrs.update(config=cost.load_config(None, False), shipped={})
         relax = [r for r in cost.summary_rows(df) if r[0] == "relax"][0]
-        assert says in relax[2], relax[2]
+        assert says in relax[2] and not_says not in relax[2], relax[2]
     # nor is a fixed T_R called "as accurate" as a mode that ended in another minimum
     fixed = [cost._row(knob="relax", variant="fixed (far)", case="alpha=0.001, far",
                        setting=f"fixed T_R = {T:g}", value=T, rank=k, error=e, cpu_s=T / 1e3)
@@ -288,7 +296,8 @@ def test_a_fixed_relaxation_through_a_rearrangement_is_named():
     assert len(text) == 1 and text[0].count("rises from") == 1
     assert "at alpha=0.001, far max |F_i| rises from 0.0003 at T_R = 10 to 0.00097 at T_R = 300" \
         in text[0]
-    calm = pd.DataFrame(fixed("alpha=0, far", [1e-4, 1e-5, 1e-6, 1e-9]))
+    calm = pd.DataFrame(fixed("alpha=0, far", [1e-4, 1e-5, 1e-6, 1e-9])
+                        + fixed("alpha=0.001, far", [1e-4, 1e-7, 3e-14, 4e-14]))  # round-off
     calm.attrs.update(G_timing=[])
     assert not any("rises" in f for f in cost._physics_findings(calm))
 

@@ -286,7 +286,17 @@ def task_relax(ps, cache, mode, dphi, eta, dt, time=None, force_tol=None, time_m
                           f"(max force {r.max_force:.3g})", phi=round(sim.phi, 6))
     ke_nr, ke_drift = _drift(sim)
     return {**m, "wall": t.wall, "cpu": t.cpu, "steps": r.steps, "relax_time": r.time,
-            "converged": bool(r.converged), "ke_nonrattler": ke_nr, "ke_drift": ke_drift}
+            "converged": bool(r.converged), "ke_nonrattler": ke_nr, "ke_drift": ke_drift,
+            **_stability(sim)}
+
+
+def _stability(sim):
+    """Is the state a minimum? The stressed Hessian's (rattlers out; engine.spectra) number of
+    negative eigenvalues and its lowest positive one (not part of the timed relaxation)."""
+    from engine import spectra
+    omega, _, n_neg = spectra.classify(spectra.eigenvalues(sim.packing()))
+    return {"n_negative": n_neg, "lambda_min": float(omega.min() ** 2) if omega.size else
+            float("nan")}
 
 
 def task_run(spec_flat, results):
@@ -683,7 +693,7 @@ def _row(**kw):
                 err_phi_p0_compression=np.nan, err_phi_p0_decompression=np.nan,
                 err_loop_p=np.nan, err_loop_G=np.nan, err_own=np.nan, cpu_s=np.nan,
                 wall_s=np.nan, per="state", steps=np.nan, converged=np.nan, max_force=np.nan,
-                shipped="", note="")
+                n_negative=np.nan, lambda_min=np.nan, shipped="", note="")
     base.update(kw)
     return base
 
@@ -756,6 +766,8 @@ def rows_relax(cfg, tasks, rec, shipped):
                                  err_p=e["p"], err_G=e["G"], err_Z=e["Z"], err_own=e_own,
                                  cpu_s=r["cpu"], wall_s=r["wall"], steps=r["steps"],
                                  converged=float(r["converged"]), max_force=r["max_force"],
+                                 n_negative=r.get("n_negative", np.nan),
+                                 lambda_min=r.get("lambda_min", np.nan),
                                  shipped=", ".join(shipped.get(key, {}).get(v, [])), note=note))
     return rows
 
@@ -1083,6 +1095,7 @@ MUST_SHRINK = ("dt", "relax", "dphi")
 
 
 ROUND_OFF = 1e-10   # errors below this are round-off: no ordering is expected among them
+RISE = 1.5          # a fixed T_R's residual force this much above a shorter T_R's: it rose
 TIE = 1.05          # an error within 5% of the previous one is a tie, not an increase
 
 
@@ -1102,11 +1115,12 @@ def flat(c):
 
 def pareto_plot(df, path):
     """Error against CPU time (log-log), one curve per knob (variant); per-state knobs on the
-    left, per-run knobs on the right. Writes ``path`` (.png) and the same name with .pdf."""
+    left, per-run knobs on the right; the converged modes on the states where they end in the
+    reference's minimum (``_same_minimum``). Writes ``path`` (.png) and the same name with .pdf."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    cs = curves(df)
+    cs = curves(_same_minimum(df))
     fig, axes = plt.subplots(1, 2, figsize=(12.5, 5.2))
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     markers = "osD^v<>phX*"
@@ -1183,7 +1197,10 @@ SHIP_KEY = {"dt": ["dt"], "relax": ["relax_fixed", "relax_converged"], "dphi": [
 def summary_rows(df):
     cfg = df.attrs["config"]
     shipped = df.attrs["shipped"]
-    cs = curves(df)
+    other = _elsewhere(df)
+    same = curves(_same_minimum(df))   # the relax curves on the states in the reference's minimum
+    cs = {k: same.get(k) if k[0] == "relax" else c for k, c in curves(df).items()}
+    cs = {k: c for k, c in cs.items() if c is not None}
     out = []
     for knob in KNOBS:
         parts = []
@@ -1199,13 +1216,12 @@ def summary_rows(df):
             tag = "" if monotone(c) else " (not monotone)"
             if monotone(c) and flat(c):
                 tag = " (no improvement)"
-            other = (knob == "relax" and variant.startswith("converged")
-                     and hi["error"] > OTHER_MINIMUM)
             parts.append(f"**{variant}**: {lo['setting']} → {hi['setting']}: error {_e(lo['error'])} → "
                          f"{_e(hi['error'])}, CPU {_t(lo['cpu_s'])} → {_t(hi['cpu_s'])} s/{unit}"
-                         + tag + ("; ends in another minimum than the reference's, to which "
-                                  "its settings converge (Findings)" if other
-                                  else _cheapest(c, unit)))
+                         + tag + _cheapest(c, unit) + _elsewhere_text(other, variant))
+        if knob == "relax":
+            parts += [f"**{v}**{_elsewhere_text(other, v)}" for v in dict.fromkeys(
+                v for _, v in sorted(other)) if ("relax", v) not in cs]
         if knob == "vdos":
             ex = df[(df.knob == "vdos") & (df.variant == "exact eigensolve")]
             parts.insert(0, "exact eigensolve only (no cheaper estimate implemented): CPU "
@@ -1224,9 +1240,40 @@ def summary_rows(df):
 
 GOOD = 1e-3   # the summary names the cheapest setting whose (worst-case) error is below this
 # a converged mode whose tightest state (force_tol 1e-12) is farther than this from the
-# reference ended in another minimum (in the same minimum they agree to 1e-10 or better:
+# reference ended in another minimum (in the same minimum they agree to about 1e-10:
 # docs/accuracy.md, the relaxation table); ``_other_minima``
 OTHER_MINIMUM = 1e-6
+PLATEAU = 100.0   # ... and farther than this times what is left of its own convergence
+
+
+def _elsewhere(df):
+    """{(case, variant)} of the converged modes that end in another minimum than the reference's:
+    the tightest setting converged, and stays farther from the reference than OTHER_MINIMUM and
+    than PLATEAU times the next-tightest setting's distance from the tightest's own state
+    (``err_own``), so that the gap is not what is left of the convergence."""
+    out = set()
+    r = df[(df.knob == "relax") & df.variant.str.startswith("converged") & ~df.reference]
+    for (case, variant), v in r.groupby(["case", "variant"], sort=False):
+        v = v.sort_values("value", ascending=False)
+        t = v.iloc[-1]
+        left = float(v.err_own.iloc[-2]) if len(v) > 1 else 0.0
+        if t.converged == 1.0 and t.error > OTHER_MINIMUM and t.error > PLATEAU * left:
+            out.add((case, variant))
+    return out
+
+
+def _same_minimum(df):
+    """``df`` without the rows of the converged modes that end in another minimum."""
+    other = _elsewhere(df)
+    return df[[(c, v) not in other for c, v in zip(df.case, df.variant)]]
+
+
+def _elsewhere_text(other, variant):
+    cases = [c for c, v in sorted(other) if v == variant]
+    if not cases:
+        return ""
+    return (f"; in {' and '.join(cases)} it ends in another minimum than the reference's, its "
+            "settings converging onto their own state (not in these figures; Findings)")
 
 
 def _cheapest(c, unit):
@@ -1238,12 +1285,15 @@ def _cheapest(c, unit):
 
 
 def _shipped_error(df, knob):
+    other = _elsewhere(df)
+    df = _same_minimum(df)
     d = df[(df.knob == knob) & (df.shipped != "") & np.isfinite(df.error.astype(float))]
     if d.empty:
         return ""
     bits = []
     for (variant, setting), g in d.groupby(["variant", "setting"], sort=False):
-        bits.append(f"{setting} ({variant}) error ≤ {_e(g['error'].max())}, CPU {_t(g['cpu_s'].mean())} s")
+        bits.append(f"{setting} ({variant}) error ≤ {_e(g['error'].max())}, CPU {_t(g['cpu_s'].mean())} s"
+                    + ("" if knob != "relax" else _elsewhere_text(other, variant)))
     return "; ".join(bits)
 
 
@@ -1284,7 +1334,7 @@ def detail_table(df, knob):
 def findings(df):
     """Data-driven statements: monotonicity, convergence and drift of the relaxations."""
     out = []
-    for (knob, variant), c in curves(df).items():
+    for (knob, variant), c in curves(_same_minimum(df)).items():
         if len(c) < 2:
             continue
         e = ", ".join(f"{s.split('=')[-1].strip()}: {_e(x)}" for s, x in zip(c["setting"], c["error"]))
@@ -1305,20 +1355,23 @@ def findings(df):
                       "of the relaxation table give the share of their remaining kinetic energy "
                       "that is a uniform drift of the contact network." if n_no else "."))
     ref = df[(df.knob == "relax") & df.reference]
+    other = _elsewhere(df)
     for _, rr in ref.iterrows():
         for how, prefix in (("damped dynamics for relax.time, then FIRE", "converged ("),
                             ("FIRE at once after the step", "converged, FIRE")):
             tight = conv[(conv.case == rr.case) & conv.variant.str.startswith(prefix)]
             if len(tight):
                 t = tight.loc[tight.value.astype(float).idxmin()]
-                reach = (f"ends {_e(t.error)} from the reference's state (another minimum, "
-                         "below)" if t.error > OTHER_MINIMUM else
-                         f"reaches the reference's state to {_e(t.error)}")
+                if (t.case, t.variant) in other:
+                    out.append(f"**relax / {rr.case}**: the converged mode ({t.setting}: {how}) "
+                               f"ends {_e(t.error)} from the reference's state, in another "
+                               f"minimum (below), in {_t(t.cpu_s)} s.")
+                    continue
                 out.append(f"**relax / {rr.case}**: the converged mode ({t.setting}: {how}) "
-                           f"{reach} in {_t(t.cpu_s)} s; "
+                           f"reaches the reference's state to {_e(t.error)} in {_t(t.cpu_s)} s; "
                            f"damped dynamics alone needs {_t(rr.cpu_s)} s "
                            f"({rr.note.split(';')[0].replace('relaxed in ', '')}) for 1e-13.")
-    out += _other_minima(conv)
+    out += _other_minima(df)
     out += _equivalent_fixed(df)
     if len(ref):
         out.append("**relax / reference**: relaxation to the reference took "
@@ -1333,36 +1386,43 @@ def findings(df):
     return out
 
 
-def _other_minima(conv):
-    """Does each converged mode end in the reference's minimum? Where its tightest setting stays
-    farther than OTHER_MINIMUM from the reference, it descended into another minimum: its error
-    there is the difference between two states, and what its settings buy is its own
-    convergence (``err_own``, against its tightest setting's state)."""
+def _other_minima(df):
+    """A sentence per converged mode that ends in another minimum than the reference's
+    (``_elsewhere``): its error there is the difference between two states, and what its
+    settings buy is its own convergence (``err_own``, against its tightest setting's state);
+    and whether that state is a minimum (the stressed Hessian's negative eigenvalues)."""
     out = []
-    for case in dict.fromkeys(conv.case):
-        c = conv[conv.case == case]
-        for variant in dict.fromkeys(c.variant):
-            v = c[c.variant == variant].sort_values("value", ascending=False)
-            t = v.iloc[-1]
-            if not t.error > OTHER_MINIMUM:
-                continue
-            tols = [q.split("=")[-1].strip() for q in v.setting]   # loosest first
-            own = ", ".join(f"{q}: {_e(e)}" for q, e in zip(tols[:-1], v.err_own.iloc[:-1]))
-            out.append(f"**relax / {variant.rsplit(' (', 1)[0]}, {case}**: it ends in another "
-                       "minimum than the "
-                       f"reference's. At force_tol = {tols[-1]} it stays {_e(t.error)} from it "
-                       f"(p {_e(t.err_p)}, G {_e(t.err_G)}, Z {_e(t.err_Z)}), while its own "
-                       f"settings converge to its own state (against force_tol = {tols[-1]}: "
-                       f"{own}). Its error against the reference is a difference between two "
-                       "minima, not a convergence error: which minimum a compressed state "
-                       "reaches depends on the path (the seed's damped dynamics alone, damped "
-                       "dynamics for relax.time and then FIRE, or FIRE at once).")
+    r = df[(df.knob == "relax") & ~df.reference]
+    for case, variant in sorted(_elsewhere(df)):
+        v = r[(r.case == case) & (r.variant == variant)].sort_values("value", ascending=False)
+        t = v.iloc[-1]
+        tols = [q.split("=")[-1].strip() for q in v.setting]   # loosest first
+        own = ", ".join(f"{q}: {_e(e)}" for q, e in zip(tols[:-1], v.err_own.iloc[:-1]))
+        if t.n_negative == 0:
+            hess = (f"a minimum: the stressed Hessian (rattlers out) has no negative eigenvalue, "
+                    f"its lowest positive one {_e(t.lambda_min)}")
+        elif t.n_negative > 0:
+            hess = (f"not a minimum: the stressed Hessian has {int(t.n_negative)} negative "
+                    "eigenvalue(s)")
+        else:
+            hess = "its Hessian not computed"
+        kind = "minimum" if t.n_negative == 0 else "force-free state"
+        out.append(f"**relax / {variant.rsplit(' (', 1)[0]}, {case}**: it ends in another "
+                   f"{kind} than the reference's. At force_tol = {tols[-1]} it stays "
+                   f"{_e(t.error)} from it (p {_e(t.err_p)}, G {_e(t.err_G)}, Z {_e(t.err_Z)}), "
+                   f"while its own settings converge onto its own state (against force_tol = "
+                   f"{tols[-1]}: {own}), {hess}. Its error against the reference is a "
+                   "difference between two force-free states, not a convergence error: which "
+                   "one a compressed state reaches depends on the path (the seed's damped "
+                   "dynamics alone, damped dynamics for relax.time and then FIRE, or FIRE at "
+                   "once).")
     return out
 
 
 def _equivalent_fixed(df):
     """Per case: what a fixed T_R costs to be as accurate as each converged setting."""
     out = []
+    elsewhere = _elsewhere(df)
     r = df[(df.knob == "relax") & ~df.reference]
     for case in dict.fromkeys(r.case):
         c = r[r.case == case]
@@ -1371,8 +1431,7 @@ def _equivalent_fixed(df):
         if not len(fixed) or not len(conv):
             continue
         # a mode that ended in another minimum is not compared: its error is a state difference
-        other = [v for v in dict.fromkeys(conv.variant)
-                 if conv[conv.variant == v].error.iloc[-1] > OTHER_MINIMUM]
+        other = [v for v in dict.fromkeys(conv.variant) if (case, v) in elsewhere]
         conv = conv[~conv.variant.isin(other)]
         parts = []
         for _, q in conv.iterrows():
@@ -1429,7 +1488,7 @@ def _physics_findings(df):
             for case in dict.fromkeys(g.case):
                 q = g[g.case == case].sort_values("value")
                 f = q.max_force.to_numpy(float)
-                up = np.flatnonzero(np.diff(f) > 0)
+                up = np.flatnonzero((f[1:] > RISE * f[:-1]) & (f[1:] > ROUND_OFF))
                 if up.size:
                     k0 = up[0]
                     k1 = k0 + 1 + int(np.argmax(f[k0 + 1:]))
@@ -1437,9 +1496,9 @@ def _physics_findings(df):
                                  f"{_fmt(q.value.iloc[k0])} to {_e(f[k1])} at T_R = "
                                  f"{_fmt(q.value.iloc[k1])}")
             if rises:
-                text += ("; " + "; ".join(rises) + ": the damped trajectory passes through a "
-                         "rearrangement, and a T_R that ends inside it leaves the state far from "
-                         "any minimum (the errors do not shrink there)")
+                text += ("; " + "; ".join(rises) + ": the damped trajectory seems to pass "
+                         "through a rearrangement, and a T_R that ends inside it leaves the state "
+                         "far from any minimum (the errors do not shrink there)")
             if g.err_G.max() > 3 * g.err_p.max():
                 text += (". G (linear response on the unrelaxed state, as engine.run computes it) "
                          "is the most sensitive: the Hessian of a packing that is not at a force "
@@ -1581,8 +1640,9 @@ def write_report(df, out, command, elapsed=None):
     L.append("\n![Pareto plot](accuracy_pareto.png)\n")
     L.append("*Error against CPU time, log–log, one curve per knob (the worst case over the "
              "states measured; dashed: far from jamming). Left: per-state knobs (relative errors "
-             "of p, G, Z). Right: per-run knobs (errors in phi_p=0). The vDOS has no curve: the "
-             "only implemented method is exact.* ([PDF](accuracy_pareto.pdf), data: "
+             "of p, G, Z; a converged mode only on the states where it ends in the reference's "
+             "minimum, see Findings). Right: per-run knobs (errors in phi_p=0). The vDOS has no "
+             "curve: the only implemented method is exact.* ([PDF](accuracy_pareto.pdf), data: "
              "[accuracy.csv](accuracy.csv))\n")
     L.append("## Findings\n")
     L += [f"- {f}" for f in findings(df)]
