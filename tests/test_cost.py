@@ -317,3 +317,22 @@ def test_the_phi_step_runs_relax_as_the_shipped_phi_sweeps_do():
                    if s.protocol == "phi"}
         assert len(shipped) == 1, name
         assert {s.relax for s in specs} == shipped, name
+
+
+def test_fresh_prepares_the_packings_again(tmp_path):
+    """--fresh recomputes a prepared packing, not only its task record: a packing file left in
+    the cache (here a bogus one) is replaced by the packing that preparation gives."""
+    import engine
+    cfg = cost.load_config(None, True, TINY)
+    ps = cost.packing_spec(64, 0.0, 1, "far", cfg["common"])
+    path = cost._packing_path(tmp_path, ps)
+    path.parent.mkdir(parents=True)
+    gas = engine.random_packing(64, 0.05, 2, 0.0)
+    np.savez(path, positions=gas.positions, L=gas.L, alpha=0.0)
+    task = cost._prepare_task(ps)
+    rec, n, _ = cost.execute([task], tmp_path, tmp_path, workers=1, fresh=False)
+    assert n == 1 and cost.load_packing(tmp_path, ps).L == gas.L   # reused as it was
+    rec, n, _ = cost.execute([task], tmp_path, tmp_path, workers=1, fresh=True)
+    pk = cost.load_packing(tmp_path, ps)
+    assert n == 1 and pk.phi == pytest.approx(cfg["common"]["phi_far"])
+    assert engine.contacts(pk).rigid and rec[task.key]["cpu"] > 0

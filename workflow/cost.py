@@ -594,6 +594,8 @@ def execute(tasks, cache, results, workers=1, fresh=False, progress=None):
     tdir.mkdir(parents=True, exist_ok=True)
     records, todo = {}, []
     for t in tasks:
+        if fresh and t.kind == "prepare":   # the prepared packing itself is recomputed too
+            _packing_path(cache, t.kwargs["ps"]).unlink(missing_ok=True)
         rec = None if fresh else load_record(cache, t.key)
         if rec is not None:
             records[t.key] = rec
