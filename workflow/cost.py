@@ -1200,7 +1200,7 @@ def summary_rows(df):
     cfg = df.attrs["config"]
     shipped = df.attrs["shipped"]
     other = _elsewhere(df)
-    same = curves(_same_minimum(df))   # the relax curves on the states in the reference's minimum
+    same = curves(_same_minimum(df, other))   # the relax curves on the states in the reference's minimum
     cs = {k: same.get(k) if k[0] == "relax" else c for k, c in curves(df).items()}
     cs = {k: c for k, c in cs.items() if c is not None}
     out = []
@@ -1254,7 +1254,7 @@ def _elsewhere(df):
     than PLATEAU times the next-tightest setting's distance from the tightest's own state
     (``err_own``), so that the gap is not what is left of the convergence."""
     out = set()
-    r = df[(df.knob == "relax") & df.variant.str.startswith("converged") & ~df.reference]
+    r = df[(df.knob == "relax") & df.variant.str.startswith("converged")]
     for (case, variant), v in r.groupby(["case", "variant"], sort=False):
         v = v.sort_values("value", ascending=False)
         t = v.iloc[-1]
@@ -1264,9 +1264,10 @@ def _elsewhere(df):
     return out
 
 
-def _same_minimum(df):
-    """``df`` without the rows of the converged modes that end in another minimum."""
-    other = _elsewhere(df)
+def _same_minimum(df, other=None):
+    """``df`` without the rows of the converged modes that end in another minimum (``other``:
+    ``_elsewhere(df)``, if the caller has it)."""
+    other = _elsewhere(df) if other is None else other
     return df[[(c, v) not in other for c, v in zip(df.case, df.variant)]]
 
 
@@ -1288,7 +1289,7 @@ def _cheapest(c, unit):
 
 def _shipped_error(df, knob):
     other = _elsewhere(df)
-    df = _same_minimum(df)
+    df = _same_minimum(df, other)
     d = df[(df.knob == knob) & (df.shipped != "") & np.isfinite(df.error.astype(float))]
     if d.empty:
         return ""
