@@ -620,19 +620,33 @@ def pyspy(alpha):
     return "\n".join(out)
 
 
-def fire_first(name="fire_first.json"):
+def relax_modes(name="relax_modes.json"):
+    """The table of ``benchmarks/relax_modes.py`` (and of its predecessor's fire_first.json,
+    whose runs have the same layout), summarised again from the raw runs."""
     d = _load(name)
     if d is None:
         return ""
-    out = [f"From `{name}` ({_prov(d)}), N = {d['N']}, {len(next(iter(d['alpha'].values()))['runs'])}"
-           " seeds: mean (seed-to-seed sd) of each variant and the mean paired shift "
-           "(FIRE at once minus damped first, sd over seeds).", "",
-           "| α | quantity | damped first | FIRE at once | shift |", "|---|---|---|---|---|"]
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from relax_modes import summarise
+    first = next(iter(d["alpha"].values()))["runs"]
+    names = list(first[0])
+    out = [f"From `{name}` ({_prov(d)}), N = {d['N']}, {len(first)} seeds: mean (seed-to-seed "
+           f"sd) of each variant; for the others, the mean paired shift from `{names[0]}` "
+           "(± the half-width of its 95 % confidence interval, paired t over the seeds); **bold**: "
+           "a shift outside that interval.",
+           "", "| α | quantity | " + " | ".join(f"`{n}`" for n in names) + " |",
+           "|---|---|" + "---|" * len(names)]
     for a, r in d["alpha"].items():
-        for q, v in r["summary"].items():
-            out.append(f"| {a} | {q} | {v['damped_first_mean']:.4g} ({v['damped_first_sd']:.2g}) | "
-                       f"{v['fire_first_mean']:.4g} ({v['fire_first_sd']:.2g}) | "
-                       f"{v['shift_mean']:+.3g} ({v['shift_sd']:.2g}) |")
+        for q, row in summarise(r["runs"]).items():
+            cells = []
+            for n in names:
+                v = row[n]
+                c = f"{v['mean']:.4g} ({v['sd']:.2g})"
+                if "shift" in v:
+                    sh = f"{v['shift']:+.3g} ± {v['shift_ci95']:.2g}"
+                    c += f"; **{sh}**" if abs(v["shift"]) > v["shift_ci95"] else f"; {sh}"
+                cells.append(c)
+            out.append(f"| {a} | {q} | " + " | ".join(cells) + " |")
     return "\n".join(out)
 
 
@@ -808,7 +822,10 @@ SECTIONS = {"kernel": kernel,
             "equivalent_quick0": lambda: protocol_estimates("protocol_N500_a0.0_equiv.json"),
             "equivalent_quick1": lambda: protocol_estimates("protocol_N500_a0.001_equiv.json"),
             "equivalent_N4000_1": lambda: protocol_estimates("protocol_N4000_a0.001_equiv.json"),
-            "fire_first": fire_first,
+            "fire_first": lambda: relax_modes("fire_first.json"),
+            "relax_modes": lambda: relax_modes("relax_modes_a0.0.json"),
+            "relax_modes1": lambda: relax_modes("relax_modes_a0.001.json"),
+            "relax_modes_seed": lambda: relax_modes("relax_modes_seed_a0.0.json"),
             "full": full_runs, "agreement": full_agreement,
             "full_ranges_epyc": lambda: full_ranges(_full1("8eeb0a9_epyc")),
             "full_ranges_epyc2": lambda: full_ranges(_full1("epyc2")),

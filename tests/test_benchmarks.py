@@ -199,3 +199,38 @@ def test_vm_levels_runs_and_reports(bench_modules, tmp_path):
     assert all(len(v) == 3 and min(v) > 0 for v in d["cpu_s"].values())
     text = report.vm_levels("vm_levels_small.json")
     assert sum(line.startswith("| `") for line in text.splitlines()) == 3
+
+
+def test_relax_modes_summary_marks_the_shifts_a_paired_t_test_rejects(bench_modules):
+    """relax_modes.summarise's paired shift and its 95 % interval against scipy's paired t-test
+    (an independent route): a shift is outside the interval exactly where ttest_rel's p < 0.05;
+    and report.py renders the 2026-12-15 fire_first.json layout (other variant names, four
+    quantities) from its raw runs too."""
+    from scipy.stats import ttest_rel
+    import _common
+    import relax_modes
+    import report
+    rng = np.random.default_rng(3)
+    base = rng.normal(0.6, 0.01, 5)
+    runs = [{"converged": {"phi_p0_compression": b, "loop_G": 1.0 + k, "cpu_s": 10.0},
+             "fixed100": {"phi_p0_compression": b + 0.004 + rng.normal(0, 0.001),
+                          "loop_G": 1.0 + k + rng.normal(0, 0.5), "cpu_s": 5.0}}
+            for k, b in enumerate(base)]
+    s = relax_modes.summarise(runs)
+    assert set(s) == {"phi_p0_compression", "loop_G", "cpu_s"}  # (only the shared quantities)
+    for q in ("phi_p0_compression", "loop_G"):
+        a = np.array([r["converged"][q] for r in runs])
+        b = np.array([r["fixed100"][q] for r in runs])
+        row = s[q]["fixed100"]
+        assert row["shift"] == pytest.approx((b - a).mean())
+        assert row["mean"] == pytest.approx(b.mean()) and row["sd"] == pytest.approx(b.std(ddof=1))
+        assert (abs(row["shift"]) > row["shift_ci95"]) == (ttest_rel(b, a).pvalue < 0.05)
+    assert abs(s["phi_p0_compression"]["fixed100"]["shift"]) > \
+        s["phi_p0_compression"]["fixed100"]["shift_ci95"]  # (the planted shift is found)
+    old = [{"damped_first": r["converged"], "fire_first": r["fixed100"]} for r in runs]
+    _common.OUT.mkdir(parents=True, exist_ok=True)
+    (_common.OUT / "old.json").write_text(json.dumps(
+        {"N": 256, "alpha": {"0.001": {"runs": old}}, "provenance": {}, "machine": {}}))
+    lines = report.relax_modes("old.json").splitlines()
+    row = next(x for x in lines if "| phi_p0_compression |" in x)
+    assert "`damped_first`" in lines[2] and "**+0.00" in row
