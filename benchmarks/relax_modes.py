@@ -8,6 +8,8 @@ measures moves (issue 10, item 2; docs/benchmarks.md "Relaxation modes over whol
         --json results/bench/fire_first.json
     python benchmarks/relax_modes.py --alpha 0 --seeds 3 --variant seed --variant seed1000 \
         --json results/bench/relax_modes_seed_a0.0.json                   # ~25 min
+    python benchmarks/relax_modes.py --N 4000 --alpha 0 --seeds 1 --variant converged \
+        --variant converged5000 --json results/bench/relax_modes_tmax_N4000_a0.0.json
     python benchmarks/relax_modes.py --alpha 0.001 --seeds 1       # a quick look
 
 The first two took 10 and 23 min here (N = 256, five seeds, the four default variants); the
@@ -21,10 +23,12 @@ whether it matters for what the study measures. Each (alpha, seed) runs the same
 linear-response G at every state) once
 per variant, from the same random packing, and records the CPU time, the relaxation steps,
 phi_{p=0} on each branch (``hysteresis.phi_p0``), the p and G loop areas and p, G and Z at
-phi = PHI_AT on compression. The variants (``VARIANTS``):
+phi = PHI_AT on compression, and how many of the states with a non-rattler network ended
+converged (``jammed_converged``, of ``jammed_states``). The variants (``VARIANTS``):
 
-- ``converged``: the shipped relaxation (sweeps/quick-paper.toml): damped dynamics for at most
-  T_R = 100, then FIRE to force_tol = 1e-9, up to 1000 in all;
+- ``converged``: the shipped relaxation (sweeps/quick-paper.toml) until 2026-12-21: damped
+  dynamics for at most T_R = 100, then FIRE to force_tol = 1e-9, up to 1000 in all;
+- ``converged5000``: the same with up to 5000 in all, the shipped time_max since then;
 - ``fire_first``: the same with FIRE at once after each small step;
 - ``fixed100``: the seed's, damped dynamics for T_R = 100 (seed SM);
 - ``fixed1000``: T_R = 1000, the seed's check that a longer T_R changes nothing;
@@ -56,13 +60,15 @@ import _common as C  # noqa: E402
 
 PHI_AT = 0.66  # the compression state whose p, G and Z are compared (deep in the jammed branch)
 QUANTITIES = ("phi_p0_compression", "phi_p0_decompression", "loop_p", "loop_G",
-              f"p_{PHI_AT}", f"G_{PHI_AT}", f"Z_{PHI_AT}")
+              f"p_{PHI_AT}", f"G_{PHI_AT}", f"Z_{PHI_AT}", "jammed_states",
+              "jammed_converged")
 CONVERGED = {"mode": "converged", "time": 100.0, "time_max": 1000.0, "force_tol": 1e-9}
 DPHI = 1e-3  # the quick-paper step
 UNJAMMED_PHI = 0.01  # decompression stops this far past the loss of rigidity (10 quick-paper steps)
 # name -> the run's relax block, and its dphi where it is not DPHI
 VARIANTS = {
     "converged": {"relax": CONVERGED},
+    "converged5000": {"relax": {**CONVERGED, "time_max": 5000.0}},
     "fire_first": {"relax": {**CONVERGED, "fire_first": True}},
     "fixed100": {"relax": {"mode": "fixed", "time": 100.0}},
     "fixed1000": {"relax": {"mode": "fixed", "time": 1000.0}},
@@ -100,6 +106,9 @@ def one_run(s):
     rec = {"cpu_s": time.process_time() - t, "states": int(ds.sizes["state"]),
            "steps": int(ds.relax_steps.sum()),
            "converged_fraction": float(ds.converged.values.mean())}
+    jammed = ds.Z.values > 0  # (a non-rattler network: the states a converged mode must finish)
+    rec["jammed_states"] = int(jammed.sum())
+    rec["jammed_converged"] = int(ds.converged.values[jammed].sum())
     rec.update(loop_summary(ds, s.p_tol))
     rec.update({f"{v}_{PHI_AT}": at_phi(ds, v) for v in ("p", "G", "Z")})
     return rec

@@ -630,7 +630,8 @@ def relax_modes(name="relax_modes.json"):
     from relax_modes import summarise
     first = next(iter(d["alpha"].values()))["runs"]
     names = list(first[0])
-    out = [f"From `{name}` ({_prov(d)}), N = {d['N']}, {len(first)} seeds: mean (seed-to-seed "
+    seeds = f"{len(first)} seed" + ("s" if len(first) > 1 else "")
+    out = [f"From `{name}` ({_prov(d)}), N = {d['N']}, {seeds}: mean (seed-to-seed "
            f"sd) of each variant; for the others, the mean paired shift from `{names[0]}` "
            "(± the half-width of its 95 % confidence interval, paired t over the seeds); **bold**: "
            "a shift outside that interval.",
@@ -641,9 +642,10 @@ def relax_modes(name="relax_modes.json"):
             cells = []
             for n in names:
                 v = row[n]
-                c = f"{v['mean']:.4g} ({v['sd']:.2g})"
+                one = not np.isfinite(v["sd"])  # (one seed: no spread, no interval)
+                c = f"{v['mean']:.4g}" + ("" if one else f" ({v['sd']:.2g})")
                 if "shift" in v:
-                    sh = f"{v['shift']:+.3g} ± {v['shift_ci95']:.2g}"
+                    sh = f"{v['shift']:+.3g}" + ("" if one else f" ± {v['shift_ci95']:.2g}")
                     c += f"; **{sh}**" if abs(v["shift"]) > v["shift_ci95"] else f"; {sh}"
                 cells.append(c)
             out.append(f"| {a} | {q} | " + " | ".join(cells) + " |")
@@ -827,6 +829,8 @@ SECTIONS = {"kernel": kernel,
             "relax_modes1": lambda: relax_modes("relax_modes_a0.001.json"),
             "relax_modes_seed": lambda: relax_modes("relax_modes_seed_a0.0.json"),
             "relax_modes_N1024": lambda: relax_modes("relax_modes_N1024_a0.0.json"),
+            "relax_modes_tmax0": lambda: relax_modes("relax_modes_tmax_N4000_a0.0.json"),
+            "relax_modes_tmax1": lambda: relax_modes("relax_modes_tmax_N4000_a0.001.json"),
             "full": full_runs, "agreement": full_agreement,
             "full_ranges_epyc": lambda: full_ranges(_full1("8eeb0a9_epyc")),
             "full_ranges_epyc2": lambda: full_ranges(_full1("epyc2")),
