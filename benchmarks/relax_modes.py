@@ -12,8 +12,9 @@ measures moves (issue 10, item 2; docs/benchmarks.md "Relaxation modes over whol
         --variant converged5000 --json results/bench/relax_modes_tmax_N4000_a0.0.json
     python benchmarks/relax_modes.py --alpha 0.001 --seeds 1       # a quick look
 
-The first two took 10 and 23 min here (N = 256, five seeds, the four default variants); the
-third is the FIRE-first comparison of 2026-12-15 (then benchmarks/fire_first.py).
+The first two took 10 and 23 min here (N = 256, five seeds, the four default variants, whose
+``converged`` has the time_max of 1000 that the sweeps shipped then); the third is the
+FIRE-first comparison of 2026-12-15 (then benchmarks/fire_first.py).
 
 A per-state comparison (docs/accuracy.md, relax knob) shows that the relaxations end in other
 minima at some states: FIRE at once (``relax.fire_first``) and, where the damped dynamics is
@@ -39,7 +40,7 @@ converged (``jammed_converged``, of ``jammed_states``). The variants (``VARIANTS
 The summary gives, per quantity, each variant's mean and seed-to-seed sd, and the mean paired
 shift of each variant from the first one with its standard error over seeds (sd / sqrt(n)) and
 the half-width of its 95 % confidence interval (paired t-test, n - 1 degrees of freedom). With
-seven quantities, two variants and two alphas, a shift or two outside its interval is what
+several quantities, variants and alphas, one shift in twenty outside its interval is what
 chance gives; a real effect shows on more than one quantity or alpha.
 """
 
