@@ -1233,7 +1233,7 @@ def summary_rows(df):
             for v, names in shipped.get(sk, {}).items():
                 lab = {"relax_fixed": "fixed T_R ", "relax_converged": "converged force_tol "}.get(sk, "")
                 ship.append(f"{', '.join(names)}: {lab}{v}")
-        shipped_err = _shipped_error(df, knob)
+        shipped_err = _shipped_error(df, knob, other)
         out.append([knob, REFERENCES[knob](cfg), "<br>".join(parts) or "–",
                     "; ".join(ship) + (f" — measured here: {shipped_err}" if shipped_err else ""),
                     cfg[WHY_KEY[knob]].get("why", "")])
@@ -1287,8 +1287,7 @@ def _cheapest(c, unit):
     return f"; cheapest with error ≤ {GOOD:g}: {best['setting']} ({_t(best['cpu_s'])} s/{unit})"
 
 
-def _shipped_error(df, knob):
-    other = _elsewhere(df)
+def _shipped_error(df, knob, other):
     df = _same_minimum(df, other)
     d = df[(df.knob == knob) & (df.shipped != "") & np.isfinite(df.error.astype(float))]
     if d.empty:
@@ -1337,7 +1336,8 @@ def detail_table(df, knob):
 def findings(df):
     """Data-driven statements: monotonicity, convergence and drift of the relaxations."""
     out = []
-    for (knob, variant), c in curves(_same_minimum(df)).items():
+    other = _elsewhere(df)
+    for (knob, variant), c in curves(_same_minimum(df, other)).items():
         if len(c) < 2:
             continue
         e = ", ".join(f"{s.split('=')[-1].strip()}: {_e(x)}" for s, x in zip(c["setting"], c["error"]))
@@ -1358,7 +1358,6 @@ def findings(df):
                       "of the relaxation table give the share of their remaining kinetic energy "
                       "that is a uniform drift of the contact network." if n_no else "."))
     ref = df[(df.knob == "relax") & df.reference]
-    other = _elsewhere(df)
     for _, rr in ref.iterrows():
         for how, prefix in (("damped dynamics for relax.time, then FIRE", "converged ("),
                             ("FIRE at once after the step", "converged, FIRE")):
@@ -1374,8 +1373,8 @@ def findings(df):
                            f"reaches the reference's state to {_e(t.error)} in {_t(t.cpu_s)} s; "
                            f"damped dynamics alone needs {_t(rr.cpu_s)} s "
                            f"({rr.note.split(';')[0].replace('relaxed in ', '')}) for 1e-13.")
-    out += _other_minima(df)
-    out += _equivalent_fixed(df)
+    out += _other_minima(df, other)
+    out += _equivalent_fixed(df, other)
     if len(ref):
         out.append("**relax / reference**: relaxation to the reference took "
                    + ", ".join(f"{c}: {n}" for c, n in zip(ref.case, ref.note.str.split(";").str[0]
@@ -1389,14 +1388,14 @@ def findings(df):
     return out
 
 
-def _other_minima(df):
+def _other_minima(df, other=None):
     """A sentence per converged mode that ends in another minimum than the reference's
-    (``_elsewhere``): its error there is the difference between two states, and what its
+    (``other``: ``_elsewhere(df)``, if the caller has it): its error there is the difference between two states, and what its
     settings buy is its own convergence (``err_own``, against its tightest setting's state);
     and whether that state is a minimum (the stressed Hessian's negative eigenvalues)."""
     out = []
     r = df[(df.knob == "relax") & ~df.reference]
-    for case, variant in sorted(_elsewhere(df)):
+    for case, variant in sorted(_elsewhere(df) if other is None else other):
         v = r[(r.case == case) & (r.variant == variant)].sort_values("value", ascending=False)
         t = v.iloc[-1]
         tols = [q.split("=")[-1].strip() for q in v.setting]   # loosest first
@@ -1422,10 +1421,11 @@ def _other_minima(df):
     return out
 
 
-def _equivalent_fixed(df):
-    """Per case: what a fixed T_R costs to be as accurate as each converged setting."""
+def _equivalent_fixed(df, other=None):
+    """Per case: what a fixed T_R costs to be as accurate as each converged setting (not for
+    the modes that end in another minimum, ``other``: ``_elsewhere(df)`` if the caller has it)."""
     out = []
-    elsewhere = _elsewhere(df)
+    elsewhere = _elsewhere(df) if other is None else other
     r = df[(df.knob == "relax") & ~df.reference]
     for case in dict.fromkeys(r.case):
         c = r[r.case == case]
