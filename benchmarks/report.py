@@ -626,8 +626,7 @@ def relax_modes(name="relax_modes.json"):
     d = _load(name)
     if d is None:
         return ""
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from relax_modes import summarise
+    from relax_modes import summarise  # (this directory is on sys.path, above)
     first = next(iter(d["alpha"].values()))["runs"]
     names = list(first[0])
     seeds = f"{len(first)} seed" + ("s" if len(first) > 1 else "")
