@@ -86,6 +86,43 @@ def _complete_run(spec, store):
     return ds
 
 
+def test_validate_measures_from_complete_runs_like_each(sweep_file, tmp_path, capsys):
+    """--results: a complete run shows its own wall time; a run whose spec differs from complete
+    ones only in the seed shows their median, also from another sweep's directory; a run that
+    differs in anything else (alpha here) has none, and keeps the model's estimate."""
+    from catalog.records import open_run
+    sw = load_sweep(sweep_file)
+    results = tmp_path / "results"
+    by = {(s.alpha, s.seed): s for s in sw.specs}
+    store = Store(results, sw.name)
+    store.prepare(sw)
+    _complete_run(by[0.0, 1], store)
+    other = Store(results, "elsewhere")   # the same spec as seed 2's, stored by another sweep
+    other.prepare(load_sweep(sweep_file))
+    _complete_run(by[0.0, 2], other)
+    t = {}
+    for seed, st in ((1, store), (2, other)):
+        with open_run(st.nc_path(by[0.0, seed].run_id)) as ds:
+            t[seed] = float(ds.attrs["total_wall_time"])
+    assert cli.main(["validate", str(sweep_file), "--results", str(results), "--workers", "2"]) == 0
+    out = capsys.readouterr().out
+    rows = {line.split()[0]: line for line in out.splitlines()}
+    assert "measured wall" in out
+    assert f" {cli._dur(t[1])} " in rows[by[0.0, 1].run_id] + " "
+    assert rows[by[0.0, 1].run_id].rstrip().endswith("complete")
+    median = cli._dur((t[1] + t[2]) / 2)
+    assert f"{median} (median of 2 like it)" in rows[by[0.0, 3].run_id]
+    # seed 2 is not complete in this sweep, but its own spec is: its own time
+    assert f" {cli._dur(t[2])} " in rows[by[0.0, 2].run_id] + " "
+    for seed in (1, 2, 3):
+        assert rows[by[0.001, seed].run_id].split()[-1] == "-"
+    two = cli._dur(t[2] + (t[1] + t[2]) / 2)
+    assert (f"2 runs not complete have complete runs like them (the same spec but the seed): "
+            f"about {two} of one core") in out
+    assert "; 3 other runs not complete: the estimate above" in out
+    assert "1 of 6 runs already complete" in out
+
+
 def test_status_table(sweep_file, tmp_path, capsys):
     """One run in each state: complete, failed, corrupt, running, pending (with checkpoint)."""
     sw = load_sweep(sweep_file)

@@ -21,6 +21,7 @@ import contextlib
 import importlib
 import os
 import re
+import statistics
 import sys
 from pathlib import Path
 
@@ -131,7 +132,8 @@ def build_parser():
     p = sub.add_parser("validate", help="check a sweep file and print its plan; runs nothing")
     p.add_argument("sweep", metavar="SWEEP", help="sweep file (TOML)")
     p.add_argument("--results", default=None, metavar="DIR",
-                   help="also say which runs are already complete in DIR")
+                   help="also say which runs are already complete in DIR, and the measured wall "
+                   "time of complete runs like each (the same spec but the seed)")
     p.add_argument("--workers", type=_workers, default=None, metavar="N",
                    help="workers for the wall-time estimate (default: cores)")
 
@@ -265,7 +267,8 @@ def cmd_validate(args):
         return EXIT_USAGE
     from . import counted
     from .runner import default_workers
-    from .sweep import THROUGHPUT_ATOM_STEPS_PER_S, estimate_cost, reads
+    from .sweep import (THROUGHPUT_ATOM_STEPS_PER_S, estimate_cost, measured_times, reads,
+                        seedless_id)
     from .store import Store, check_run_file
     out = sys.stdout
     print(f"sweep {sweep.name} ({sweep.path}): {counted(len(sweep.runs), 'run')}"
@@ -288,18 +291,34 @@ def cmd_validate(args):
         print("  single-valued axes: " + ", ".join(f"{k} = {_short(value(k))}" for k in single),
               file=out)
     costs = [estimate_cost(r.spec) for r in sweep.runs]
-    done = set()
+    done, like = set(), {}
     if results is not None:
         store = Store(results, sweep.name)
         done = {r.run_id for r in sweep.runs if store.nc_path(r.run_id).exists()
                 and check_run_file(store.nc_path(r.run_id), r.run_id) is None}
+        like = measured_times(results)
+    # {run id: (measured s, how many runs)}: its own wall time if complete, else the median of
+    # the complete runs whose spec is its own but for the seed (``sweep.measured_times``)
+    measured = {}
+    for r in sweep.runs:
+        times = like.get(seedless_id(r.spec), {})
+        if r.run_id in times:
+            measured[r.run_id] = (times[r.run_id], 0)
+        elif times:
+            measured[r.run_id] = (statistics.median(times.values()), len(times))
     cols = ["run_id"] + varying + ["states", "est. core time"]
     rows = []
     for r, c in zip(sweep.runs, costs):
         lo, hi = c.seconds()
+        m = measured.get(r.run_id)
         rows.append([r.run_id] + [_short(r.spec.flat()[k]) if reads(r.spec, k) else "-"
                                   for k in varying]
-                    + [str(c.states), _span(lo, hi)] + (["complete"] if r.run_id in done else []))
+                    + [str(c.states), _span(lo, hi)]
+                    + ([] if not measured else
+                       ["-" if m is None else _dur(m[0]) + (f" (median of {m[1]} like it)" if m[1] else "")])
+                    + (["complete"] if r.run_id in done else []))
+    if measured:
+        cols.append("measured wall")
     if done:
         cols.append("in results")
     limit = 200
@@ -314,12 +333,25 @@ def cmd_validate(args):
     longest_lo = max(c.seconds()[0] for c in costs)
     longest_hi = max(c.seconds()[1] for c in costs)
     print(f"estimated cost: {lo:.3g}-{hi:.3g} atom-steps (states x relaxation steps x N, a state "
-          "from relax.time to relax.time_max) = "
+          "from relax.time to relax.time_max; a model, not bounds: FIRE's longer steps and the "
+          "free flight of dilute states cost less, the linear-response G's solves are not "
+          "counted) = "
           f"{_span(t_lo, t_hi)} of one core at {THROUGHPUT_ATOM_STEPS_PER_S:.3g} atom-steps/s "
           f"(measured by jamsweep bench, docs/benchmarks.md); on {w_eff} worker"
           f"{'s' if w_eff != 1 else ''}: about "
           f"{_span(max(t_lo / w_eff, longest_lo), max(t_hi / w_eff, longest_hi))} wall time",
           file=out)
+    todo = [r.run_id for r in sweep.runs if r.run_id not in done]
+    known = [measured[rid][0] for rid in todo if rid in measured]
+    if known:
+        w_todo = min(w, len(known))
+        print(f"measured in {results}: {counted(len(known), 'run')} not complete "
+              f"{'has' if len(known) == 1 else 'have'} complete runs like {'it' if len(known) == 1 else 'them'} "
+              f"(the same spec but the seed): about {_dur(sum(known))} of one core by the median "
+              f"wall time of those, on {w_todo} worker{'s' if w_todo != 1 else ''} about "
+              f"{_dur(max(sum(known) / w_todo, max(known)))} wall time"
+              + (f"; {counted(len(todo) - len(known), 'other run')} not complete: the estimate "
+                 "above" if len(todo) > len(known) else ""), file=out)
     if done:
         print(f"{len(done)} of {counted(len(sweep.runs), 'run')} already complete in {results}", file=out)
     print("valid; nothing was run", file=out)

@@ -602,3 +602,35 @@ def estimate_cost(spec: RunSpec) -> Cost:
         g_steps = 2 * low
     extra = g_states * g_steps
     return Cost(n, (n * low + extra) * spec.N, (n * high + extra) * spec.N)
+
+
+def seedless_id(spec: RunSpec) -> str:
+    """The run id of ``spec`` with seed 0: two runs share it when only their seeds differ."""
+    return spec.model_copy(update={"seed": 0}).run_id
+
+
+def measured_times(results_dir) -> dict[str, dict[str, float]]:
+    """Wall times of the complete runs in ``results_dir``, by seedless id (``seedless_id``):
+    {seedless id: {run id: total_wall_time in s}}, over every sweep in the directory.
+
+    They come from the catalog's records (``total_wall_time``, the wall time of the sessions
+    that made the result, an interrupted one's up to its last checkpoint). A record whose
+    stored spec no longer validates (a file of an older RunSpec) is left out: nothing says
+    its cost is that of a run of today's spec.
+    """
+    from catalog import index
+    from catalog.records import COMPLETE
+    out: dict[str, dict[str, float]] = {}
+    if not Path(results_dir).is_dir():
+        return out
+    for rec in index.update_index(results_dir):
+        t, js = rec.get("total_wall_time"), rec.get("spec_json")
+        if rec.get("status") != COMPLETE or not isinstance(js, str) or t is None:
+            continue
+        try:
+            spec = RunSpec.model_validate_json(js)
+        except ValueError:
+            continue
+        if math.isfinite(t) and t > 0 and spec.run_id == rec.get("run_id"):
+            out.setdefault(seedless_id(spec), {})[spec.run_id] = float(t)
+    return out
