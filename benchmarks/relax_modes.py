@@ -10,6 +10,8 @@ measures moves (issue 10, item 2; docs/benchmarks.md "Relaxation modes over whol
         --json results/bench/relax_modes_seed_a0.0.json                   # ~25 min
     python benchmarks/relax_modes.py --N 4000 --alpha 0 --seeds 1 --variant converged \
         --variant converged5000 --json results/bench/relax_modes_tmax_N4000_a0.0.json
+    python benchmarks/relax_modes.py --alpha 0 --variant fixed100 --variant fixed300 \
+        --variant fixed1000 --variant fixed3000 --json results/bench/relax_modes_TR_a0.0.json
     python benchmarks/relax_modes.py --alpha 0.001 --seeds 1       # a quick look
 
 The first two took 10 and 23 min here (N = 256, five seeds, the four default variants, whose
@@ -33,6 +35,7 @@ converged (``jammed_converged``, of ``jammed_states``). The variants (``VARIANTS
 - ``fire_first``: the same with FIRE at once after each small step;
 - ``fixed100``: the seed's, damped dynamics for T_R = 100 (seed SM);
 - ``fixed1000``: T_R = 1000, the seed's check that a longer T_R changes nothing;
+- ``fixed300``, ``fixed3000``: T_R = 300 and 3000, to see how phi_{p=0} goes with T_R;
 - ``seed``: the seed's own step and time, dphi = 1e-4 and T_R = 100: the compression rate
   dphi / T_R of ``fixed1000`` with the T_R of ``fixed100``;
 - ``seed1000``: the seed's dphi with T_R = 1000, the seed's own check (10x the ``seed`` cost).
@@ -72,7 +75,9 @@ VARIANTS = {
     "converged5000": {"relax": {**CONVERGED, "time_max": 5000.0}},
     "fire_first": {"relax": {**CONVERGED, "fire_first": True}},
     "fixed100": {"relax": {"mode": "fixed", "time": 100.0}},
+    "fixed300": {"relax": {"mode": "fixed", "time": 300.0}},
     "fixed1000": {"relax": {"mode": "fixed", "time": 1000.0}},
+    "fixed3000": {"relax": {"mode": "fixed", "time": 3000.0}},
     "seed": {"relax": {"mode": "fixed", "time": 100.0}, "dphi": 1e-4},
     "seed1000": {"relax": {"mode": "fixed", "time": 1000.0}, "dphi": 1e-4},
 }

@@ -234,3 +234,30 @@ def test_relax_modes_summary_marks_the_shifts_a_paired_t_test_rejects(bench_modu
     lines = report.relax_modes("old.json").splitlines()
     row = next(x for x in lines if "| phi_p0_compression |" in x)
     assert "`damped_first`" in lines[2] and "**+0.00" in row
+
+
+def test_tr_switch_steps_the_states_as_engine_run_does(bench_modules, monkeypatch):
+    """tr_switch.compress against engine.run in the fixed mode (small N, short T_R): with
+    phi_s above the end it is the fixed T_SHORT run, with phi_s at the start the fixed T_LONG
+    run, bit for bit in phi_p=0 and in p and Z at PHI_AT; a switch in between gives neither."""
+    import engine
+    import tr_switch
+    from workflow.analysis.hysteresis import phi_p0
+    monkeypatch.setattr(tr_switch, "T_SHORT", 2.0)
+    monkeypatch.setattr(tr_switch, "T_LONG", 20.0)
+    N, seed = 64, 2
+
+    def reference(T):
+        ds = engine.run(engine.RunSpec.model_validate({
+            "N": N, "seed": seed, "relax": {"mode": "fixed", "time": T},
+            "phi": {"phi_initial": 0.30, "phi_max": 0.68, "phi_min": 0.67, "dphi": 1e-3}}))
+        comp = ds.where(ds.branch == "compression", drop=True)
+        k = int(np.argmin(np.abs(comp.phi.values - tr_switch.PHI_AT)))
+        return (phi_p0(ds, "compression"), float(comp.p.values[k]), float(comp.Z.values[k]))
+
+    got = {s: tr_switch.compress(N, 0.0, seed, s) for s in (0.30, 0.62, 0.67)}
+    keys = ("phi_p0_compression", "p_0.66", "Z_0.66")
+    for s, T in ((0.67, 2.0), (0.30, 20.0)):
+        want = reference(T)
+        assert np.isfinite(want[0]) and tuple(got[s][q] for q in keys) == want
+    assert got[0.62]["p_0.66"] not in (got[0.30]["p_0.66"], got[0.67]["p_0.66"])
