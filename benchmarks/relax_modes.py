@@ -64,8 +64,8 @@ import _common as C  # noqa: E402
 
 PHI_AT = 0.66  # the compression state whose p, G and Z are compared (deep in the jammed branch)
 QUANTITIES = ("phi_p0_compression", "phi_p0_decompression", "loop_p", "loop_G",
-              f"p_{PHI_AT}", f"G_{PHI_AT}", f"Z_{PHI_AT}", "jammed_states",
-              "jammed_converged")
+              f"p_{PHI_AT}", f"G_{PHI_AT}", f"Z_{PHI_AT}", "Q6_0.6", f"Q6_{PHI_AT}",
+              "jammed_states", "jammed_converged")  # (Q6: tr_switch.py's records)
 CONVERGED = {"mode": "converged", "time": 100.0, "time_max": 1000.0, "force_tol": 1e-9}
 DPHI = 1e-3  # the quick-paper step
 UNJAMMED_PHI = 0.01  # decompression stops this far past the loss of rigidity (10 quick-paper steps)

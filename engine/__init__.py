@@ -15,6 +15,7 @@ from .hessian import hessian
 from .elasticity import bulk_modulus, shear_modulus
 from .driver import Checkpoint
 from .mechanics import snapshot_packing
+from .order import bond_order
 from .spectra import vdos
 from .structure import pair_distribution
 
@@ -49,7 +50,7 @@ def run(spec, **options):
     return _run(spec, **options)
 
 
-__all__ = ["Checkpoint", "EnergyDriftWarning", "EngineError", "Packing", "RunSpec", "bulk_modulus", "contacts", "from_koeze",
+__all__ = ["Checkpoint", "EnergyDriftWarning", "EngineError", "Packing", "RunSpec", "bond_order", "bulk_modulus", "contacts", "from_koeze",
            "hessian", "lattice_packing", "pair_distribution", "pair_energy", "pair_force",
            "potential_energy", "pressure", "random_packing", "relax", "run", "shear_modulus",
            "shear_stress", "snapshot_packing", "stiffness_sign", "stress_tensor", "to_koeze", "vdos"]
