@@ -122,7 +122,8 @@ def one_run(s):
 
 def summarise(runs):
     """Per quantity (those the records share): each variant's mean and seed-to-seed sd, and
-    its mean paired shift from the first variant with the standard error over seeds. ``runs``:
+    its mean paired shift from the first variant with the standard error over seeds, each over
+    the seeds with a finite value (``n`` of them; the shift over those of both). ``runs``:
     one {variant: record} per seed (the layout of fire_first.json of 2026-12-15 too)."""
     from scipy.stats import t as t_dist
     names = list(runs[0])
@@ -132,11 +133,16 @@ def summarise(runs):
         vals = {n: np.array([r[n][q] for r in runs], float) for n in names}
         row = {}
         for n, a in vals.items():
-            row[n] = {"mean": float(a.mean()),
-                      "sd": float(a.std(ddof=1)) if a.size > 1 else float("nan")}
+            # (a seed without a value, such as phi_p0 of a run that never jammed, is left
+            # out; "n" says how many seeds count)
+            ok = np.isfinite(a)
+            row[n] = {"mean": float(a[ok].mean()) if ok.any() else float("nan"),
+                      "sd": float(a[ok].std(ddof=1)) if ok.sum() > 1 else float("nan"),
+                      "n": int(ok.sum())}
             if n != names[0]:
                 d = a - vals[names[0]]
-                row[n]["shift"] = float(d.mean())
+                d = d[np.isfinite(d)]
+                row[n]["shift"] = float(d.mean()) if d.size else float("nan")
                 se = float(d.std(ddof=1) / np.sqrt(d.size)) if d.size > 1 else float("nan")
                 row[n]["shift_se"] = se
                 # the half-width of the shift's 95 % confidence interval (paired t, n - 1 dof)

@@ -643,11 +643,31 @@ def relax_modes(name="relax_modes.json"):
                 v = row[n]
                 one = not np.isfinite(v["sd"])  # (one seed: no spread, no interval)
                 c = f"{v['mean']:.4g}" + ("" if one else f" ({v['sd']:.2g})")
+                if v.get("n", len(r["runs"])) < len(r["runs"]):
+                    c += f" [{v['n']} of {len(r['runs'])} seeds]"
                 if "shift" in v:
                     sh = f"{v['shift']:+.3g}" + ("" if one else f" ± {v['shift_ci95']:.2g}")
                     c += f"; **{sh}**" if abs(v["shift"]) > v["shift_ci95"] else f"; {sh}"
                 cells.append(c)
             out.append(f"| {a} | {q} | " + " | ".join(cells) + " |")
+    return "\n".join(out)
+
+
+def relax_modes_seeds(name, quantities=("phi_p0_compression", "p_0.66", "Z_0.66", "Q6_0.66")):
+    """Per seed, each variant's value of ``quantities`` in a relax_modes-layout file (those of
+    the quantities the file has): the seeds behind a mean."""
+    d = _load(name)
+    if d is None:
+        return ""
+    out = [f"From `{name}` ({_prov(d)}), N = {d['N']}: per seed, each variant's value.", ""]
+    for a, r in d["alpha"].items():
+        names = list(r["runs"][0])
+        qs = [q for q in quantities if q in r["runs"][0][names[0]]]
+        out += ["| α | seed | " + " | ".join(f"`{n}` {q}" for n in names for q in qs) + " |",
+                "|---|---|" + "---|" * (len(names) * len(qs))]
+        for k, run in enumerate(r["runs"], 1):
+            out.append(f"| {a} | {k} | " + " | ".join(f"{run[n][q]:.4g}" for n in names
+                                                     for q in qs) + " |")
     return "\n".join(out)
 
 
@@ -834,6 +854,7 @@ SECTIONS = {"kernel": kernel,
             "relax_modes_TR1": lambda: relax_modes("relax_modes_TR_a0.001.json"),
             "tr_switch0": lambda: relax_modes("tr_switch_a0.0.json"),
             "tr_switch3000": lambda: relax_modes("tr_switch3000_a0.0.json"),
+            "tr_switch3000_seeds": lambda: relax_modes_seeds("tr_switch3000_a0.0.json"),
             "full": full_runs, "agreement": full_agreement,
             "full_ranges_epyc": lambda: full_ranges(_full1("8eeb0a9_epyc")),
             "full_ranges_epyc2": lambda: full_ranges(_full1("epyc2")),

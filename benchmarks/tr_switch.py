@@ -118,7 +118,8 @@ def main(argv=None):
             for s in switch:
                 x = r[label(s, ns.T_long)] = compress(ns.N, ns.alpha, seed, s, ns.T_long)
                 print(f"seed={seed} {label(s, ns.T_long)}: phi_p0 {x['phi_p0_compression']:.4f}, p "
-                      f"{x[f'p_{PHI_AT}']:.4g}, Z {x[f'Z_{PHI_AT}']:.3f}, CPU {x['cpu_s']:.1f} s",
+                      f"{x[f'p_{PHI_AT}']:.4g}, Z {x[f'Z_{PHI_AT}']:.3f}, Q6 {x[f'Q6_{PHI_AT}']:.3f}, "
+                      f"CPU {x['cpu_s']:.1f} s",
                       file=sys.stderr, flush=True)
             runs.append(r)
     # (relax_modes.py's layout: report.py's relax_modes renders it, with the same summary)

@@ -227,6 +227,17 @@ def test_relax_modes_summary_marks_the_shifts_a_paired_t_test_rejects(bench_modu
         assert (abs(row["shift"]) > row["shift_ci95"]) == (ttest_rel(b, a).pvalue < 0.05)
     assert abs(s["phi_p0_compression"]["fixed100"]["shift"]) > \
         s["phi_p0_compression"]["fixed100"]["shift_ci95"]  # (the planted shift is found)
+    # a seed without a value (a run that never jammed has phi_p0 NaN) is left out, and counted
+    runs[1]["fixed100"]["phi_p0_compression"] = float("nan")
+    row = relax_modes.summarise(runs)["phi_p0_compression"]
+    keep = [0, 2, 3, 4]
+    a = np.array([runs[k]["converged"]["phi_p0_compression"] for k in keep])
+    b = np.array([runs[k]["fixed100"]["phi_p0_compression"] for k in keep])
+    assert row["fixed100"]["n"] == 4 and row["converged"]["n"] == 5
+    assert row["fixed100"]["mean"] == pytest.approx(b.mean())
+    assert row["fixed100"]["shift"] == pytest.approx((b - a).mean())
+    assert (abs(row["fixed100"]["shift"]) > row["fixed100"]["shift_ci95"]) == \
+        (ttest_rel(b, a).pvalue < 0.05)
     old = [{"damped_first": r["converged"], "fire_first": r["fixed100"]} for r in runs]
     _common.OUT.mkdir(parents=True, exist_ok=True)
     (_common.OUT / "old.json").write_text(json.dumps(
@@ -234,6 +245,11 @@ def test_relax_modes_summary_marks_the_shifts_a_paired_t_test_rejects(bench_modu
     lines = report.relax_modes("old.json").splitlines()
     row = next(x for x in lines if "| phi_p0_compression |" in x)
     assert "`damped_first`" in lines[2] and "**+0.00" in row
+    # the seeds behind the means: seed 2's planted NaN, seed 1's values as stored
+    seeds = report.relax_modes_seeds("old.json", ("phi_p0_compression",)).splitlines()
+    assert seeds[-4].endswith("| nan |") and seeds[-4].startswith("| 0.001 | 2 |")
+    assert seeds[-5] == (f"| 0.001 | 1 | {old[0]['damped_first']['phi_p0_compression']:.4g} | "
+                         f"{old[0]['fire_first']['phi_p0_compression']:.4g} |")
 
 
 def test_tr_switch_steps_the_states_as_engine_run_does(bench_modules, monkeypatch):
