@@ -571,3 +571,34 @@ def test_dashboard_is_reported_only_where_it_serves(external_cluster, tmp_path):
     finally:
         proc.terminate()
         proc.wait(timeout=20)
+
+
+def test_eta_starts_from_the_sweeps_runs_complete_before(tmp_path):
+    """A sweep resumed with some runs complete: their stored wall times, per unit of estimated
+    cost, set the ETA's speed until a run finishes in this session; then that run's does."""
+    from types import SimpleNamespace as NS
+    from workflow.sweep import estimate_cost
+    sweep = load_sweep(write_sweep(tmp_path, TINY, "tiny", seeds="[1, 2, 3]"))
+    store = Store(tmp_path / "results", sweep.name)
+    store.prepare(sweep)
+    done, *todo = sweep.runs
+    _, run = runner._engine()
+    store.write_dataset(run(done.spec, sweep=sweep.name), done.run_id)
+    with xr.open_dataset(store.nc_path(done.run_id), engine="netcdf4") as ds:
+        t = float(ds.attrs["total_wall_time"])
+    w = max(estimate_cost(done.spec).atom_steps_low, 1.0)
+    prior = runner._prior_times(sweep, store, todo)
+    assert prior == [(w, t)]
+    d = runner.Display(io.StringIO(), NS(varying=["seed"], name=sweep.name, runs=sweep.runs))
+    d.start(todo, store, prior=prior)
+    left = sum(max(estimate_cost(r.spec).atom_steps_low, 1.0) for r in todo)
+    assert d.eta() == f"ETA ~{runner._dt.timedelta(seconds=int(left * t / w))}"
+    # a run finished here takes over: the work left at its own speed
+    d.done(todo[0].run_id, {"seconds": 1000.0, "n_states": 3})
+    left = sum(d.weights[r.run_id] for r in todo[1:])
+    eta = int(left * 1000.0 / d.weights[todo[0].run_id])
+    assert d.eta() == f"ETA ~{runner._dt.timedelta(seconds=eta)}"
+    # without any: the states done (here none yet) decide
+    d2 = runner.Display(io.StringIO(), NS(varying=["seed"], name=sweep.name, runs=sweep.runs))
+    d2.start(todo, store)
+    assert d2.eta() == "ETA -"

@@ -48,7 +48,7 @@ import traceback
 from . import counted
 from .store import (COMPLETE, FAILED, HEARTBEAT_S, PROGRESS_STALE_S, Store, _gone,
                     check_run_file, utcnow)
-from .sweep import estimate_cost
+from .sweep import estimate_cost, measured_times
 
 #: Environment of the embedded cluster's workers: one thread each (DESIGN.md).
 WORKER_ENV = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
@@ -308,7 +308,7 @@ def run_sweep(sweep, results_dir="results", *, workers=None, scheduler=None, sec
                 ck.every_states, ck.every_seconds, key=f"jamsweep-{sweep.name}-{rid}",
                 retries=retries, pure=False,
                 priority=int(min(estimate_cost(r.spec).atom_steps_low / 1e6, 2**31 - 1)))
-        display.start(todo, store)
+        display.start(todo, store, prior=_prior_times(sweep, store, todo))
         _wait(futures, store, display, summary, {r.run_id: r for r in todo}, client)
     except (KeyboardInterrupt, Interrupted) as e:
         name = e.signum if isinstance(e, Interrupted) else signal.SIGINT
@@ -519,6 +519,19 @@ def _kill_workers(cluster):
 
 # --- progress display -------------------------------------------------------------------------
 
+def _prior_times(sweep, store, todo):
+    """(weight, wall s) of the sweep's runs that were complete before this session, from their
+    stored total_wall_time (``sweep.measured_times``): the ETA's speed until a run finishes
+    here. The ETA is only a display, so a catalog that cannot be read gives none."""
+    ids = {r.run_id for r in todo}
+    try:
+        t = {rid: s for g in measured_times(store.results).values() for rid, s in g.items()}
+    except (OSError, ValueError):
+        return []
+    return [(max(estimate_cost(r.spec).atom_steps_low, 1.0), t[r.run_id])
+            for r in sweep.runs if r.run_id not in ids and r.run_id in t]
+
+
 class Display:
     """Live progress: runs done / running / failed, each running run's state, an ETA.
 
@@ -543,6 +556,7 @@ class Display:
         self.resume_seen = set()  # runs whose resumption from a checkpoint a poll announced
         self.n_done = self.n_failed = 0
         self.timed = []          # (weight, seconds) of runs computed from scratch here
+        self.prior = []          # (weight, seconds) of the sweep's runs complete before
         self.parallel = 1        # most runs seen running at once
         self.session_start = time.time()
 
@@ -558,8 +572,11 @@ class Display:
         print(f"[{self._stamp()}] {text}", file=self.out, flush=True)
         self.block = 0
 
-    def start(self, todo, store):
+    def start(self, todo, store, prior=()):
+        """``prior``: (weight, wall seconds) of the sweep's runs already complete
+        (``_prior_times``), which set the ETA's speed until runs finish here."""
         self.store = store
+        self.prior = list(prior)
         for r in todo:
             rid = r.run_id
             self.runs[rid] = r
@@ -628,10 +645,12 @@ class Display:
     def eta(self):
         """Remaining work (estimated cost x fraction of states left) at the speed seen so far:
         from the runs finished here when there are any (states differ widely in cost, so a
-        run's fraction of states done is a poor clock), else from the states done."""
+        run's fraction of states done is a poor clock), else from the sweep's runs complete
+        before this session (their stored wall times), else from the states done."""
         left = sum(self.weights[r] * (1 - self.frac[r]) for r in self.weights)
-        if self.timed:
-            per_weight = sum(s for _, s in self.timed) / sum(w for w, _ in self.timed)
+        timed = self.timed or self.prior
+        if timed:
+            per_weight = sum(s for _, s in timed) / sum(w for w, _ in timed)
             return f"ETA ~{_dt.timedelta(seconds=int(left * per_weight / self.parallel))}"
         elapsed = time.monotonic() - self.t0
         made = sum(self.weights[r] * (self.frac[r] - self.frac0[r]) for r in self.weights)
