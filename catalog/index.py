@@ -134,7 +134,7 @@ def write_index(results_dir, records: list[dict]) -> bool:
                 pass
 
 
-def update_index(results_dir, rebuild: bool = False) -> list[dict]:
+def update_index(results_dir, rebuild: bool = False, write: bool = True) -> list[dict]:
     """Bring the index up to date with the run files and return its records.
 
     Parameters
@@ -143,6 +143,9 @@ def update_index(results_dir, rebuild: bool = False) -> list[dict]:
         The results directory (holding ``<sweep>/runs/``).
     rebuild : bool
         Ignore the stored index and read every file again.
+    write : bool
+        Store the updated index (False: leave the directory as it is, for read-only callers
+        such as ``jamsweep validate``).
 
     Returns
     -------
@@ -168,7 +171,7 @@ def update_index(results_dir, rebuild: bool = False) -> list[dict]:
         changed = True
     if stored:  # files that have gone
         changed = True
-    if changed:
+    if changed and write:
         write_index(root, records)
     return records
 

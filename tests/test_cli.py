@@ -104,7 +104,11 @@ def test_validate_measures_from_complete_runs_like_each(sweep_file, tmp_path, ca
     for seed, st in ((1, store), (2, other)):
         with open_run(st.nc_path(by[0.0, seed].run_id)) as ds:
             t[seed] = float(ds.attrs["total_wall_time"])
+    from catalog.index import index_path
+    index_path(results).unlink(missing_ok=True)
+    before = sorted(p.relative_to(results) for p in results.rglob("*"))
     assert cli.main(["validate", str(sweep_file), "--results", str(results), "--workers", "2"]) == 0
+    assert sorted(p.relative_to(results) for p in results.rglob("*")) == before  # (writes nothing)
     out = capsys.readouterr().out
     rows = {line.split()[0]: line for line in out.splitlines()}
     assert "measured wall" in out

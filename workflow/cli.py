@@ -296,7 +296,7 @@ def cmd_validate(args):
         store = Store(results, sweep.name)
         done = {r.run_id for r in sweep.runs if store.nc_path(r.run_id).exists()
                 and check_run_file(store.nc_path(r.run_id), r.run_id) is None}
-        like = measured_times(results)
+        like = measured_times(results, write_index=False)  # (validate writes nothing)
     # {run id: (measured s, how many runs)}: its own wall time if complete, else the median of
     # the complete runs whose spec is its own but for the seed (``sweep.measured_times``)
     measured = {}

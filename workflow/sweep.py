@@ -609,21 +609,22 @@ def seedless_id(spec: RunSpec) -> str:
     return spec.model_copy(update={"seed": 0}).run_id
 
 
-def measured_times(results_dir) -> dict[str, dict[str, float]]:
+def measured_times(results_dir, write_index=True) -> dict[str, dict[str, float]]:
     """Wall times of the complete runs in ``results_dir``, by seedless id (``seedless_id``):
     {seedless id: {run id: total_wall_time in s}}, over every sweep in the directory.
 
     They come from the catalog's records (``total_wall_time``, the wall time of the sessions
     that made the result, an interrupted one's up to its last checkpoint). A record whose
     stored spec no longer validates (a file of an older RunSpec) is left out: nothing says
-    its cost is that of a run of today's spec.
+    its cost is that of a run of today's spec. ``write_index=False`` leaves the directory
+    untouched (the catalog's index is brought up to date in memory only).
     """
     from catalog import index
     from catalog.records import COMPLETE
     out: dict[str, dict[str, float]] = {}
     if not Path(results_dir).is_dir():
         return out
-    for rec in index.update_index(results_dir):
+    for rec in index.update_index(results_dir, write=write_index):
         t, js = rec.get("total_wall_time"), rec.get("spec_json")
         if rec.get("status") != COMPLETE or not isinstance(js, str) or t is None:
             continue
