@@ -133,8 +133,8 @@ def summarise(runs):
         vals = {n: np.array([r[n][q] for r in runs], float) for n in names}
         row = {}
         for n, a in vals.items():
-            # (a seed without a value, such as phi_p0 of a run that never jammed, is left
-            # out; "n" says how many seeds count)
+            # (a seed without a value is left out, and "n" says how many count: for phi_p0
+            # NaN means not jammed by the last state, so that mean is biased low)
             ok = np.isfinite(a)
             row[n] = {"mean": float(a[ok].mean()) if ok.any() else float("nan"),
                       "sd": float(a[ok].std(ddof=1)) if ok.sum() > 1 else float("nan"),

@@ -12,10 +12,12 @@ random packings (the quick-paper grid: 0.30 by dphi = 1e-3, here only up to PHI_
 seed's fixed relaxation, T_R = 100 below a switching packing fraction phi_s and T_R = 1000 from
 phi_s on, and records phi_{p=0} on compression (``hysteresis.phi_p0``, the study's definition),
 p and Z at PHI_AT, and Steinhardt's bond order Q_6 (``engine.bond_order``, 12 nearest
-neighbours) at phi = 0.60 and PHI_AT: a crystallising packing jams denser. phi_s above PHI_END is the fixed T_R = 100 throughout and phi_s = 0.30 the
-fixed T_R = 1000 throughout; their phi_{p=0} are those of ``relax_modes.py``'s ``fixed100`` and
-``fixed1000`` on compression: the same steps by the same kernels, which tests/test_benchmarks.py
-checks against ``engine.run`` bitwise on a small case. If the longer T_R matters only near jamming, phi_{p=0} jumps
+neighbours) at phi = 0.60 and PHI_AT: a crystallising packing jams denser. phi_s above
+PHI_END is the fixed T_R = 100 throughout and phi_s = 0.30 the fixed T_R = 1000 throughout: the same steps by the same kernels as ``relax_modes.py``'s
+``fixed100`` and ``fixed1000`` on compression (tests/test_benchmarks.py checks phi_{p=0} and p
+and Z at PHI_AT against ``engine.run`` bitwise, on a small case that jams below PHI_AT). A
+packing that has not jammed by PHI_END has phi_{p=0} NaN here, where relax_modes.py, which
+compresses to 0.68, may find one. If the longer T_R matters only near jamming, phi_{p=0} jumps
 from the one to the other as phi_s passes the jamming point; if it matters in the dense fluid
 below, it moves already for phi_s well below it.
 

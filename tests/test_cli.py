@@ -13,7 +13,7 @@ import pytest
 from engine.spec import RunSpec
 from workflow import cli
 from workflow.store import Store
-from workflow.sweep import THROUGHPUT_ATOM_STEPS_PER_S, load_sweep
+from workflow.sweep import THROUGHPUT_ATOM_STEPS_PER_S, estimate_cost, load_sweep
 
 SWEEP = """\
 name = "c"
@@ -100,6 +100,12 @@ def test_validate_measures_from_complete_runs_like_each(sweep_file, tmp_path, ca
     other = Store(results, "elsewhere")   # the same spec as seed 2's, stored by another sweep
     other.prepare(load_sweep(sweep_file))
     _complete_run(by[0.0, 2], other)
+    # a copy of seed 1's run in a third sweep, with another wall time: this sweep's own counts
+    import xarray as xr
+    third = Store(results, "a-copy")   # (its records come first)
+    third.runs.mkdir(parents=True)
+    with xr.open_dataset(store.nc_path(by[0.0, 1].run_id), engine="netcdf4") as ds:
+        ds.load().assign_attrs(total_wall_time=999.0).to_netcdf(third.nc_path(by[0.0, 1].run_id))
     t = {}
     for seed, st in ((1, store), (2, other)):
         with open_run(st.nc_path(by[0.0, seed].run_id)) as ds:
@@ -122,8 +128,10 @@ def test_validate_measures_from_complete_runs_like_each(sweep_file, tmp_path, ca
         assert rows[by[0.001, seed].run_id].split()[-1] == "-"
     two = cli._dur(t[2] + (t[1] + t[2]) / 2)
     assert (f"2 runs not complete have complete runs like them (the same spec but the seed): "
-            f"about {two} of one core") in out
-    assert "; 3 other runs not complete: the estimate above" in out
+            f"about {two} of one core by their wall times") in out
+    lo, hi = (3 * x for x in estimate_cost(by[0.001, 1]).seconds())  # (the 3 at alpha = 1e-3)
+    assert (f"; 3 other runs not complete have none, and by the model above take "
+            f"{cli._span(lo, hi)} of one core") in out
     assert "1 of 6 runs already complete" in out
 
 

@@ -34,10 +34,23 @@ def test_lattices_give_their_closed_form(kind, k, bonds, known):
         assert bond_order(pk, l, k) == pytest.approx(exact, rel=1e-12)
 
 
-def test_rotation_and_relabelling_leave_it_unchanged_and_a_gas_is_disordered():
+def test_a_rotated_cluster_keeps_its_value():
+    """Q_l is rotation invariant: a cluster far from the walls of a large box, rotated."""
+    from scipy.spatial.transform import Rotation
+    rng = np.random.default_rng(4)
+    c = rng.normal(size=(300, 3)) * 3.0
+    L = 1000.0
+    q = [bond_order(Packing(c + L / 2, L, 0.0), l) for l in (4, 6)]
+    for seed in range(3):
+        r = Rotation.random(random_state=seed).apply(c)
+        assert [bond_order(Packing(r + L / 2, L, 0.0), l) for l in (4, 6)] == \
+            pytest.approx(q, rel=1e-10)
+
+
+def test_relabelling_and_translation_leave_it_unchanged_and_a_gas_is_disordered():
     pk = engine.random_packing(400, 0.3, 5, 0.0)
     q = bond_order(pk)
-    assert 0.0 < q < 0.1   # (uncorrelated bonds: about 1/sqrt(N k) = 0.014)
+    assert 0.0 < q < 0.1   # (uncorrelated bonds: about 1/sqrt(N k / 2) = 0.02)
     perm = np.random.default_rng(1).permutation(pk.N)
     assert bond_order(Packing(pk.positions[perm], pk.L, 0.0)) == pytest.approx(q, rel=1e-12)
     # a box translation of every particle (wrapped) changes no bond
@@ -63,10 +76,25 @@ def test_neighbours_are_those_of_a_brute_force_minimum_image_search():
     assert bond_order(pk, 6, 8) == pytest.approx(want, rel=1e-12)
 
 
+def test_coordinates_at_the_box_edges_are_wrapped():
+    """A coordinate a round-off below 0 (np.mod takes it to L itself) or several boxes away."""
+    pk = lattice_packing("sc", 4, 0.5)
+    want = bond_order(pk, 6, 6)
+    x = pk.positions - pk.positions[0]   # (a translation: particle 0 at the origin)
+    x[0, 0] = -1e-17
+    x[1] += 7 * pk.L
+    assert bond_order(Packing(x, pk.L, 0.0), 6, 6) == pytest.approx(want, rel=1e-12)
+
+
 def test_bad_input_names_the_argument():
     pk = engine.random_packing(20, 0.1, 1, 0.0)
-    with pytest.raises(ValueError, match=r"l = 6.5"):
+    with pytest.raises(ValueError, match=r"l = 6.5: must be an even integer"):
         bond_order(pk, 6.5)
+    with pytest.raises(ValueError, match=r"l = 3: must be an even integer"):
+        bond_order(pk, 3)
+    # a box too small for k: a periodic image would be missed (SC of 2^3 cells, 6 neighbours)
+    with pytest.raises(ValueError, match=r"k = 6: the 6 nearest neighbours reach .* >= L/2"):
+        bond_order(lattice_packing("sc", 2, 0.5), 6, 6)
     with pytest.raises(ValueError, match=r"k = 20: must be an integer in \[1, N - 1\] = \[1, 19\]"):
         bond_order(pk, 6, 20)
     with pytest.raises(ValueError, match="strain"):

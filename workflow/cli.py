@@ -296,7 +296,7 @@ def cmd_validate(args):
         store = Store(results, sweep.name)
         done = {r.run_id for r in sweep.runs if store.nc_path(r.run_id).exists()
                 and check_run_file(store.nc_path(r.run_id), r.run_id) is None}
-        like = measured_times(results, write_index=False)  # (validate writes nothing)
+        like = measured_times(results, write_index=False, prefer=sweep.name)  # (writes nothing)
     # {run id: (measured s, how many runs)}: its own wall time if complete, else the median of
     # the complete runs whose spec is its own but for the seed (``sweep.measured_times``)
     measured = {}
@@ -315,7 +315,8 @@ def cmd_validate(args):
                                   for k in varying]
                     + [str(c.states), _span(lo, hi)]
                     + ([] if not measured else
-                       ["-" if m is None else _dur(m[0]) + (f" (median of {m[1]} like it)" if m[1] else "")])
+                       ["-" if m is None else _dur(m[0]) + ("" if not m[1] else " (1 like it)" if m[1] == 1
+                                                        else f" (median of {m[1]} like it)")])
                     + (["complete"] if r.run_id in done else []))
     if measured:
         cols.append("measured wall")
@@ -341,17 +342,21 @@ def cmd_validate(args):
           f"{'s' if w_eff != 1 else ''}: about "
           f"{_span(max(t_lo / w_eff, longest_lo), max(t_hi / w_eff, longest_hi))} wall time",
           file=out)
-    todo = [r.run_id for r in sweep.runs if r.run_id not in done]
-    known = [measured[rid][0] for rid in todo if rid in measured]
+    todo = [(r, c) for r, c in zip(sweep.runs, costs) if r.run_id not in done]
+    known = [measured[r.run_id][0] for r, _ in todo if r.run_id in measured]
     if known:
+        one = len(known) == 1
         w_todo = min(w, len(known))
+        rest = [c.seconds() for r, c in todo if r.run_id not in measured]
         print(f"measured in {results}: {counted(len(known), 'run')} not complete "
-              f"{'has' if len(known) == 1 else 'have'} complete runs like {'it' if len(known) == 1 else 'them'} "
-              f"(the same spec but the seed): about {_dur(sum(known))} of one core by the median "
-              f"wall time of those, on {w_todo} worker{'s' if w_todo != 1 else ''} about "
-              f"{_dur(max(sum(known) / w_todo, max(known)))} wall time"
-              + (f"; {counted(len(todo) - len(known), 'other run')} not complete: the estimate "
-                 "above" if len(todo) > len(known) else ""), file=out)
+              f"{'has' if one else 'have'} complete runs like {'it' if one else 'them'} (the same "
+              f"spec but the seed): about {_dur(sum(known))} of one core by their wall times (the "
+              f"median where there are several), on {w_todo} worker{'s' if w_todo != 1 else ''} "
+              f"about {_dur(max(sum(known) / w_todo, max(known)))} wall time"
+              + (f"; {counted(len(rest), 'other run')} not complete "
+                 f"{'has' if len(rest) == 1 else 'have'} none, and by the model above take "
+                 f"{_span(sum(lo for lo, _ in rest), sum(hi for _, hi in rest))} of one core"
+                 if rest else ""), file=out)
     if done:
         print(f"{len(done)} of {counted(len(sweep.runs), 'run')} already complete in {results}", file=out)
     print("valid; nothing was run", file=out)

@@ -525,7 +525,8 @@ def _prior_times(sweep, store, todo):
     here. The ETA is only a display, so a catalog that cannot be read gives none."""
     ids = {r.run_id for r in todo}
     try:
-        t = {rid: s for g in measured_times(store.results).values() for rid, s in g.items()}
+        t = {rid: s for g in measured_times(store.results, prefer=sweep.name).values()
+             for rid, s in g.items()}
     except (OSError, ValueError):
         return []
     return [(max(estimate_cost(r.spec).atom_steps_low, 1.0), t[r.run_id])

@@ -609,7 +609,7 @@ def seedless_id(spec: RunSpec) -> str:
     return spec.model_copy(update={"seed": 0}).run_id
 
 
-def measured_times(results_dir, write_index=True) -> dict[str, dict[str, float]]:
+def measured_times(results_dir, write_index=True, prefer=None) -> dict[str, dict[str, float]]:
     """Wall times of the complete runs in ``results_dir``, by seedless id (``seedless_id``):
     {seedless id: {run id: total_wall_time in s}}, over every sweep in the directory.
 
@@ -617,7 +617,9 @@ def measured_times(results_dir, write_index=True) -> dict[str, dict[str, float]]
     that made the result, an interrupted one's up to its last checkpoint). A record whose
     stored spec no longer validates (a file of an older RunSpec) is left out: nothing says
     its cost is that of a run of today's spec. ``write_index=False`` leaves the directory
-    untouched (the catalog's index is brought up to date in memory only).
+    untouched (the catalog's index is brought up to date in memory only). A run stored in
+    several sweeps (``Store.adopt`` copies a shared run) counts once, with the time of its copy
+    in the sweep ``prefer`` if it has one.
     """
     from catalog import index
     from catalog.records import COMPLETE
@@ -633,5 +635,7 @@ def measured_times(results_dir, write_index=True) -> dict[str, dict[str, float]]
         except ValueError:
             continue
         if math.isfinite(t) and t > 0 and spec.run_id == rec.get("run_id"):
-            out.setdefault(seedless_id(spec), {})[spec.run_id] = float(t)
+            group = out.setdefault(seedless_id(spec), {})
+            if spec.run_id not in group or rec.get("sweep") == prefer:
+                group[spec.run_id] = float(t)
     return out
