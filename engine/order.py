@@ -5,11 +5,11 @@
 
 the average over the bonds of every particle to its ``k`` nearest neighbours (minimum image).
 A bond's Y_lm changes by (-1)^l when it is reversed, so for the even l taken here it does not
-matter that a pair counted from both ends enters twice (for odd l such pairs cancel). Reference values with the 12 nearest neighbours: FCC
-Q_6 = 0.5745, Q_4 = 0.1909; with the 6 of a simple cubic lattice Q_6 = 0.3536, Q_4 = 0.7638
-(tests/test_order.py checks them against ``lattice_packing``); a disordered packing has Q_6 of
-a few hundredths, falling as about 1/sqrt(N k / 2) for uncorrelated bonds (mutual neighbours
-count twice).
+matter that a pair counted from both ends enters twice (for odd l such pairs cancel).
+Reference values with the 12 nearest neighbours: FCC Q_6 = 0.5745, Q_4 = 0.1909; with the 6
+of a simple cubic lattice Q_6 = 0.3536, Q_4 = 0.7638 (tests/test_order.py checks them against
+``lattice_packing``). A disordered packing has Q_6 of a few hundredths, falling as about
+1/sqrt(N k / 2) for uncorrelated bonds (mutual neighbours count twice).
 
 Monodisperse spheres order when a compression gives them time to (the dense fluid above phi
 ~0.49 is metastable against the crystal), so Q_6 tells a more ordered packing from a denser

@@ -314,9 +314,7 @@ def cmd_validate(args):
         rows.append([r.run_id] + [_short(r.spec.flat()[k]) if reads(r.spec, k) else "-"
                                   for k in varying]
                     + [str(c.states), _span(lo, hi)]
-                    + ([] if not measured else
-                       ["-" if m is None else _dur(m[0]) + ("" if not m[1] else " (1 like it)" if m[1] == 1
-                                                        else f" (median of {m[1]} like it)")])
+                    + ([_measured_text(m)] if measured else [])
                     + (["complete"] if r.run_id in done else []))
     if measured:
         cols.append("measured wall")
@@ -361,6 +359,14 @@ def cmd_validate(args):
         print(f"{len(done)} of {counted(len(sweep.runs), 'run')} already complete in {results}", file=out)
     print("valid; nothing was run", file=out)
     return EXIT_OK
+
+
+def _measured_text(m):
+    """validate's "measured wall" cell: (seconds, how many runs like it; 0: its own time)."""
+    if m is None:
+        return "-"
+    s, n = m
+    return _dur(s) + ("" if n == 0 else " (1 like it)" if n == 1 else f" (median of {n} like it)")
 
 
 def _span(lo, hi):
