@@ -40,7 +40,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _common as C  # noqa: E402
-from relax_modes import summarise  # noqa: E402
+from relax_modes import at_phi, summarise  # noqa: E402
 
 PHI_START, DPHI, PHI_END, PHI_AT = 0.30, 1e-3, 0.66, 0.66
 T_SHORT, T_LONG = 100.0, 1000.0
@@ -48,9 +48,8 @@ Q6_AT = (0.6, PHI_AT)  # where the bond order Q_6 (engine.bond_order) is recorde
 SWITCH = (0.30, 0.50, 0.58, 0.61, 0.63, 0.67)  # phi_s; 0.67 > PHI_END: T_SHORT throughout
 
 
-def compress(N, alpha, seed, phi_s, t_long=None):
-    """One compression from PHI_START to PHI_END, T_SHORT below phi_s and ``t_long`` (default
-    T_LONG) from it: phi_{p=0}, p and Z at PHI_AT, Q_6 at Q6_AT, CPU s, MD+FIRE steps."""
+def compress(N, alpha, seed, phi_s, t_long=T_LONG):
+    """One compression from PHI_START to PHI_END, T_SHORT below phi_s and ``t_long`` from it: phi_{p=0}, p and Z at PHI_AT, Q_6 at Q6_AT, CPU s, MD+FIRE steps."""
     import xarray as xr
 
     import engine
@@ -60,7 +59,7 @@ def compress(N, alpha, seed, phi_s, t_long=None):
     spec, long = (engine.RunSpec.model_validate({
         "N": N, "alpha": alpha, "seed": seed,
         "phi": {"phi_initial": PHI_START, "phi_max": PHI_END, "phi_min": PHI_START,
-                "dphi": DPHI}, "relax": {"mode": "fixed", "time": T}}) for T in (T_SHORT, t_long or T_LONG))
+                "dphi": DPHI}, "relax": {"mode": "fixed", "time": T}}) for T in (T_SHORT, t_long))
     steps = [s for s in protocols.plan(spec) if s.branch == "compression"]
     t = time.process_time()
     sim = Simulation(engine.random_packing(N, PHI_START, seed, alpha), eta=spec.engine.eta,
@@ -85,15 +84,14 @@ def compress(N, alpha, seed, phi_s, t_long=None):
     ds = xr.Dataset({k: ("state", np.asarray(v, float)) for k, v in rows.items() if k != "phi"},
                     coords={"state": np.arange(n), "phi": ("state", np.asarray(rows["phi"])),
                             "branch": ("state", np.array(["compression"] * n))})
-    k = int(np.argmin(np.abs(ds.phi.values - PHI_AT)))
     return {"phi_p0_compression": phi_p0(ds, "compression", spec.p_tol),
-            f"p_{PHI_AT}": float(ds.p.values[k]), f"Z_{PHI_AT}": float(ds.Z.values[k]),
+            f"p_{PHI_AT}": at_phi(ds, "p", PHI_AT), f"Z_{PHI_AT}": at_phi(ds, "Z", PHI_AT),
             **q6, "cpu_s": cpu, "steps": int(n_steps)}
 
 
-def label(phi_s, t_long=None):
-    """The variant's name in the JSON and the report: t_long (default T_LONG) from phi_s on."""
-    return f"T_R {T_SHORT:g}" if phi_s > PHI_END else f"T_R {t_long or T_LONG:g} from {phi_s:g}"
+def label(phi_s, t_long=T_LONG):
+    """The variant's name in the JSON and the report: t_long from phi_s on."""
+    return f"T_R {T_SHORT:g}" if phi_s > PHI_END else f"T_R {t_long:g} from {phi_s:g}"
 
 
 def main(argv=None):

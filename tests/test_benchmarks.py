@@ -260,7 +260,6 @@ def test_tr_switch_steps_the_states_as_engine_run_does(bench_modules, monkeypatc
     import tr_switch
     from workflow.analysis.hysteresis import phi_p0
     monkeypatch.setattr(tr_switch, "T_SHORT", 2.0)
-    monkeypatch.setattr(tr_switch, "T_LONG", 20.0)
     N, seed = 64, 2
 
     def reference(T):
@@ -271,7 +270,7 @@ def test_tr_switch_steps_the_states_as_engine_run_does(bench_modules, monkeypatc
         k = int(np.argmin(np.abs(comp.phi.values - tr_switch.PHI_AT)))
         return (phi_p0(ds, "compression"), float(comp.p.values[k]), float(comp.Z.values[k]))
 
-    got = {s: tr_switch.compress(N, 0.0, seed, s) for s in (0.30, 0.62, 0.67)}
+    got = {s: tr_switch.compress(N, 0.0, seed, s, 20.0) for s in (0.30, 0.62, 0.67)}
     keys = ("phi_p0_compression", "p_0.66", "Z_0.66")
     for s, T in ((0.67, 2.0), (0.30, 20.0)):
         want = reference(T)
