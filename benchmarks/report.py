@@ -721,6 +721,62 @@ def vm_levels(name="vm_levels.json"):
     return "\n".join(out)
 
 
+def target(names):
+    """``target.py``'s files ``names`` (those that exist), pooled: ``target_table``."""
+    loaded = [(n, d) for n in names if (d := _load(n)) is not None]
+    return target_table(*zip(*loaded)) if loaded else ""
+
+
+def target_table(names, ds):
+    """The engine at alpha = 1e-3 and LAMMPS ``gran/hooke`` at alpha = 0 timed in alternation
+    (``target.py`` results ``ds`` from the files ``names``): per clock, over the rounds of all
+    of them, each code's median rate and range, the median and range of the rounds' own
+    ratios engine / LAMMPS, the correlation of the two codes' rates from round to round, and
+    how many rounds reached the issue's 30 M and its ratio of six."""
+    d0 = ds[0]
+    ref, steps = d0["reference"], d0["atom_steps"]
+    rounds = [r for d in ds for r in d["rounds"]]
+    p0 = d0["provenance"]
+    same = len({tuple(d["provenance"].values()) for d in ds}) == 1  # one commit and engine
+    prov = (f"commit {p0['git_commit']}, engine sha {p0['engine_sha256']}"
+            f"{' (dirty)' if p0.get('engine_dirty') else ''}, {d0['machine']['date']} to "
+            f"{ds[-1]['machine']['date']}{_cpu(d0)}"
+            if same and len(ds) > 1 else "; ".join(_prov(d) for d in ds))
+    out = [f"From {', '.join(f'`{n}`' for n in names)} ({prov}): "
+           f"{len(rounds)} rounds, N = {d0['N']}, φ = {d0['phi']}, "
+           f"{steps / d0['N']:.0f} steps per timing, one thread. Bold: a median of at least "
+           f"{d0['target'] / 1e6:.0f} M, or a median ratio of at least "
+           f"{d0['target_ratio']:.0f}.", "",
+           f"| clock | engine, α = {d0['alpha']} (median, range) | LAMMPS `{ref}`, α = 0 | "
+           "ratio engine / LAMMPS, per round | correlation of the two rates | rounds with "
+           f"the engine at {d0['target'] / 1e6:.0f} M | rounds with a ratio of "
+           f"{d0['target_ratio']:.0f} |", "|---|---|---|---|---|---|---|"]
+
+    def cell(a, fmt, bar=np.inf):
+        m = np.median(a)
+        mark = "**" if m >= bar else ""
+        return f"{mark}{fmt(m)}{mark} ({fmt(a.min())}–{fmt(a.max())})"
+
+    for clock in ("wall", "cpu"):
+        eng = np.array([steps / r["engine"][clock] for r in rounds])
+        lmp = np.array([steps / r[ref][clock] for r in rounds])
+        ratio = eng / lmp  # each round's own ratio, not a ratio of the medians
+        out.append(f"| {clock} | {cell(eng, _M, d0['target'])} | {cell(lmp, _M)} | "
+                   f"{cell(ratio, lambda x: f'{x:.2f}', d0['target_ratio'])} | "
+                   f"{round(np.corrcoef(eng, lmp)[0, 1], 2) + 0.0:.2f} | "
+                   f"{int(np.sum(eng >= d0['target']))} of {len(rounds)} | "
+                   f"{int(np.sum(ratio >= d0['target_ratio']))} of {len(rounds)} |")
+        if clock == "wall":
+            at_ref = eng[lmp >= d0["reference_rate"]]
+            level = (f"In the {at_ref.size} rounds in which LAMMPS ran at least the issue's "
+                     f"{d0['reference_rate'] / 1e6:.1f} M (wall), the engine's median was "
+                     f"{_M(np.median(at_ref))} and it reached {d0['target'] / 1e6:.0f} M in "
+                     f"{int(np.sum(at_ref >= d0['target']))}." if at_ref.size else
+                     f"In no round did LAMMPS reach the issue's "
+                     f"{d0['reference_rate'] / 1e6:.1f} M (wall).")
+    return "\n".join(out + ["", level])
+
+
 def _full1(tag):
     """The JSON of ``protocol_end_to_end.py --full --alpha 0.001 --G 10 --modes
     converged:1e-6:fire``, renamed with ``tag`` after the run."""
@@ -825,6 +881,12 @@ SECTIONS = {"kernel": kernel,
                for k in (1, 4, 8)},
             "series_s17": lambda: series("s17"),
             "vm_levels": vm_levels,
+            "series_s21": lambda: series("s21"),
+            **{f"kernel_s21_{k}": (lambda k=k: kernel(f"lammps_compare_1core_s21_{k}.json"))
+               for k in (1, 2)},
+            **{f"target_s21_{k}": (lambda k=k: target([f"target_s21_{k}.json"]))
+               for k in range(1, 6)},
+            "target_s21": lambda: target([f"target_s21_{k}.json" for k in range(1, 6)]),
             "vm_levels_2": lambda: vm_levels("vm_levels_2.json"),
             "vm_levels_s18": lambda: vm_levels("vm_levels_s18.json"),
             **{f"kernel_s17_{k}": (lambda k=k: kernel(f"lammps_compare_1core_s17_{k}.json"))

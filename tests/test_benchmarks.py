@@ -276,3 +276,45 @@ def test_tr_switch_steps_the_states_as_engine_run_does(bench_modules, monkeypatc
         want = reference(T)
         assert np.isfinite(want[0]) and tuple(got[s][q] for q in keys) == want
     assert got[0.62]["p_0.66"] not in (got[0.30]["p_0.66"], got[0.67]["p_0.66"])
+
+
+def test_target_alternates_the_codes_and_reports_each_rounds_own_ratio(bench_modules,
+                                                                     monkeypatch):
+    """target.py: the engine at alpha = 1e-3 and LAMMPS at alpha = 0, the first code of a round
+    alternating; report.target_table takes the median of the rounds' own ratios (synthetic
+    rounds whose ratio of medians, 6.4, would pass the target where the median ratio, 5.0,
+    does not), each clock's own times, and counts the rounds past 30 M and a ratio of 6."""
+    import _common
+    import target
+    monkeypatch.setattr(_common, "bench_configuration", lambda n, phi, alpha: ("pk", alpha))
+    calls, walls = [], {"engine": [0.25, 0.4, 0.2], "gran/hooke": [1.6, 2.0, 1.0]}
+
+    def timer(code):
+        def time_code(pk, steps, variant=None):
+            if steps == 10:  # the engine's compile call
+                return None, {}
+            assert pk == ("pk", 0.001 if code == "engine" else 0.0) and steps == 2000
+            calls.append(code)
+            w = walls[code][len([c for c in calls if c == code]) - 1]
+            return (w, 2 * w), {}
+        return time_code
+
+    rounds, atom_steps = target.measure(3, 2000, 4000, timer("engine"), timer("gran/hooke"))
+    assert calls == ["engine", "gran/hooke", "gran/hooke", "engine", "engine", "gran/hooke"]
+    assert atom_steps == 8_000_000 and [r["first"] for r in rounds] == [
+        "engine", "gran/hooke", "engine"]
+    d = {"machine": {"date": "2026-12-21 22:00 UTC"}, "provenance": {"git_commit": "abc"},
+         "N": 4000, "phi": 0.66, "alpha": 0.001, "reference": "gran/hooke",
+         "atom_steps": atom_steps, "target": 30e6, "target_ratio": 6.0,
+         "reference_rate": 5e6, "rounds": rounds}
+    text = target.report.target_table(["t.json"], [d])
+    rows = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]]
+            for line in text.splitlines() if line.startswith(("| wall", "| cpu"))}
+    assert rows["wall"][0] == "**32.00 M** (20.00 M–40.00 M)"
+    assert rows["wall"][1] == "5.00 M (4.00 M–8.00 M)"
+    assert rows["wall"][2] == "5.00 (5.00–6.40)"  # not bold: the median ratio is below 6
+    assert rows["wall"][4:] == ["2 of 3", "1 of 3"]
+    assert rows["cpu"][0] == "16.00 M (10.00 M–20.00 M)" and rows["cpu"][4] == "0 of 3"
+    # the rounds with LAMMPS at 5 M or more (the first and the third), by the wall clock
+    assert ("In the 2 rounds in which LAMMPS ran at least the issue's 5.0 M (wall), the "
+            "engine's median was 36.00 M and it reached 30 M in 2." in text)
