@@ -16,8 +16,10 @@ alternation, so that each round's ratio compares the two codes at about the same
 - ``gran/hooke``: LAMMPS ``pair_style gran/hooke`` on the bench configuration at alpha = 0
   (the reference's model; ``lammps_compare.py`` derives the mapping and checks the forces
   against the engine's to 3e-15). Of LAMMPS's two implementations of the model it is the
-  faster one, 4.9-5.3 M at this VM's usual level, the issue's 5.0 M; ``pair_style granular``
-  runs at about half that, so the reference is the stricter of the two.
+  faster one: 4.9-5.8 M at this VM's fast level (3.7-4.9 M at its slow one), about the
+  issue's 5.0 M, where ``pair_style granular``, whose keywords the issue's wording follows,
+  runs 2-3 M. So it is the stricter reference for the ratio, and the more lenient one for
+  telling from LAMMPS's rate whether the VM runs at the issue's level.
 
 A round times the two codes one after the other, the engine first in odd rounds and LAMMPS
 first in even ones, so that neither always meets the level left behind by the other. Each
@@ -51,8 +53,14 @@ def measure(rounds, steps, n=N, time_engine=LC.time_engine, time_lammps=LC.time_
     engine_pk = C.bench_configuration(n, PHI, ALPHA)
     lammps_pk = C.bench_configuration(n, PHI, 0.0)
     time_engine(engine_pk, 10)  # compile, or load the cached kernel
-    jobs = {"engine": lambda: time_engine(engine_pk, steps)[0],
-            REFERENCE: lambda: time_lammps(lammps_pk, steps, REFERENCE)[0]}
+    def engine():
+        wc, info = time_engine(engine_pk, steps)
+        if info["steps"] != steps or info["skipped"]:  # every step integrated, none skipped
+            raise RuntimeError(f"the engine integrated {info['steps']} of {steps} steps and "
+                               f"skipped {info['skipped']}: not the bench's work")
+        return wc
+
+    jobs = {"engine": engine, REFERENCE: lambda: time_lammps(lammps_pk, steps, REFERENCE)[0]}
     out = []
     for k in range(rounds):
         order = ("engine", REFERENCE) if k % 2 == 0 else (REFERENCE, "engine")

@@ -296,10 +296,13 @@ def test_target_alternates_the_codes_and_reports_each_rounds_own_ratio(bench_mod
             assert pk == ("pk", 0.001 if code == "engine" else 0.0) and steps == 2000
             calls.append(code)
             w = walls[code][len([c for c in calls if c == code]) - 1]
-            return (w, 2 * w), {}
+            return (w, 2 * w), {"steps": steps, "skipped": 0}
         return time_code
 
     rounds, atom_steps = target.measure(3, 2000, 4000, timer("engine"), timer("gran/hooke"))
+    with pytest.raises(RuntimeError, match="skipped 5"):  # an engine figure of skipped steps
+        target.measure(1, 2000, 4000, lambda pk, n: ((1.0, 1.0), {"steps": n, "skipped": 5}),
+                       timer("gran/hooke"))
     assert calls == ["engine", "gran/hooke", "gran/hooke", "engine", "engine", "gran/hooke"]
     assert atom_steps == 8_000_000 and [r["first"] for r in rounds] == [
         "engine", "gran/hooke", "engine"]

@@ -482,3 +482,26 @@ def test_leapfrog_matches_a_plain_numpy_sllod_integrator(jammed, sheared, rated)
     np.testing.assert_allclose(got.velocities, v, rtol=0, atol=1e-13)
     assert np.abs(v - v0).max() > 1e-4  # the forces did move the particles
     assert (L != pk.L) == rated and (gamma != pk.strain) == sheared
+
+
+@pytest.mark.parametrize("N, phi, alpha, rms, time", [(100, 0.02, 0.0, 0.02, 200.0),
+                                                     (60, 0.02, 0.001, 0.05, 400.0)])
+def test_free_flight_shortcut_moves_a_colliding_gas_as_step_by_step_integration(
+        N, phi, alpha, rms, time):
+    """The exact free-flight shortcut (issue 2, item 9) on a gas that collides: with it the run
+    skips steps, without it none, most particles collide in either, and the end positions and
+    velocities agree to round-off (amplified by the collisions to ~1e-10, far below the
+    displacement of a single skipped step, dt v ~ 1e-3)."""
+    pk = engine.random_packing(N, phi, 3, alpha)
+    v = rms * np.random.default_rng(2).standard_normal((N, 3))
+    ends = {}
+    for shortcuts in (True, False):
+        sim = Simulation(pk.with_(velocities=v), eta=1.0, shortcuts=shortcuts)
+        r = sim.relax(time, mode="fixed")
+        ends[shortcuts] = sim.packing(), r.skipped
+    (fast, skipped), (plain, none) = ends[True], ends[False]
+    assert skipped > 0 and none == 0
+    assert np.sum(np.any(plain.velocities != v, axis=1)) > N // 2  # collisions happened
+    d = (fast.positions - plain.positions + 0.5 * pk.L) % pk.L - 0.5 * pk.L
+    np.testing.assert_allclose(d, 0.0, atol=1e-8)
+    np.testing.assert_allclose(fast.velocities, plain.velocities, rtol=0, atol=1e-9)
