@@ -76,10 +76,17 @@ def test_cohesive_holds_tension_on_decompression(spec_factory):
 
 
 def test_same_spec_bitwise_identical(spec_factory):
+    """The whole dataset, every variable and coordinate and attribute, but the wall times."""
     spec = spec_factory(N=128, phi=dict(phi_initial=0.3, phi_max=0.66, phi_min=0.6, dphi=0.06))
     a, b = engine.run(spec), engine.run(spec)
-    for name in ("p", "Z", "sigma_xy", "G", "energy", "max_force", "relax_steps"):
-        np.testing.assert_array_equal(a[name].values, b[name].values)
+    timing = {"wall_time", "total_wall_time"}
+    assert set(a.variables) == set(b.variables) and "p" in a.variables
+    for name in set(a.variables) - timing:
+        np.testing.assert_array_equal(a[name].values, b[name].values, err_msg=name)
+        assert a[name].attrs == b[name].attrs, name
+    assert a.attrs.keys() == b.attrs.keys() and {k: str(v) for k, v in a.attrs.items()
+                                                if k not in timing} == {
+        k: str(v) for k, v in b.attrs.items() if k not in timing}
 
 
 @pytest.mark.parametrize("N, phi, time", [

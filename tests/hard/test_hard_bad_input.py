@@ -3,7 +3,8 @@ names the offending field (nested path such as ``phi.dphi`` or its flat name ``d
 
 A hypothesis property test draws one leaf field and an invalid value for it (NaN, +-inf,
 negative or zero sizes, out-of-range numbers, wrong types, bad literals, unknown keys) and checks
-both entry points, ``RunSpec(**nested)`` and ``RunSpec.from_flat(flat)``; an explicit table adds
+both entry points, ``RunSpec(**nested)`` and ``RunSpec.from_flat(flat)``, and, for a number out of
+range, that the message gives the bound it violates (the table's bounds); an explicit table adds
 the cross-field cases (impossible phi / p ranges, dt beyond the stability bound, inconsistent
 branches).
 """
@@ -26,17 +27,17 @@ FLOAT, INT, LIT, LIST, BOOL = "float", "int", "literal", "list", "bool"
 FIELDS = {
     ("N",): (INT, 2, False, 10_000_000, False, False),
     ("alpha",): (FLOAT, 0.0, False, 0.5, True, False),
-    ("seed",): (INT, 0, False, None, False, False),
+    ("seed",): (INT, 0, False, 2**63 - 1, False, False),
     ("protocol",): (LIT, ("phi", "pressure")),
-    ("phi", "phi_initial"): (FLOAT, 0.0, True, 0.30, False, False),
+    ("phi", "phi_initial"): (FLOAT, 1e-4, False, 0.30, False, False),
     ("phi", "phi_max"): (FLOAT, 0.0, True, 0.9, True, False),
-    ("phi", "phi_min"): (FLOAT, 0.0, True, 0.9, True, False),
+    ("phi", "phi_min"): (FLOAT, 1e-4, False, 0.9, True, False),
     ("phi", "dphi"): (FLOAT, 0.0, True, 0.1, False, False),
     ("phi", "stop_after_unjammed"): (INT, 1, False, None, False, True),
     ("pressure", "p_max"): (FLOAT, 0.0, True, 1.0, False, False),
     ("pressure", "dp"): (FLOAT, 0.0, True, 0.1, False, False),
     ("pressure", "p_min"): (FLOAT, -1.0, False, 1.0, False, True),
-    ("pressure", "A"): (FLOAT, 0.0, True, None, False, False),
+    ("pressure", "A"): (FLOAT, 0.0, True, 1e6, False, False),
     ("pressure", "pressure_tol"): (FLOAT, 0.0, True, None, False, False),
     ("relax", "mode"): (LIT, ("fixed", "converged")),
     ("relax", "time"): (FLOAT, 0.0, True, 1e7, False, False),
@@ -45,7 +46,7 @@ FIELDS = {
     ("relax", "ke_tol"): (FLOAT, 0.0, True, 1.0, True, True),
     ("relax", "fire_first"): (BOOL,),
     ("measure", "G", "method"): (LIT, ("linear_response", "oscillatory", "quasistatic", "none")),
-    ("measure", "G", "every"): (INT, 1, False, None, False, False),
+    ("measure", "G", "every"): (INT, 1, False, 10**9, False, False),
     ("measure", "G", "gamma0"): (FLOAT, 0.0, True, 0.1, False, False),
     ("measure", "G", "omega"): (FLOAT, 0.0, True, 10.0, False, False),
     ("measure", "G", "cycles"): (INT, 1, False, 1000, False, False),
@@ -152,6 +153,15 @@ def test_invalid_field_rejected_naming_the_field(case, flat):
             engine.RunSpec(**nested(path, value))
     msg = str(err.value)
     assert mentions(msg, names_for(path)), (path, value, msg)
+    kind = FIELDS[path][0]
+    number = (isinstance(value, float) and math.isfinite(value) and kind == FLOAT
+              or isinstance(value, int) and not isinstance(value, bool) and kind == INT)
+    if number:  # out of range: the message gives the bound it violates
+        _, lo, lo_open, hi, _, _ = FIELDS[path]
+        bound = lo if lo is not None and (value < lo or lo_open and value == lo) else hi
+        m = re.search(r"(?:greater|less) than (?:or equal to )?(-?[0-9.]+(?:e[-+]?[0-9]+)?)", msg)
+        got = m and (int if re.fullmatch(r"-?[0-9]+", m.group(1)) else float)(m.group(1))
+        assert got == bound, (path, value, msg)
 
 
 @settings(max_examples=60, deadline=None)
