@@ -766,15 +766,7 @@ def target_table(names, ds):
                    f"{round(np.corrcoef(eng, lmp)[0, 1], 2) + 0.0:.2f} | "
                    f"{int(np.sum(eng >= d0['target']))} of {len(rounds)} | "
                    f"{int(np.sum(ratio >= d0['target_ratio']))} of {len(rounds)} |")
-        if clock == "wall":
-            at_ref = eng[lmp >= d0["reference_rate"]]
-            level = (f"In the {at_ref.size} rounds in which LAMMPS ran at least the issue's "
-                     f"{d0['reference_rate'] / 1e6:.1f} M (wall), the engine's median was "
-                     f"{_M(np.median(at_ref))} and it reached {d0['target'] / 1e6:.0f} M in "
-                     f"{int(np.sum(at_ref >= d0['target']))}." if at_ref.size else
-                     f"In no round did LAMMPS reach the issue's "
-                     f"{d0['reference_rate'] / 1e6:.1f} M (wall).")
-    return "\n".join(out + ["", level])
+    return "\n".join(out)
 
 
 def _full1(tag):
@@ -882,11 +874,15 @@ SECTIONS = {"kernel": kernel,
             "series_s17": lambda: series("s17"),
             "vm_levels": vm_levels,
             "series_s21": lambda: series("s21"),
+            "series_s22": lambda: series("s22"),
             **{f"kernel_s21_{k}": (lambda k=k: kernel(f"lammps_compare_1core_s21_{k}.json"))
                for k in (1, 2)},
-            **{f"target_s21_{k}": (lambda k=k: target([f"target_s21_{k}.json"]))
-               for k in range(1, 6)},
-            "target_s21": lambda: target([f"target_s21_{k}.json" for k in range(1, 6)]),
+            # target.py's runs: target_<tag>_<k> one run, target_<tag> a series' runs pooled
+            **{f"target_{tag}_{k}": (lambda f=f"target_{tag}_{k}.json": target([f]))
+               for tag, n in (("s21", 5), ("s22", 3)) for k in range(1, n + 1)},
+            **{f"target_{tag}": (lambda tag=tag, n=n: target(
+                [f"target_{tag}_{k}.json" for k in range(1, n + 1)]))
+               for tag, n in (("s21", 5), ("s22", 3))},
             "vm_levels_2": lambda: vm_levels("vm_levels_2.json"),
             "vm_levels_s18": lambda: vm_levels("vm_levels_s18.json"),
             **{f"kernel_s17_{k}": (lambda k=k: kernel(f"lammps_compare_1core_s17_{k}.json"))

@@ -6,20 +6,21 @@
 Issue 2 asks of the engine at least 30 M atom-steps/s on one core (N = 4000, phi = 0.66,
 alpha = 1e-3, eta = 1, dt = 0.05: ``jamsweep bench``'s case) and quotes, "measured on this
 machine class for the same model", LAMMPS's GRANULAR hooke model with velocity damping, the
-alpha = 0 model, at 5.0 M: the target is six times that reference. On the project's VMs both
-codes run at the host's changing level (docs/benchmarks.md, "What the VM's slow level slows"),
-so an absolute figure measures the level as well as the code. This script measures both, in
-alternation, so that each round's ratio compares the two codes at about the same level:
+alpha = 0 model, at 5.0 M (DESIGN.md: ``pair_style granular``): the target is six times that
+reference. On the project's VMs both codes run at the host's changing level
+(docs/benchmarks.md, "What the VM's slow level slows"), so an absolute figure measures the
+level as well as the code. This script times both, in alternation, so that each round's
+ratio compares the two codes at about the same level:
 
 - ``engine``: ``Simulation.advance(steps)`` on the bench configuration at alpha = 1e-3 (the
   target's case), as ``lammps_compare.py`` times it;
 - ``gran/hooke``: LAMMPS ``pair_style gran/hooke`` on the bench configuration at alpha = 0
   (the reference's model; ``lammps_compare.py`` derives the mapping and checks the forces
-  against the engine's to 3e-15). Of LAMMPS's two implementations of the model it is the
-  faster one: 4.9-5.8 M at this VM's fast level (3.7-4.9 M at its slow one), about the
-  issue's 5.0 M, where ``pair_style granular``, whose keywords the issue's wording follows,
-  runs 2-3 M. So it is the stricter reference for the ratio, and the more lenient one for
-  telling from LAMMPS's rate whether the VM runs at the issue's level.
+  against the engine's to 3e-15). ``pair_style granular``, whose figure the reference is,
+  runs only 2-3 M on this VM with PyPI's LAMMPS, while ``harmonic/cut`` runs faster than
+  DESIGN.md's 13 M: the reference figures do not map onto this build by one factor.
+  ``gran/hooke``, the faster implementation of the same model (4.9-5.8 M at this VM's fast
+  level, 3.7-4.9 M at its slow one), is the stricter reference for the ratio.
 
 A round times the two codes one after the other, the engine first in odd rounds and LAMMPS
 first in even ones, so that neither always meets the level left behind by the other. Each
@@ -43,8 +44,7 @@ import lammps_compare as LC  # noqa: E402
 import report  # noqa: E402
 
 N, PHI, ALPHA, REFERENCE = 4000, 0.66, 0.001, "gran/hooke"
-TARGET, REFERENCE_RATE = 30e6, 5.0e6  # the issue's target and its LAMMPS reference
-TARGET_RATIO = TARGET / REFERENCE_RATE
+TARGET, TARGET_RATIO = 30e6, 6.0  # the issue's target: 30 M, six times LAMMPS's 5.0 M
 
 
 def measure(rounds, steps, n=N, time_engine=LC.time_engine, time_lammps=LC.time_lammps):
@@ -89,7 +89,6 @@ def main(argv=None):
     out = {"machine": C.machine(), "provenance": C.provenance(), "lammps": detail,
            "N": ns.N, "phi": PHI, "alpha": ALPHA, "reference": REFERENCE, "steps": ns.steps,
            "atom_steps": atom_steps, "target": TARGET, "target_ratio": TARGET_RATIO,
-           "reference_rate": REFERENCE_RATE,
            "rounds": rounds, **ld.record}
     print(C.dump(out, ns.json))
     print(report.target_table([ns.json or "this run"], [out]), file=sys.stderr)

@@ -308,8 +308,7 @@ def test_target_alternates_the_codes_and_reports_each_rounds_own_ratio(bench_mod
         "engine", "gran/hooke", "engine"]
     d = {"machine": {"date": "2026-12-21 22:00 UTC"}, "provenance": {"git_commit": "abc"},
          "N": 4000, "phi": 0.66, "alpha": 0.001, "reference": "gran/hooke",
-         "atom_steps": atom_steps, "target": 30e6, "target_ratio": 6.0,
-         "reference_rate": 5e6, "rounds": rounds}
+         "atom_steps": atom_steps, "target": 30e6, "target_ratio": 6.0, "rounds": rounds}
     text = target.report.target_table(["t.json"], [d])
     rows = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]]
             for line in text.splitlines() if line.startswith(("| wall", "| cpu"))}
@@ -318,6 +317,3 @@ def test_target_alternates_the_codes_and_reports_each_rounds_own_ratio(bench_mod
     assert rows["wall"][2] == "5.00 (5.00–6.40)"  # not bold: the median ratio is below 6
     assert rows["wall"][4:] == ["2 of 3", "1 of 3"]
     assert rows["cpu"][0] == "16.00 M (10.00 M–20.00 M)" and rows["cpu"][4] == "0 of 3"
-    # the rounds with LAMMPS at 5 M or more (the first and the third), by the wall clock
-    assert ("In the 2 rounds in which LAMMPS ran at least the issue's 5.0 M (wall), the "
-            "engine's median was 36.00 M and it reached 30 M in 2." in text)
