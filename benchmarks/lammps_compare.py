@@ -352,8 +352,9 @@ def time_engine(pk, steps, eta=ETA):
     return (w, c), {"steps": done, "skipped": skipped, "rebuilds": sim.n_builds - 1}
 
 
-def time_lammps(pk, steps, variant):
-    """(wall s, CPU s of this thread) of ``run steps pre no post no`` on a fresh instance."""
+def time_lammps(pk, steps, variant, breakdown=True):
+    """(wall s, CPU s of this thread) of ``run steps pre no post no`` on a fresh instance, and
+    (``breakdown``) LAMMPS's own loop time and breakdown from one more, untimed run."""
     lm = Lammps(pk, variant)
     try:
         lm.run(0)
@@ -365,6 +366,8 @@ def time_lammps(pk, steps, variant):
         t = _clock()
         lm.run(steps, pre=False)
         wc = _since(t)
+        if not breakdown:
+            return wc, None
         # one more run with its post-run summary, for LAMMPS's own loop time and breakdown
         lm.lmp.command(f"run {steps} pre no post yes")
         lm.lmp.command("log none")

@@ -734,12 +734,16 @@ def target_table(names, ds):
     ratios engine / LAMMPS, the correlation of the two codes' rates from round to round, and
     how many rounds reached the issue's 30 M and its ratio of six."""
     d0 = ds[0]
+    for key in ("reference", "atom_steps", "N", "phi", "alpha", "target", "target_ratio"):
+        if len({d[key] for d in ds}) > 1:
+            raise ValueError(f"target_table: the files {names} differ in {key!r}; pool only "
+                             "runs of one case")
     ref, steps = d0["reference"], d0["atom_steps"]
     rounds = [r for d in ds for r in d["rounds"]]
     p0 = d0["provenance"]
     same = len({tuple(d["provenance"].values()) for d in ds}) == 1  # one commit and engine
-    prov = (f"commit {p0['git_commit']}, engine sha {p0['engine_sha256']}"
-            f"{' (dirty)' if p0.get('engine_dirty') else ''}, {d0['machine']['date']} to "
+    prov = (f"commit {p0.get('git_commit')}, engine sha {p0.get('engine_sha256')}"
+            f"{' (dirty)' if p0.get('engine_dirty') else ''}, runs ending {d0['machine']['date']} to "
             f"{ds[-1]['machine']['date']}{_cpu(d0)}"
             if same and len(ds) > 1 else "; ".join(_prov(d) for d in ds))
     out = [f"From {', '.join(f'`{n}`' for n in names)} ({prov}): "
@@ -749,7 +753,7 @@ def target_table(names, ds):
            f"{d0['target_ratio']:.0f}.", "",
            f"| clock | engine, α = {d0['alpha']} (median, range) | LAMMPS `{ref}`, α = 0 | "
            "ratio engine / LAMMPS, per round | correlation of the two rates | rounds with "
-           f"the engine at {d0['target'] / 1e6:.0f} M | rounds with a ratio of "
+           f"the engine ≥ {d0['target'] / 1e6:.0f} M | rounds with a ratio ≥ "
            f"{d0['target_ratio']:.0f} |", "|---|---|---|---|---|---|---|"]
 
     def cell(a, fmt, bar=np.inf):
@@ -774,6 +778,8 @@ def _full1(tag):
     converged:1e-6:fire``, renamed with ``tag`` after the run."""
     return f"protocol_N4000_a0.001_full_G10_converged:1e-6:fire_{tag}.json"
 
+
+TARGET_SERIES = {"s21": 5, "s22": 3}  # target.py's series: tag -> number of runs
 
 SECTIONS = {"kernel": kernel,
             "kernel_skin005": lambda: kernel("lammps_compare_1core_skin0.05.json"),
@@ -879,10 +885,10 @@ SECTIONS = {"kernel": kernel,
                for k in (1, 2)},
             # target.py's runs: target_<tag>_<k> one run, target_<tag> a series' runs pooled
             **{f"target_{tag}_{k}": (lambda f=f"target_{tag}_{k}.json": target([f]))
-               for tag, n in (("s21", 5), ("s22", 3)) for k in range(1, n + 1)},
+               for tag, n in TARGET_SERIES.items() for k in range(1, n + 1)},
             **{f"target_{tag}": (lambda tag=tag, n=n: target(
                 [f"target_{tag}_{k}.json" for k in range(1, n + 1)]))
-               for tag, n in (("s21", 5), ("s22", 3))},
+               for tag, n in TARGET_SERIES.items()},
             "vm_levels_2": lambda: vm_levels("vm_levels_2.json"),
             "vm_levels_s18": lambda: vm_levels("vm_levels_s18.json"),
             **{f"kernel_s17_{k}": (lambda k=k: kernel(f"lammps_compare_1core_s17_{k}.json"))

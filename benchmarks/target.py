@@ -9,8 +9,10 @@ machine class for the same model", LAMMPS's GRANULAR hooke model with velocity d
 alpha = 0 model, at 5.0 M (DESIGN.md: ``pair_style granular``): the target is six times that
 reference. On the project's VMs both codes run at the host's changing level
 (docs/benchmarks.md, "What the VM's slow level slows"), so an absolute figure measures the
-level as well as the code. This script times both, in alternation, so that each round's
-ratio compares the two codes at about the same level:
+level as well as the code. This script times both, in alternation, and gives each round's
+own ratio. The two timings of a round are a few seconds apart and of unequal length (the
+engine's about 0.2 s, LAMMPS's about 1.5 s), and the level can change within that: the
+report prints how the two codes' rates correlate from round to round.
 
 - ``engine``: ``Simulation.advance(steps)`` on the bench configuration at alpha = 1e-3 (the
   target's case), as ``lammps_compare.py`` times it;
@@ -19,8 +21,9 @@ ratio compares the two codes at about the same level:
   against the engine's to 3e-15). ``pair_style granular``, whose figure the reference is,
   runs only 2-3 M on this VM with PyPI's LAMMPS, while ``harmonic/cut`` runs faster than
   DESIGN.md's 13 M: the reference figures do not map onto this build by one factor.
-  ``gran/hooke``, the faster implementation of the same model (4.9-5.8 M at this VM's fast
-  level, 3.7-4.9 M at its slow one), is the stricter reference for the ratio.
+  ``gran/hooke``, the faster implementation of the same model (about 5 M in the median at
+  this VM's fast level, with dips below; 3.7-4.9 M in comparisons at its slow one), is the
+  stricter reference for the ratio.
 
 A round times the two codes one after the other, the engine first in odd rounds and LAMMPS
 first in even ones, so that neither always meets the level left behind by the other. Each
@@ -60,7 +63,8 @@ def measure(rounds, steps, n=N, time_engine=LC.time_engine, time_lammps=LC.time_
                                f"skipped {info['skipped']}: not the bench's work")
         return wc
 
-    jobs = {"engine": engine, REFERENCE: lambda: time_lammps(lammps_pk, steps, REFERENCE)[0]}
+    jobs = {"engine": engine,
+            REFERENCE: lambda: time_lammps(lammps_pk, steps, REFERENCE, breakdown=False)[0]}
     out = []
     for k in range(rounds):
         order = ("engine", REFERENCE) if k % 2 == 0 else (REFERENCE, "engine")

@@ -290,19 +290,22 @@ def test_target_alternates_the_codes_and_reports_each_rounds_own_ratio(bench_mod
     calls, walls = [], {"engine": [0.25, 0.4, 0.2], "gran/hooke": [1.6, 2.0, 1.0]}
 
     def timer(code):
-        def time_code(pk, steps, variant=None):
+        def time_code(pk, steps, variant=None, breakdown=True):
             if steps == 10:  # the engine's compile call
                 return None, {}
             assert pk == ("pk", 0.001 if code == "engine" else 0.0) and steps == 2000
+            assert code == "engine" or not breakdown  # (no untimed LAMMPS breakdown run)
             calls.append(code)
             w = walls[code][len([c for c in calls if c == code]) - 1]
             return (w, 2 * w), {"steps": steps, "skipped": 0}
         return time_code
 
     rounds, atom_steps = target.measure(3, 2000, 4000, timer("engine"), timer("gran/hooke"))
-    with pytest.raises(RuntimeError, match="skipped 5"):  # an engine figure of skipped steps
-        target.measure(1, 2000, 4000, lambda pk, n: ((1.0, 1.0), {"steps": n, "skipped": 5}),
-                       timer("gran/hooke"))
+    for info, words in (({"steps": 2000, "skipped": 5}, "skipped 5"),  # skipped steps
+                        ({"steps": 1999, "skipped": 0}, "1999 of 2000")):  # stopped short
+        with pytest.raises(RuntimeError, match=words):
+            target.measure(1, 2000, 4000, lambda pk, n, info=info: (
+                (1.0, 1.0), info if n == 2000 else {}), timer("gran/hooke"))
     assert calls == ["engine", "gran/hooke", "gran/hooke", "engine", "engine", "gran/hooke"]
     assert atom_steps == 8_000_000 and [r["first"] for r in rounds] == [
         "engine", "gran/hooke", "engine"]
@@ -315,5 +318,11 @@ def test_target_alternates_the_codes_and_reports_each_rounds_own_ratio(bench_mod
     assert rows["wall"][0] == "**32.00 M** (20.00 M–40.00 M)"
     assert rows["wall"][1] == "5.00 M (4.00 M–8.00 M)"
     assert rows["wall"][2] == "5.00 (5.00–6.40)"  # not bold: the median ratio is below 6
+    assert rows["wall"][3] == "0.92"  # by hand: rates (32, 20, 40) M against (5, 4, 8) M
     assert rows["wall"][4:] == ["2 of 3", "1 of 3"]
     assert rows["cpu"][0] == "16.00 M (10.00 M–20.00 M)" and rows["cpu"][4] == "0 of 3"
+    # pooled files: the rounds of both; files of different cases are refused
+    pooled = target.report.target_table(["t.json", "u.json"], [d, d])
+    assert "6 rounds" in pooled and "4 of 6" in pooled
+    with pytest.raises(ValueError, match="alpha"):
+        target.report.target_table(["t.json", "u.json"], [d, {**d, "alpha": 0.0}])

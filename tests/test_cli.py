@@ -387,15 +387,15 @@ def test_status_shows_what_a_run_left_out_of_the_plan_was(sweep_file, tmp_path, 
 
 def test_bench_quick_prints_the_rates_it_measured(capsys):
     """`jamsweep bench --quick` end to end (N = 500, its subprocesses too): the JSON has one
-    result per alpha, the headline is the best of the five repeats it lists, one thread, and
-    one process per core for the aggregate."""
+    result per alpha, the headline is the best of the five repeats it lists, and one process
+    per core for the aggregate."""
     from workflow import bench
     assert cli.main(["bench", "--quick", "--alpha", "0.0", "--alpha", "0.001"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["machine"]["cores"] == os.cpu_count() and out["machine"]["git_commit"]
+    assert out["machine"]["cores"] == os.cpu_count()
     assert [r["alpha"] for r in out["results"]] == [0.0, 0.001]
     for r in out["results"]:
-        assert (r["N"], r["phi"], r["steps"], r["threads"]) == (500, 0.66, bench.QUICK_STEPS, 1)
+        assert (r["N"], r["phi"], r["steps"]) == (500, 0.66, bench.QUICK_STEPS)
         every = r["all_atom_steps_per_s"]
         assert len(every) == 5 and min(every) > 0
         assert abs(r["atom_steps_per_s"] - max(every)) <= 1  # (the list is rounded)

@@ -489,7 +489,7 @@ def test_leapfrog_matches_a_plain_numpy_sllod_integrator(jammed, sheared, rated)
 def test_free_flight_shortcut_moves_a_colliding_gas_as_step_by_step_integration(
         N, phi, alpha, rms, time):
     """The exact free-flight shortcut (issue 2, item 9) on a gas that collides: with it the run
-    skips steps, without it none, most particles collide in either, and the end positions and
+    skips steps, without it none, most particles collide, and the end positions and
     velocities agree to round-off (amplified by the collisions to ~1e-10, far below the
     displacement of a single skipped step, dt v ~ 1e-3)."""
     pk = engine.random_packing(N, phi, 3, alpha)

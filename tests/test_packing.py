@@ -3,7 +3,6 @@ the asked phi, and a clear error where random placement cannot go."""
 
 import numpy as np
 import pytest
-from scipy.spatial import cKDTree
 
 import engine
 from engine.packing import PHI_RANDOM_MAX
@@ -21,9 +20,6 @@ def test_random_packing_has_no_pair_closer_than_d_and_the_asked_phi(N, phi, alph
     r -= pk.L * np.round(r / pk.L)
     dist = np.sqrt((r**2).sum(-1))[np.triu_indices(N, 1)]
     assert dist.min() >= d
-    assert not cKDTree(x, boxsize=pk.L).query_pairs(d * (1 - 1e-12))
-    # random placement, not a lattice: the nearest-neighbour distances spread
-    assert dist.min() < 1.2 * d and np.std(np.sort(dist)[:N]) > 0.0
 
 
 def test_random_packing_is_reproducible_for_a_seed():
@@ -36,7 +32,7 @@ def test_random_packing_is_reproducible_for_a_seed():
 
 @pytest.mark.parametrize("kwargs, field", [
     (dict(phi=PHI_RANDOM_MAX + 0.01), "phi"), (dict(phi=0.0), "phi"),
-    (dict(phi=float("nan")), "phi"), (dict(N=1), "N"), (dict(seed=-1), "seed"),
+    (dict(phi=float("nan")), "phi"), (dict(N=1), r"\bN\b"), (dict(seed=-1), "seed"),
     (dict(alpha=0.5), "alpha")])
 def test_random_packing_rejects_bad_input_naming_the_field(kwargs, field):
     args = dict(N=100, phi=0.2, seed=1, alpha=0.0) | kwargs

@@ -33,7 +33,7 @@ FIELDS = {
     ("phi", "phi_max"): (FLOAT, 0.0, True, 0.9, True, False),
     ("phi", "phi_min"): (FLOAT, 1e-4, False, 0.9, True, False),
     ("phi", "dphi"): (FLOAT, 0.0, True, 0.1, False, False),
-    ("phi", "stop_after_unjammed"): (INT, 1, False, None, False, True),
+    ("phi", "stop_after_unjammed"): (INT, 1, False, 10**9, False, True),
     ("pressure", "p_max"): (FLOAT, 0.0, True, 1.0, False, False),
     ("pressure", "dp"): (FLOAT, 0.0, True, 0.1, False, False),
     ("pressure", "p_min"): (FLOAT, -1.0, False, 1.0, False, True),
@@ -154,14 +154,46 @@ def test_invalid_field_rejected_naming_the_field(case, flat):
     msg = str(err.value)
     assert mentions(msg, names_for(path)), (path, value, msg)
     kind = FIELDS[path][0]
-    number = (isinstance(value, float) and math.isfinite(value) and kind == FLOAT
-              or isinstance(value, int) and not isinstance(value, bool) and kind == INT)
-    if number:  # out of range: the message gives the bound it violates
-        _, lo, lo_open, hi, _, _ = FIELDS[path]
-        bound = lo if lo is not None and (value < lo or lo_open and value == lo) else hi
-        m = re.search(r"(?:greater|less) than (?:or equal to )?(-?[0-9.]+(?:e[-+]?[0-9]+)?)", msg)
-        got = m and (int if re.fullmatch(r"-?[0-9]+", m.group(1)) else float)(m.group(1))
-        assert got == bound, (path, value, msg)
+    if (isinstance(value, float) and math.isfinite(value) and kind == FLOAT
+            or isinstance(value, int) and not isinstance(value, bool) and kind == INT):
+        assert_gives_bound(path, value, msg)
+
+
+def assert_gives_bound(path, value, msg):
+    """An out-of-range number's message gives the bound (of the table) it violates."""
+    _, lo, lo_open, hi, _, _ = FIELDS[path]
+    bound = lo if lo is not None and (value < lo or lo_open and value == lo) else hi
+    m = re.search(r"(?:greater|less) than (?:or equal to )?(-?[0-9.]+(?:e[-+]?[0-9]+)?)", msg)
+    got = m and (int if re.fullmatch(r"-?[0-9]+", m.group(1)) else float)(m.group(1))
+    assert got == bound, (path, value, msg)
+
+
+def just_outside(path):
+    """For each finite bound of a numeric field, the nearest value it rejects."""
+    kind, lo, lo_open, hi, hi_open, _ = FIELDS[path]
+    out = []
+    for bound, is_open, side in ((lo, lo_open, -1), (hi, hi_open, +1)):
+        if bound is None:
+            continue
+        if is_open:
+            out.append(float(bound) if kind == FLOAT else bound)
+        else:
+            out.append(math.nextafter(bound, side * INF) if kind == FLOAT else bound + side)
+    return out
+
+
+@pytest.mark.parametrize("path, value", [
+    (path, v) for path in sorted(FIELDS) if FIELDS[path][0] in (FLOAT, INT)
+    for v in just_outside(path)], ids=str)
+def test_each_bound_rejects_the_nearest_value_beyond_it(path, value):
+    """Deterministic companion of the property test: every table bound, at the value just
+    beyond it, is rejected with a message that names the field and gives that bound (so the
+    table and the spec cannot drift apart unnoticed)."""
+    with pytest.raises(ValueError) as err:
+        engine.RunSpec(**nested(path, value))
+    msg = str(err.value)
+    assert mentions(msg, names_for(path)), (path, value, msg)
+    assert_gives_bound(path, value, msg)
 
 
 @settings(max_examples=60, deadline=None)
