@@ -68,20 +68,26 @@ def machine():
 
 
 def provenance():
-    """git commit of the tree and a hash of engine/*.py (the engine is edited concurrently)."""
+    """git commit of the tree, and hashes of engine/*.py and benchmarks/*.py with whether either
+    differs from the commit (the engine is edited concurrently)."""
     def git(*args):
         try:
             return subprocess.run(["git", "-C", str(ROOT), *args], capture_output=True,
                                   text=True, timeout=10).stdout.strip()
         except (OSError, subprocess.SubprocessError):
             return ""
-    h = hashlib.sha256()
-    for p in sorted((ROOT / "engine").glob("*.py")):
-        h.update(p.name.encode())
-        h.update(p.read_bytes())
-    dirty = git("status", "--porcelain", "engine")
+    def sha(folder):
+        h = hashlib.sha256()
+        for p in sorted((ROOT / folder).glob("*.py")):
+            h.update(p.name.encode())
+            h.update(p.read_bytes())
+        return h.hexdigest()[:12]
     return {"git_commit": git("rev-parse", "--short", "HEAD"),
-            "engine_sha256": h.hexdigest()[:12], "engine_dirty": bool(dirty)}
+            "engine_sha256": sha("engine"), "engine_dirty": bool(git("status", "--porcelain",
+                                                                          "engine")),
+            # the scripts too: a benchmark edited after the commit is then on record
+            "benchmarks_sha256": sha("benchmarks"),
+            "benchmarks_dirty": bool(git("status", "--porcelain", "benchmarks"))}
 
 
 def best_of(fn, repeats):
