@@ -529,8 +529,14 @@ def _prior_times(sweep, store, todo):
              for rid, s in g.items()}
     except (OSError, ValueError):
         return []
-    return [(max(estimate_cost(r.spec).atom_steps_low, 1.0), t[r.run_id])
+    return [(_eta_weight(estimate_cost(r.spec)), t[r.run_id])
             for r in sweep.runs if r.run_id not in ids and r.run_id in t]
+
+
+def _eta_weight(cost):
+    """A run's share of the ETA's work: its estimated atom-steps (the lower bound, at least 1),
+    the same for the runs of this session and those complete before it."""
+    return max(cost.atom_steps_low, 1.0)
 
 
 class Display:
@@ -582,7 +588,7 @@ class Display:
             rid = r.run_id
             self.runs[rid] = r
             cost = estimate_cost(r.spec)
-            self.weights[rid] = max(cost.atom_steps_low, 1.0)
+            self.weights[rid] = _eta_weight(cost)
             ck = store.checkpoint_state(rid)
             self.frac[rid] = self.frac0[rid] = (ck / cost.states) if ck and cost.states else 0.0
         self.tick({rid: None for rid in self.runs}, force=True)
