@@ -732,7 +732,8 @@ def target_table(names, ds):
     (``target.py`` results ``ds`` from the files ``names``): per clock, over the rounds of all
     of them, each code's median rate and range, the median and range of the rounds' own
     ratios engine / LAMMPS, the correlation of the two codes' rates from round to round, and
-    how many rounds reached the issue's 30 M and its ratio of six."""
+    how many rounds reached the issue's 30 M and its ratio of six; then LAMMPS's rate in the
+    rounds where the engine missed 30 M (wall clock) against the others, and their ratios."""
     d0 = ds[0]
     for key in ("reference", "atom_steps", "N", "phi", "alpha", "target", "target_ratio"):
         if len({d[key] for d in ds}) > 1:
@@ -770,6 +771,15 @@ def target_table(names, ds):
                    f"{round(np.corrcoef(eng, lmp)[0, 1], 2) + 0.0:.2f} | "
                    f"{int(np.sum(eng >= d0['target']))} of {len(rounds)} | "
                    f"{int(np.sum(ratio >= d0['target_ratio']))} of {len(rounds)} |")
+    # the rounds in which the engine missed the target: was LAMMPS slow in them too?
+    eng = np.array([steps / r["engine"]["wall"] for r in rounds])
+    lmp = np.array([steps / r[ref]["wall"] for r in rounds])
+    low = eng < d0["target"]
+    if low.any() and not low.all():
+        out += ["", f"Rounds with the engine below {d0['target'] / 1e6:.0f} M (wall): "
+                f"{int(low.sum())} of {len(rounds)}. LAMMPS in them: {cell(lmp[low], _M)}, "
+                f"against {cell(lmp[~low], _M)} in the others; their ratios "
+                f"{cell(eng[low] / lmp[low], lambda x: f'{x:.2f}')}."]
     return "\n".join(out)
 
 

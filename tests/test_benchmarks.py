@@ -321,6 +321,9 @@ def test_target_alternates_the_codes_and_reports_each_rounds_own_ratio(bench_mod
     assert rows["wall"][3] == "0.92"  # by hand: rates (32, 20, 40) M against (5, 4, 8) M
     assert rows["wall"][4:] == ["2 of 3", "1 of 3"]
     assert rows["cpu"][0] == "16.00 M (10.00 M–20.00 M)" and rows["cpu"][4] == "0 of 3"
+    # the one round below 30 M (20 M against LAMMPS's 4 M) set apart from the other two
+    assert ("below 30 M (wall): 1 of 3. LAMMPS in them: 4.00 M (4.00 M–4.00 M), against "
+            "6.50 M (5.00 M–8.00 M) in the others; their ratios 5.00 (5.00–5.00).") in text
     # pooled files: the rounds of both; files of different cases are refused
     pooled = target.report.target_table(["t.json", "u.json"], [d, d])
     assert "6 rounds" in pooled and "4 of 6" in pooled
