@@ -443,6 +443,34 @@ def test_counts_of_cross_field_errors_say_that_each_combination_gives_its_first(
     assert all("a combination reports only its first such error" in x for x in lines)
 
 
+def test_one_validate_reports_the_errors_between_fields_beside_a_bad_field():
+    """RunSpec checks between fields only once every field is in range (new-user review): a
+    bad alpha in half the grid must not make phi_max <= phi_initial read "in 2 of 4", and a
+    bad dphi must not hide it until dphi is fixed. A check that involves the bad field itself
+    is not made with its default in its place."""
+    base = ('name = "c"\n[grid]\nalpha = {alpha}\nN = [128]\nseed = [1, 2]\n[phi]\n'
+            'phi_initial = 0.3\nphi_max = {phi_max}\nphi_min = 0.2\ndphi = {dphi}\n')
+
+    def messages(**fields):
+        text = base.format(**{"alpha": "[0.0]", "phi_max": "0.25", "dphi": "0.005", **fields})
+        with pytest.raises(SweepError) as e:
+            parse_sweep(tomllib.loads(text), "c.toml", text)
+        return e.value.messages
+
+    assert messages(alpha="[0.0, 0.6]") == [
+        "c.toml: grid.alpha[1] = 0.6: alpha must be in [0, 0.5)",
+        "c.toml: phi.phi_max = 0.25: must be > phi.phi_initial = 0.3"]  # all 4, no count
+    assert messages(dphi="0") == ["c.toml: phi.dphi = 0: dphi must be in (0, 0.1]",
+                                  "c.toml: phi.phi_max = 0.25: must be > phi.phi_initial = 0.3"]
+    # phi_max bad itself: its relation to phi_min = 0.2 is not checked at its default, 0.68
+    # (nor is phi_min's to it), nor phi_min's relation when phi_min is the bad one
+    m = messages(phi_max='"x"')
+    assert len(m) == 1 and m[0].startswith("c.toml: phi.phi_max = ")
+    base = base.replace("phi_min = 0.2", "phi_min = {phi_min}")
+    m = messages(phi_max="0.4", phi_min='"x"')  # the default phi_min = 0.5 is above 0.4
+    assert len(m) == 1 and m[0].startswith("c.toml: phi.phi_min = ")
+
+
 def test_a_protocol_or_relax_block_left_out_is_warned_of(tmp_path):
     """A file without the [phi] (or, for pressure runs, [pressure]) or [relax] block that its
     runs read silently runs RunSpec's defaults, the seed's 8501-state protocol with a fixed

@@ -378,13 +378,9 @@ def parse_sweep(data: dict, label: str = "<sweep>", text: str = "") -> Sweep:
             spec = RunSpec.from_flat(values)
         except pydantic.ValidationError as e:
             keys = {**source, **where}
-            for d in e.errors():
-                field_err, msg = _translate(d, label, keys, values)
-                if field_err:
-                    err(msg)
-                else:
-                    entry = model_errors.setdefault(msg, [0, chosen])
-                    entry[0] += 1
+            for msg in _run_errors(e, label, keys, values, err):
+                entry = model_errors.setdefault(msg, [0, chosen])
+                entry[0] += 1
             continue
         except ValueError as e:     # from_flat's own checks (cannot happen after the walk)
             err(f"{label}: {e}")
@@ -452,6 +448,35 @@ def _field_at(path):
 
 _LEAD = re.compile(r"^(?P<path>[A-Za-z_]\w*(?:\.[A-Za-z_]\w*)*)(?P<idx>(?:\[\d+\])*) = "
                    r"(?P<val>[^:]*): (?P<rest>.*)$", re.S)
+
+
+def _run_errors(e, label, keys, values, err):
+    """A combination's RunSpec ValidationError ``e``: its single-field errors go to ``err``;
+    returns its errors between fields (their sweep-file messages). RunSpec checks between
+    fields only once every field is in range, so where one is not, they are checked again
+    with the bad fields at their defaults, and those that name none of them are returned too:
+    one round of ``validate`` reports every problem it can (new-user review)."""
+    bad, between = set(), []
+    for d in e.errors():
+        field_err, msg = _translate(d, label, keys, values)
+        if field_err:
+            err(msg)
+            bad.add(PATH_TO_FLAT[tuple(x for x in d["loc"] if isinstance(x, str))])
+        else:
+            between.append(msg)
+    if not bad:
+        return between
+    try:
+        RunSpec.from_flat({k: v for k, v in values.items() if k not in bad})
+    except pydantic.ValidationError as again:
+        names = [re.escape(".".join(FLAT[k])) for k in bad]
+        mentions = re.compile(rf"(?<![\w.])({'|'.join(names)})(?![\w])")
+        for d in again.errors():
+            field_err, msg = _translate(d, label, keys, values)
+            raw = str(d.get("ctx", {}).get("error", d["msg"]))
+            if not field_err and not mentions.search(raw):
+                between.append(msg)
+    return between
 
 
 def _translate(d, label, keys, values):
