@@ -369,8 +369,9 @@ def test_a_plan_that_drops_runs_or_changes_file_is_announced(sweep_file, tmp_pat
 
 def test_status_shows_what_a_run_left_out_of_the_plan_was(sweep_file, tmp_path, capsys):
     """A complete run that the plan no longer lists shows its own values (from its file) of
-    the fields the plan varies, so that one can tell which version of the sweep it came from
-    (new-user review)."""
+    the fields the plan varies, and of those its runs share where the run's differ, as TOML
+    would write them (not np.float64(0.0)), so that one can tell which version of the sweep
+    it came from (new-user reviews)."""
     results = tmp_path / "results"
     first = load_sweep(sweep_file)
     store = Store(results, first.name)
@@ -382,7 +383,8 @@ def test_status_shows_what_a_run_left_out_of_the_plan_was(sweep_file, tmp_path, 
     assert cli.main(["status", "--results", str(results)]) == 0
     row = next(line for line in capsys.readouterr().out.splitlines()
                if first.run_ids[2] in line)
-    assert "complete" in row and row.endswith("(not in plan.json) seed=3")
+    # seed varies in the plan; alpha = 0.001 is shared by its runs, and this one's differs
+    assert "complete" in row and row.endswith("(not in plan.json) seed=3 alpha=0.0")
 
 
 def test_bench_quick_prints_the_rates_it_measured(capsys):

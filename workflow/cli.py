@@ -383,6 +383,15 @@ def _dur(s):
     return f"{s / 86400:.1f} d"
 
 
+def _run_fields(attrs):
+    """A run file's flat RunSpec fields as plain Python values (from its ``spec_json``), for
+    comparing with a plan.json's; {} without one."""
+    if "spec_json" not in attrs:
+        return {}
+    from engine import RunSpec
+    return RunSpec.model_validate_json(attrs["spec_json"]).flat()
+
+
 def _short(v, limit=60):
     from .sweep import _show
     text = _show(v)
@@ -425,15 +434,19 @@ def cmd_status(args):
         params = {r["run_id"]: r.get("params", {}) for r in plan.get("runs", [])}
         varying = plan.get("varying", [])
         planned = set(params)
+        shared = plan["runs"][0].get("spec", {}) if plan.get("runs") else {}
         for rid in run_ids_in(store):
             status, detail = store.status(rid)
             counts[status] = counts.get(status, 0) + 1
             label = " ".join(f"{k}={_short(v, 20)}" for k, v in params.get(rid, {}).items()
                              if k in varying)
-            if rid not in planned:  # its own values of the plan's varying fields, if complete
-                own = detail.get("attrs", {}) if isinstance(detail, dict) else {}
+            if rid not in planned:  # its own values of the plan's varying fields, if complete,
+                # and of the fields the plan's runs share where this run's differ
+                own = _run_fields(detail.get("attrs", {}) if isinstance(detail, dict) else {})
+                shown = [k for k in varying if k in own] + [
+                    k for k, v in shared.items() if k not in varying and k in own and own[k] != v]
                 label = " ".join(["(not in plan.json)"] + [f"{k}={_short(own[k], 20)}"
-                                                           for k in varying if k in own])
+                                                           for k in shown])
                 if store.checkpoint_path(rid).exists() and status != COMPLETE:
                     stale_checkpoints.append(store.checkpoint_path(rid))
             rows.append([name, rid, status, _status_detail(status, detail), label])
