@@ -602,3 +602,18 @@ def test_eta_starts_from_the_sweeps_runs_complete_before(tmp_path):
     d2 = runner.Display(io.StringIO(), NS(varying=["seed"], name=sweep.name, runs=sweep.runs))
     d2.start(todo, store)
     assert d2.eta() == "ETA -"
+
+
+def test_dask_logs_are_quiet_only_while_an_interrupted_sweep_shuts_down():
+    """``_quiet_distributed``: Dask's loggers (distributed.batched among them) drop errors while
+    an interrupted sweep closes its killed workers' connections, and only then."""
+    import logging
+    from workflow.runner import _quiet_distributed
+    log = logging.getLogger("distributed.batched")
+    assert log.isEnabledFor(logging.ERROR)
+    with _quiet_distributed(True):
+        assert not log.isEnabledFor(logging.ERROR)
+        assert log.isEnabledFor(logging.CRITICAL)
+    assert log.isEnabledFor(logging.ERROR)  # restored
+    with _quiet_distributed(False):
+        assert log.isEnabledFor(logging.ERROR)

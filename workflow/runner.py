@@ -474,6 +474,22 @@ def _task_error(exc):
     return f"{name}: {exc}"
 
 
+@contextlib.contextmanager
+def _quiet_distributed(quiet=True):
+    """Dask's loggers at CRITICAL while ``quiet``: an interrupted sweep kills its workers
+    (``_kill_workers``), and the connections that closes can print Dask's tracebacks
+    (CommClosedError) between the sweep's own lines about the interruption (once, in a
+    terminal, in a new-user review); restored afterwards."""
+    log = logging.getLogger("distributed")
+    before = log.level
+    if quiet:
+        log.setLevel(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        log.setLevel(before)
+
+
 def _shutdown(client, cluster, futures, store, previous, display, summary):
     """Cancel what is left and close what this call started; a second signal forces the exit."""
     def force(signum, frame):
@@ -483,26 +499,33 @@ def _shutdown(client, cluster, futures, store, previous, display, summary):
         old_int = signal.signal(signal.SIGINT, force)
         signal.signal(signal.SIGTERM, force)
     try:
-        for f in futures.values():
-            if f.status not in ("finished", "error"):
-                with contextlib.suppress(Exception):
-                    f.cancel()
-        if cluster is not None and summary.interrupted:
-            _kill_workers(cluster)
-        if client is not None:
-            with contextlib.suppress(Exception):
-                client.close(timeout=10)
-        if cluster is not None:
-            with contextlib.suppress(Exception):
-                cluster.close(timeout=20)
-            # the embedded workers are gone: their runs are no longer running
-            for rid in futures:
-                store.clear_progress(rid)
+        with _quiet_distributed(bool(summary.interrupted)):
+            _close_all(client, cluster, futures, store, summary)
     finally:
         if main:
             signal.signal(signal.SIGINT, old_int)
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
+
+
+def _close_all(client, cluster, futures, store, summary):
+    """Cancel the futures left, kill the embedded workers if interrupted, close the client and
+    the cluster (``_shutdown``)."""
+    for f in futures.values():
+        if f.status not in ("finished", "error"):
+            with contextlib.suppress(Exception):
+                f.cancel()
+    if cluster is not None and summary.interrupted:
+        _kill_workers(cluster)
+    if client is not None:
+        with contextlib.suppress(Exception):
+            client.close(timeout=10)
+    if cluster is not None:
+        with contextlib.suppress(Exception):
+            cluster.close(timeout=20)
+        # the embedded workers are gone: their runs are no longer running
+        for rid in futures:
+            store.clear_progress(rid)
 
 
 def _kill_workers(cluster):
