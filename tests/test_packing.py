@@ -40,3 +40,18 @@ def test_random_packing_rejects_bad_input_naming_the_field(kwargs, field):
         engine.random_packing(**args)
     if field == "phi":  # the allowed range, in the message
         assert f"(0, {PHI_RANDOM_MAX}]" in str(e.value)
+
+
+def test_the_readmes_packing_by_hand_runs():
+    """README's "One packing, by hand" block, as printed there: random placement at 0.3, the
+    affine compression to 0.66 and FIRE give a packing at rest with p > 0, Z above the
+    isostatic 6 and G > 0 (a reader copies it)."""
+    import re
+    from pathlib import Path
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    block, = [b for b in re.findall(r"```python\n(.*?)```", text, re.S) if "rescaled" in b]
+    scope = {"engine": engine, "print": lambda *a: None}
+    exec(block, scope)
+    pk, c = scope["pk"], scope["c"]
+    assert abs(pk.phi - 0.66) < 1e-9 and engine.pressure(pk) > 0
+    assert c.Z > 6 and engine.shear_modulus(pk) > 0
