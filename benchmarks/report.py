@@ -775,11 +775,11 @@ def target_table(names, ds):
     eng = np.array([steps / r["engine"]["wall"] for r in rounds])
     lmp = np.array([steps / r[ref]["wall"] for r in rounds])
     low = eng < d0["target"]
-    if low.any() and not low.all():
+    if low.any():
+        others = f", against {cell(lmp[~low], _M)} in the others" if not low.all() else ""
         out += ["", f"Rounds with the engine below {d0['target'] / 1e6:.0f} M (wall): "
-                f"{int(low.sum())} of {len(rounds)}. LAMMPS in them: {cell(lmp[low], _M)}, "
-                f"against {cell(lmp[~low], _M)} in the others; their ratios "
-                f"{cell(eng[low] / lmp[low], lambda x: f'{x:.2f}')}."]
+                f"{int(low.sum())} of {len(rounds)}. LAMMPS in them: {cell(lmp[low], _M)}"
+                f"{others}; their ratios {cell(eng[low] / lmp[low], lambda x: f'{x:.2f}')}."]
     return "\n".join(out)
 
 

@@ -385,6 +385,15 @@ def test_status_shows_what_a_run_left_out_of_the_plan_was(sweep_file, tmp_path, 
                if first.run_ids[2] in line)
     # seed varies in the plan; alpha = 0.001 is shared by its runs, and this one's differs
     assert "complete" in row and row.endswith("(not in plan.json) seed=3 alpha=0.0")
+    # a file of an older version, whose spec_json is no longer a valid RunSpec: its flat
+    # attributes instead, and no traceback
+    ds = _complete_run(first.specs[2], store)
+    ds.attrs["spec_json"] = ds.attrs["spec_json"][:-1] + ', "retired_field": 1}'
+    store.write_dataset(ds, first.specs[2].run_id)
+    assert cli.main(["status", "--results", str(results)]) == 0
+    row = next(line for line in capsys.readouterr().out.splitlines()
+               if first.run_ids[2] in line)
+    assert row.endswith("(not in plan.json) seed=3 alpha=0.0")
 
 
 def test_bench_quick_prints_the_rates_it_measured(capsys):

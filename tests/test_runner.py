@@ -605,15 +605,33 @@ def test_eta_starts_from_the_sweeps_runs_complete_before(tmp_path):
 
 
 def test_dask_logs_are_quiet_only_while_an_interrupted_sweep_shuts_down():
-    """``_quiet_distributed``: Dask's loggers (distributed.batched among them) drop errors while
-    an interrupted sweep closes its killed workers' connections, and only then."""
+    """``_shutdown``: Dask's loggers (distributed.client has a level and a handler of its own)
+    and tornado's drop errors while an interrupted sweep closes its client, and only then."""
     import logging
-    from workflow.runner import _quiet_distributed
-    log = logging.getLogger("distributed.batched")
-    assert log.isEnabledFor(logging.ERROR)
-    with _quiet_distributed(True):
-        assert not log.isEnabledFor(logging.ERROR)
-        assert log.isEnabledFor(logging.CRITICAL)
-    assert log.isEnabledFor(logging.ERROR)  # restored
-    with _quiet_distributed(False):
-        assert log.isEnabledFor(logging.ERROR)
+    from types import SimpleNamespace
+    from workflow import runner
+    pytest.importorskip("distributed")  # (its loggers set up as the runner meets them)
+    got = []
+
+    class Keep(logging.Handler):
+        def emit(self, record):
+            got.append(record.name)
+
+    class Client:
+        def close(self, timeout):
+            for name in ("distributed.client", "distributed.batched", "tornado.application"):
+                logging.getLogger(name).error("CommClosedError")
+
+    keep = Keep()
+    names = ("distributed.client", "distributed.batched", "tornado.application")
+    for name in names:
+        logging.getLogger(name).addHandler(keep)
+    try:
+        for interrupted in ("SIGINT", None):
+            got.clear()
+            runner._shutdown(Client(), None, {}, None, {}, None,
+                             SimpleNamespace(interrupted=interrupted))
+            assert set(got) == (set() if interrupted else set(names)), (interrupted, got)
+    finally:
+        for name in names:
+            logging.getLogger(name).removeHandler(keep)

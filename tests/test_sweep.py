@@ -443,32 +443,28 @@ def test_counts_of_cross_field_errors_say_that_each_combination_gives_its_first(
     assert all("a combination reports only its first such error" in x for x in lines)
 
 
-def test_one_validate_reports_the_errors_between_fields_beside_a_bad_field():
+def test_cross_field_errors_are_counted_over_the_combinations_that_reached_them():
     """RunSpec checks between fields only once every field is in range (new-user review): a
-    bad alpha in half the grid must not make phi_max <= phi_initial read "in 2 of 4", and a
-    bad dphi must not hide it until dphi is fixed. A check that involves the bad field itself
-    is not made with its default in its place."""
-    base = ('name = "c"\n[grid]\nalpha = {alpha}\nN = [128]\nseed = [1, 2]\n[phi]\n'
-            'phi_initial = 0.3\nphi_max = {phi_max}\nphi_min = 0.2\ndphi = {dphi}\n')
+    bad alpha in half the grid must not make phi_max <= phi_initial read "in 2 of 4"; the
+    count is over the combinations whose fields are in range. (Checks between fields are not
+    made with a bad field at some stand-in value: their bounds would be the stand-in's, a
+    review found.)"""
+    base = ('name = "c"\n[grid]\nalpha = {alpha}\nN = [128]\nseed = {seed}\n[phi]\n'
+            'phi_initial = 0.3\nphi_max = 0.25\nphi_min = 0.2\ndphi = 0.005\n')
 
-    def messages(**fields):
-        text = base.format(**{"alpha": "[0.0]", "phi_max": "0.25", "dphi": "0.005", **fields})
+    def messages(alpha, seed="[1, 2]"):
+        text = base.format(alpha=alpha, seed=seed)
         with pytest.raises(SweepError) as e:
             parse_sweep(tomllib.loads(text), "c.toml", text)
         return e.value.messages
 
-    assert messages(alpha="[0.0, 0.6]") == [
+    assert messages("[0.0, 0.6]") == [
         "c.toml: grid.alpha[1] = 0.6: alpha must be in [0, 0.5)",
-        "c.toml: phi.phi_max = 0.25: must be > phi.phi_initial = 0.3"]  # all 4, no count
-    assert messages(dphi="0") == ["c.toml: phi.dphi = 0: dphi must be in (0, 0.1]",
-                                  "c.toml: phi.phi_max = 0.25: must be > phi.phi_initial = 0.3"]
-    # phi_max bad itself: its relation to phi_min = 0.2 is not checked at its default, 0.68
-    # (nor is phi_min's to it), nor phi_min's relation when phi_min is the bad one
-    m = messages(phi_max='"x"')
-    assert len(m) == 1 and m[0].startswith("c.toml: phi.phi_max = ")
-    base = base.replace("phi_min = 0.2", "phi_min = {phi_min}")
-    m = messages(phi_max="0.4", phi_min='"x"')  # the default phi_min = 0.5 is above 0.4
-    assert len(m) == 1 and m[0].startswith("c.toml: phi.phi_min = ")
+        "c.toml: phi.phi_max = 0.25: must be > phi.phi_initial = 0.3 (in every grid "
+        "combination whose fields are in range, e.g. alpha = 0.0, seed = 1)"]
+    # every field in range: no count where the error holds in every combination
+    assert messages("[0.0, 0.001]") == [
+        "c.toml: phi.phi_max = 0.25: must be > phi.phi_initial = 0.3"]
 
 
 def test_a_protocol_or_relax_block_left_out_is_warned_of(tmp_path):

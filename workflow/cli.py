@@ -384,12 +384,29 @@ def _dur(s):
 
 
 def _run_fields(attrs):
-    """A run file's flat RunSpec fields as plain Python values (from its ``spec_json``), for
-    comparing with a plan.json's; {} without one."""
-    if "spec_json" not in attrs:
-        return {}
+    """A run file's flat RunSpec fields as plain Python values, for comparing with a
+    plan.json's: from its ``spec_json``, or where that is missing or no longer a valid RunSpec
+    (a file of an older version), its flat attributes as they are."""
+    import json
     from engine import RunSpec
-    return RunSpec.model_validate_json(attrs["spec_json"]).flat()
+    try:
+        return RunSpec.model_validate_json(attrs["spec_json"]).flat()
+    except (KeyError, TypeError, ValueError):  # (pydantic's ValidationError is a ValueError)
+        pass
+
+    def plain(v):  # undo ``engine.driver.spec_attrs``'s numpy scalars and JSON lists (its
+        # None -> 'none' cannot be told from a value 'none': ``_differs`` takes both)
+        v = v.item() if hasattr(v, "item") else v
+        if isinstance(v, str) and v.startswith("["):
+            with contextlib.suppress(ValueError):
+                return json.loads(v)
+        return v
+    return {k: plain(v) for k, v in attrs.items()}
+
+
+def _differs(own, planned):
+    """Whether a run file's value (``_run_fields``) differs from a plan.json's."""
+    return own != planned and not (planned is None and own == "none")
 
 
 def _short(v, limit=60):
@@ -434,7 +451,9 @@ def cmd_status(args):
         params = {r["run_id"]: r.get("params", {}) for r in plan.get("runs", [])}
         varying = plan.get("varying", [])
         planned = set(params)
-        shared = plan["runs"][0].get("spec", {}) if plan.get("runs") else {}
+        specs = [r.get("spec", {}) for r in plan.get("runs", [])]
+        shared = {k: v for k, v in (specs[0] if specs else {}).items()
+                  if all(k in sp and sp[k] == v for sp in specs)}  # the same in every run
         for rid in run_ids_in(store):
             status, detail = store.status(rid)
             counts[status] = counts.get(status, 0) + 1
@@ -444,7 +463,8 @@ def cmd_status(args):
                 # and of the fields the plan's runs share where this run's differ
                 own = _run_fields(detail.get("attrs", {}) if isinstance(detail, dict) else {})
                 shown = [k for k in varying if k in own] + [
-                    k for k, v in shared.items() if k not in varying and k in own and own[k] != v]
+                    k for k, v in shared.items()
+                    if k not in varying and k in own and _differs(own[k], v)]
                 label = " ".join(["(not in plan.json)"] + [f"{k}={_short(own[k], 20)}"
                                                            for k in shown])
                 if store.checkpoint_path(rid).exists() and status != COMPLETE:

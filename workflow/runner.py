@@ -476,18 +476,24 @@ def _task_error(exc):
 
 @contextlib.contextmanager
 def _quiet_distributed(quiet=True):
-    """Dask's loggers at CRITICAL while ``quiet``: an interrupted sweep kills its workers
-    (``_kill_workers``), and the connections that closes can print Dask's tracebacks
+    """Dask's and tornado's loggers at CRITICAL while ``quiet``: an interrupted sweep kills its
+    workers (``_kill_workers``), and the connections that closes can print Dask's tracebacks
     (CommClosedError) between the sweep's own lines about the interruption (once, in a
-    terminal, in a new-user review); restored afterwards."""
-    log = logging.getLogger("distributed")
-    before = log.level
+    terminal, in a new-user review). Every such logger, since some have levels and handlers
+    of their own (distributed.client); restored afterwards."""
+    names = ("distributed", "tornado")
+    logs = [logging.getLogger(n) for n in names] + [
+        logging.getLogger(n) for n in list(logging.root.manager.loggerDict)
+        if n.split(".")[0] in names]
+    before = [(log, log.level) for log in logs]
     if quiet:
-        log.setLevel(logging.CRITICAL)
+        for log in logs:
+            log.setLevel(logging.CRITICAL)
     try:
         yield
     finally:
-        log.setLevel(before)
+        for log, level in before:
+            log.setLevel(level)
 
 
 def _shutdown(client, cluster, futures, store, previous, display, summary):

@@ -358,6 +358,9 @@ def parse_sweep(data: dict, label: str = "<sweep>", text: str = "") -> Sweep:
 
     runs, ids = [], set()
     model_errors = {}    # core message -> [count, first combination]
+    # the combinations whose checks between fields ran: RunSpec makes them only once every
+    # field is in range, so they are counted over these (docs/running.md)
+    checked = 0
     names = list(axes)
     for idx in itertools.product(*(range(len(axes[k])) for k in names)):
         chosen = {k: axes[k][i] for k, i in zip(names, idx)}
@@ -378,13 +381,21 @@ def parse_sweep(data: dict, label: str = "<sweep>", text: str = "") -> Sweep:
             spec = RunSpec.from_flat(values)
         except pydantic.ValidationError as e:
             keys = {**source, **where}
-            for msg in _run_errors(e, label, keys, values, err):
-                entry = model_errors.setdefault(msg, [0, chosen])
-                entry[0] += 1
+            bad_field = False
+            for d in e.errors():
+                field_err, msg = _translate(d, label, keys, values)
+                if field_err:
+                    err(msg)
+                    bad_field = True
+                else:
+                    entry = model_errors.setdefault(msg, [0, chosen])
+                    entry[0] += 1
+            checked += not bad_field
             continue
         except ValueError as e:     # from_flat's own checks (cannot happen after the walk)
             err(f"{label}: {e}")
             continue
+        checked += 1
         if spec.run_id not in ids:
             ids.add(spec.run_id)
             runs.append(Run(spec, params))
@@ -396,7 +407,11 @@ def parse_sweep(data: dict, label: str = "<sweep>", text: str = "") -> Sweep:
             # (RunSpec's cross-field checks stop at a combination's first failure)
             first = "; a combination reports only its first such error" if len(
                 model_errors) > 1 else ""
-            msg += f" (in {count} of {n} grid combinations, e.g. {combo_text}{first})"
+            among = (f"{count} of {n} grid combinations" if checked == n else
+                     "every grid combination whose fields are in range" if count == checked
+                     else f"{count} of the {checked} grid combinations whose fields are in "
+                     "range")
+            msg += f" (in {among}, e.g. {combo_text}{first})"
         err(msg)
     if errors:
         raise SweepError(errors)
@@ -448,35 +463,6 @@ def _field_at(path):
 
 _LEAD = re.compile(r"^(?P<path>[A-Za-z_]\w*(?:\.[A-Za-z_]\w*)*)(?P<idx>(?:\[\d+\])*) = "
                    r"(?P<val>[^:]*): (?P<rest>.*)$", re.S)
-
-
-def _run_errors(e, label, keys, values, err):
-    """A combination's RunSpec ValidationError ``e``: its single-field errors go to ``err``;
-    returns its errors between fields (their sweep-file messages). RunSpec checks between
-    fields only once every field is in range, so where one is not, they are checked again
-    with the bad fields at their defaults, and those that name none of them are returned too:
-    one round of ``validate`` reports every problem it can (new-user review)."""
-    bad, between = set(), []
-    for d in e.errors():
-        field_err, msg = _translate(d, label, keys, values)
-        if field_err:
-            err(msg)
-            bad.add(PATH_TO_FLAT[tuple(x for x in d["loc"] if isinstance(x, str))])
-        else:
-            between.append(msg)
-    if not bad:
-        return between
-    try:
-        RunSpec.from_flat({k: v for k, v in values.items() if k not in bad})
-    except pydantic.ValidationError as again:
-        names = [re.escape(".".join(FLAT[k])) for k in bad]
-        mentions = re.compile(rf"(?<![\w.])({'|'.join(names)})(?![\w])")
-        for d in again.errors():
-            field_err, msg = _translate(d, label, keys, values)
-            raw = str(d.get("ctx", {}).get("error", d["msg"]))
-            if not field_err and not mentions.search(raw):
-                between.append(msg)
-    return between
 
 
 def _translate(d, label, keys, values):
