@@ -717,7 +717,7 @@ def vm_levels(name="vm_levels.json"):
             lambda s: f"{s * 1e3:.0f} ms")
         out.append(f"| `{k}` | {unit(fast_m)} | {unit(slow_m)} | {slow_m / fast_m:.2f} | "
                    f"{a.min() * 1e3:.0f}–{a.max() * 1e3:.0f} ms | "
-                   f"{round(np.corrcoef(a, ref)[0, 1], 2) + 0.0:.2f} |")  # (no -0.00)
+                   f"{_corr(a, ref)} |")
     return "\n".join(out)
 
 
@@ -725,6 +725,14 @@ def target(names):
     """``target.py``'s files ``names`` (those that exist), pooled: ``target_table``."""
     loaded = [(n, d) for n in names if (d := _load(n)) is not None]
     return target_table(*zip(*loaded)) if loaded else ""
+
+
+def _corr(a, b):
+    """The correlation of ``a`` and ``b`` to two decimals (no -0.00); 'n/a' where either is
+    constant."""
+    if np.ptp(a) == 0 or np.ptp(b) == 0:
+        return "n/a"
+    return f"{round(np.corrcoef(a, b)[0, 1], 2) + 0.0:.2f}"
 
 
 def target_table(names, ds):
@@ -735,11 +743,13 @@ def target_table(names, ds):
     how many rounds reached the issue's 30 M and its ratio of six; then LAMMPS's rate in the
     rounds where the engine missed 30 M (wall clock) against the others, and their ratios."""
     d0 = ds[0]
-    for key in ("reference", "atom_steps", "N", "phi", "alpha", "target", "target_ratio"):
-        if len({d[key] for d in ds}) > 1:
+    for key in ("reference", "atom_steps", "N", "phi", "alpha", "target", "target_ratio",
+                "engine_repeats"):
+        if len({d.get(key, 1) for d in ds}) > 1:  # (engine_repeats: 1 before it existed)
             raise ValueError(f"target_table: the files {names} differ in {key!r}; pool only "
                              "runs of one case")
     ref, steps = d0["reference"], d0["atom_steps"]
+    repeats = d0.get("engine_repeats", 1)  # an engine timing covers this many times steps
     rounds = [r for d in ds for r in d["rounds"]]
     p0 = d0["provenance"]
     same = len({tuple(d["provenance"].values()) for d in ds}) == 1  # one commit and engine
@@ -749,7 +759,9 @@ def target_table(names, ds):
             if same and len(ds) > 1 else "; ".join(_prov(d) for d in ds))
     out = [f"From {', '.join(f'`{n}`' for n in names)} ({prov}): "
            f"{len(rounds)} rounds, N = {d0['N']}, φ = {d0['phi']}, "
-           f"{steps / d0['N']:.0f} steps per timing, one thread. Bold: a median of at least "
+           f"{steps / d0['N']:.0f} steps per timing"
+           f"{f' (the engine: {repeats} times over, summed)' if repeats > 1 else ''}"
+           ", one thread. Bold: a median of at least "
            f"{d0['target'] / 1e6:.0f} M, or a median ratio of at least "
            f"{d0['target_ratio']:.0f}.", "",
            f"| clock | engine, α = {d0['alpha']} (median, range) | LAMMPS `{ref}`, α = 0 | "
@@ -763,16 +775,16 @@ def target_table(names, ds):
         return f"{mark}{fmt(m)}{mark} ({fmt(a.min())}–{fmt(a.max())})"
 
     for clock in ("wall", "cpu"):
-        eng = np.array([steps / r["engine"][clock] for r in rounds])
+        eng = np.array([repeats * steps / r["engine"][clock] for r in rounds])
         lmp = np.array([steps / r[ref][clock] for r in rounds])
         ratio = eng / lmp  # each round's own ratio, not a ratio of the medians
         out.append(f"| {clock} | {cell(eng, _M, d0['target'])} | {cell(lmp, _M)} | "
                    f"{cell(ratio, lambda x: f'{x:.2f}', d0['target_ratio'])} | "
-                   f"{round(np.corrcoef(eng, lmp)[0, 1], 2) + 0.0:.2f} | "
+                   f"{_corr(eng, lmp)} | "
                    f"{int(np.sum(eng >= d0['target']))} of {len(rounds)} | "
                    f"{int(np.sum(ratio >= d0['target_ratio']))} of {len(rounds)} |")
     # the rounds in which the engine missed the target: was LAMMPS slow in them too?
-    eng = np.array([steps / r["engine"]["wall"] for r in rounds])
+    eng = np.array([repeats * steps / r["engine"]["wall"] for r in rounds])
     lmp = np.array([steps / r[ref]["wall"] for r in rounds])
     low = eng < d0["target"]
     if low.any():

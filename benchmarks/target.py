@@ -10,9 +10,12 @@ alpha = 0 model, at 5.0 M (DESIGN.md: ``pair_style granular``): the target is si
 reference. On the project's VMs both codes run at the host's changing level
 (docs/benchmarks.md, "What the VM's slow level slows"), so an absolute figure measures the
 level as well as the code. This script times both, in alternation, and gives each round's
-own ratio. The two timings of a round are a few seconds apart and of unequal length (the
-engine's about 0.2 s, LAMMPS's about 1.5 s), and the level can change within that: the
-report prints how the two codes' rates correlate from round to round.
+own ratio. The two timings of a round are a few seconds apart, and the level can change
+within that: the report prints how the two codes' rates correlate from round to round. By
+default they are of unequal length (the engine's about 0.2 s, LAMMPS's about 1.5 s), so a dip
+shorter than LAMMPS's window takes most of an engine timing and little of a LAMMPS one;
+``--engine-repeats 7`` times the engine's steps seven times over per round, summed, for
+windows of about the same length.
 
 - ``engine``: ``Simulation.advance(steps)`` on the bench configuration at alpha = 1e-3 (the
   target's case), as ``lammps_compare.py`` times it;
@@ -50,18 +53,25 @@ N, PHI, ALPHA, REFERENCE = 4000, 0.66, 0.001, "gran/hooke"
 TARGET, TARGET_RATIO = 30e6, 6.0  # the issue's target: 30 M, six times LAMMPS's 5.0 M
 
 
-def measure(rounds, steps, n=N, time_engine=LC.time_engine, time_lammps=LC.time_lammps):
+def measure(rounds, steps, n=N, time_engine=LC.time_engine, time_lammps=LC.time_lammps,
+            engine_repeats=1):
     """``rounds`` rounds of (engine at ALPHA, LAMMPS REFERENCE at alpha = 0), order alternating;
-    each round's {code: {"wall": s, "cpu": s}} and the atom-steps each timing covers."""
+    each round's {code: {"wall": s, "cpu": s}} and the atom-steps each LAMMPS timing covers
+    (an engine timing: ``engine_repeats`` times as many, the same ``steps`` from the same
+    start timed that many times over and summed, so that its window is as long as LAMMPS's)."""
     engine_pk = C.bench_configuration(n, PHI, ALPHA)
     lammps_pk = C.bench_configuration(n, PHI, 0.0)
     time_engine(engine_pk, 10)  # compile, or load the cached kernel
+
     def engine():
-        wc, info = time_engine(engine_pk, steps)
-        if info["steps"] != steps or info["skipped"]:  # every step integrated, none skipped
-            raise RuntimeError(f"the engine integrated {info['steps']} of {steps} steps and "
-                               f"skipped {info['skipped']}: not the bench's work")
-        return wc
+        wall = cpu = 0.0
+        for _ in range(engine_repeats):
+            (w, c), info = time_engine(engine_pk, steps)
+            if info["steps"] != steps or info["skipped"]:  # every step integrated, none skipped
+                raise RuntimeError(f"the engine integrated {info['steps']} of {steps} steps "
+                                   f"and skipped {info['skipped']}: not the bench's work")
+            wall, cpu = wall + w, cpu + c
+        return wall, cpu
 
     jobs = {"engine": engine,
             REFERENCE: lambda: time_lammps(lammps_pk, steps, REFERENCE, breakdown=False)[0]}
@@ -82,6 +92,10 @@ def main(argv=None):
     ap.add_argument("--rounds", type=int, default=20)
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--N", type=int, default=N)
+    ap.add_argument("--engine-repeats", type=int, default=1,
+                    help="time the engine's steps this many times over per round, summed: 7 "
+                         "makes its window about as long as LAMMPS's (default 1, about a "
+                         "seventh of it)")
     ap.add_argument("--json", help="also write the result here")
     ns = ap.parse_args(argv)
     ok, detail = C.lammps_status()
@@ -89,10 +103,12 @@ def main(argv=None):
         print(detail, file=sys.stderr)
         return 1
     with C.Load() as ld:
-        rounds, atom_steps = measure(ns.rounds, ns.steps, ns.N)
+        rounds, atom_steps = measure(ns.rounds, ns.steps, ns.N,
+                                     engine_repeats=ns.engine_repeats)
     out = {"machine": C.machine(), "provenance": C.provenance(), "lammps": detail,
            "N": ns.N, "phi": PHI, "alpha": ALPHA, "reference": REFERENCE, "steps": ns.steps,
-           "atom_steps": atom_steps, "target": TARGET, "target_ratio": TARGET_RATIO,
+           "atom_steps": atom_steps, "engine_repeats": ns.engine_repeats,
+           "target": TARGET, "target_ratio": TARGET_RATIO,
            "rounds": rounds, **ld.record}
     print(C.dump(out, ns.json))
     print(report.target_table([ns.json or "this run"], [out]), file=sys.stderr)

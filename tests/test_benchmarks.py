@@ -329,3 +329,38 @@ def test_target_alternates_the_codes_and_reports_each_rounds_own_ratio(bench_mod
     assert "6 rounds" in pooled and "4 of 6" in pooled
     with pytest.raises(ValueError, match="alpha"):
         target.report.target_table(["t.json", "u.json"], [d, {**d, "alpha": 0.0}])
+
+
+def test_target_engine_repeats_give_the_engine_a_window_as_long_as_lammps(bench_modules,
+                                                                           monkeypatch):
+    """target.py --engine-repeats K: each round times the engine's steps K times over and sums
+    them, and report.target_table divides K times the atom-steps by that sum; files of
+    different K are not pooled."""
+    import _common
+    import target
+    monkeypatch.setattr(_common, "bench_configuration", lambda n, phi, alpha: ("pk", alpha))
+    timed = []
+
+    def time_engine(pk, steps):
+        if steps == 10:  # the compile call
+            return None, {}
+        timed.append(steps)
+        return (0.1, 0.2), {"steps": steps, "skipped": 0}
+
+    rounds, atom_steps = target.measure(
+        2, 2000, 4000, time_engine, lambda pk, steps, variant, breakdown: ((1.5, 1.5), {}),
+        engine_repeats=7)
+    assert timed == [2000] * 14 and atom_steps == 8_000_000
+    assert all(r["engine"]["wall"] == pytest.approx(0.7) and r["engine"]["cpu"] ==
+               pytest.approx(1.4) for r in rounds)
+    d = {"machine": {"date": "2026-12-22 02:00 UTC"}, "provenance": {"git_commit": "abc"},
+         "N": 4000, "phi": 0.66, "alpha": 0.001, "reference": "gran/hooke",
+         "atom_steps": atom_steps, "engine_repeats": 7, "target": 30e6, "target_ratio": 6.0,
+         "rounds": rounds}
+    text = target.report.target_table(["t.json"], [d])
+    wall = next(line for line in text.splitlines() if line.startswith("| wall"))
+    # 7 x 8e6 atom-steps in 0.7 s: 80 M; LAMMPS 8e6 in 1.5 s: 5.33 M; the ratio 15
+    assert "**80.00 M** (80.00 M–80.00 M)" in wall and "**15.00**" in wall and "n/a" in wall
+    assert "7 times over" in text
+    with pytest.raises(ValueError, match="engine_repeats"):
+        target.report.target_table(["t.json", "u.json"], [d, {**d, "engine_repeats": 1}])
