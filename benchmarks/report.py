@@ -801,7 +801,7 @@ def _full1(tag):
     return f"protocol_N4000_a0.001_full_G10_converged:1e-6:fire_{tag}.json"
 
 
-TARGET_SERIES = {"s21": 5, "s22": 3, "s23": 4, "s24": 6}  # target.py's series: tag -> number of runs
+TARGET_SERIES = {"s21": 5, "s22": 3, "s23": 4, "s24": 6, "s25": 44}  # target.py's series: tag -> number of runs
 
 SECTIONS = {"kernel": kernel,
             "kernel_skin005": lambda: kernel("lammps_compare_1core_skin0.05.json"),
@@ -905,6 +905,9 @@ SECTIONS = {"kernel": kernel,
             "series_s22": lambda: series("s22"),
             "series_s23": lambda: series("s23"),
             "series_s24": lambda: series("s24"),
+            "series_s25": lambda: series("s25"),
+            **{f"kernel_s25_{k}": (lambda f=f"lammps_compare_1core_s25_{k}.json": kernel(f))
+               for k in range(3, 40, 6)},
             **{f"kernel_{tag}_{k}": (lambda f=f"lammps_compare_1core_{tag}_{k}.json": kernel(f))
                for tag in ("s21", "s24") for k in (1, 2)},
             # target.py's runs: target_<tag>_<k> one run, target_<tag> a series' runs pooled
