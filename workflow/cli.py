@@ -386,27 +386,25 @@ def _dur(s):
 def _run_fields(attrs):
     """A run file's flat RunSpec fields as plain Python values, for comparing with a
     plan.json's: from its ``spec_json``, or where that is missing or no longer a valid RunSpec
-    (a file of an older version), its flat attributes as they are."""
+    (a file of an older version), its flat attributes read back as the catalog reads them
+    (``engine.driver.spec_attrs`` undone: unset optional numbers, JSON lists)."""
     import json
+    from catalog.records import OPTIONAL_NUMBERS, UNSET, to_scalar
     from engine import RunSpec
     try:
         return RunSpec.model_validate_json(attrs["spec_json"]).flat()
     except (KeyError, TypeError, ValueError):  # (pydantic's ValidationError is a ValueError)
         pass
 
-    def plain(v):  # undo ``engine.driver.spec_attrs``'s numpy scalars and JSON lists (its
-        # None -> 'none' cannot be told from a value 'none': ``_differs`` takes both)
-        v = v.item() if hasattr(v, "item") else v
-        if isinstance(v, str) and v.startswith("["):
+    def plain(key, value):
+        value = to_scalar(value)
+        if key in OPTIONAL_NUMBERS and value == UNSET:
+            return None
+        if isinstance(value, str) and value.startswith("["):
             with contextlib.suppress(ValueError):
-                return json.loads(v)
-        return v
-    return {k: plain(v) for k, v in attrs.items()}
-
-
-def _differs(own, planned):
-    """Whether a run file's value (``_run_fields``) differs from a plan.json's."""
-    return own != planned and not (planned is None and own == "none")
+                return json.loads(value)
+        return value
+    return {k: plain(k, v) for k, v in attrs.items()}
 
 
 def _short(v, limit=60):
@@ -464,7 +462,7 @@ def cmd_status(args):
                 own = _run_fields(detail.get("attrs", {}) if isinstance(detail, dict) else {})
                 shown = [k for k in varying if k in own] + [
                     k for k, v in shared.items()
-                    if k not in varying and k in own and _differs(own[k], v)]
+                    if k not in varying and k in own and own[k] != v]
                 label = " ".join(["(not in plan.json)"] + [f"{k}={_short(own[k], 20)}"
                                                            for k in shown])
                 if store.checkpoint_path(rid).exists() and status != COMPLETE:
