@@ -774,9 +774,11 @@ def target_table(names, ds):
         mark = "**" if m >= bar else ""
         return f"{mark}{fmt(m)}{mark} ({fmt(a.min())}–{fmt(a.max())})"
 
+    rates = {}
     for clock in ("wall", "cpu"):
         eng = np.array([repeats * steps / r["engine"][clock] for r in rounds])
         lmp = np.array([steps / r[ref][clock] for r in rounds])
+        rates[clock] = eng, lmp
         ratio = eng / lmp  # each round's own ratio, not a ratio of the medians
         out.append(f"| {clock} | {cell(eng, _M, d0['target'])} | {cell(lmp, _M)} | "
                    f"{cell(ratio, lambda x: f'{x:.2f}', d0['target_ratio'])} | "
@@ -784,8 +786,7 @@ def target_table(names, ds):
                    f"{int(np.sum(eng >= d0['target']))} of {len(rounds)} | "
                    f"{int(np.sum(ratio >= d0['target_ratio']))} of {len(rounds)} |")
     # the rounds in which the engine missed the target: was LAMMPS slow in them too?
-    eng = np.array([repeats * steps / r["engine"]["wall"] for r in rounds])
-    lmp = np.array([steps / r[ref]["wall"] for r in rounds])
+    eng, lmp = rates["wall"]
     low = eng < d0["target"]
     if low.any():
         others = f", against {cell(lmp[~low], _M)} in the others" if not low.all() else ""
@@ -906,10 +907,9 @@ SECTIONS = {"kernel": kernel,
             "series_s23": lambda: series("s23"),
             "series_s24": lambda: series("s24"),
             "series_s25": lambda: series("s25"),
-            **{f"kernel_s25_{k}": (lambda f=f"lammps_compare_1core_s25_{k}.json": kernel(f))
-               for k in range(3, 40, 6)},
             **{f"kernel_{tag}_{k}": (lambda f=f"lammps_compare_1core_{tag}_{k}.json": kernel(f))
-               for tag in ("s21", "s24") for k in (1, 2)},
+               for tag, ks in (("s21", (1, 2)), ("s24", (1, 2)), ("s25", range(3, 40, 6)))
+               for k in ks},
             # target.py's runs: target_<tag>_<k> one run, target_<tag> a series' runs pooled
             **{f"target_{tag}_{k}": (lambda f=f"target_{tag}_{k}.json": target([f]))
                for tag, n in TARGET_SERIES.items() for k in range(1, n + 1)},
