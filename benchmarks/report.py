@@ -918,6 +918,7 @@ SECTIONS = {"kernel": kernel,
                for tag, n in TARGET_SERIES.items()},
             "vm_levels_2": lambda: vm_levels("vm_levels_2.json"),
             "vm_levels_s18": lambda: vm_levels("vm_levels_s18.json"),
+            "vm_levels_s26": lambda: vm_levels("vm_levels_s26.json"),
             **{f"kernel_s17_{k}": (lambda k=k: kernel(f"lammps_compare_1core_s17_{k}.json"))
                for k in (1, 4, 8)},
             "series_s18": lambda: series("s18"),

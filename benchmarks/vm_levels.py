@@ -15,7 +15,17 @@ thread, so that a sleep or a preemption is not counted):
 - ``gather``: a flat loop that gathers a random element, takes 1/sqrt of it and adds it back
   (as the pair loop gathers x_j, takes 1/r and scatters to F_j, but one load and one store per
   iteration and no nested loop);
-- ``fma``: four independent chains of fused multiply-adds (the core's arithmetic alone).
+- ``fma``: four independent chains of fused multiply-adds (the core's arithmetic alone);
+- ``chain_far`` and ``chain_near``: the same work, for each of 16000 gathered elements a chain
+  of 12 dependent links y <- 1/sqrt(y/2 + 1) + 1/2 (a multiply-add, a square root, a division
+  and an add, as in a pair's chain), added back into the element. ``chain_far`` runs one
+  element's chain after another: the chains are independent, but the core overlaps them only
+  as far as its out-of-order window reaches down the instruction stream, some 50 instructions
+  per chain (on the EPYC VM it runs at about 0.7 of ``chain_near``'s rate at the fast level).
+  ``chain_near`` interleaves four elements' chains link by link, so the independent work lies
+  a few instructions apart. A slow level that shrank the window (as a busy SMT sibling does on
+  cores that split it between two threads) would slow ``chain_far`` more than ``chain_near``;
+  one that slowed the square root and division units, or the clock, would slow both alike.
 
 The rounds are split at the median of ``md_N4000``'s time (the first ``--N``'s) into the
 engine's fast and slow halves, and every job's median time is given per half with their ratio:
@@ -40,6 +50,7 @@ import _common as C  # noqa: E402
 ALPHA, PHI, ATOM_STEPS = 0.001, 0.66, 8_000_000
 GATHER_N, GATHER_REPS = 16000, 1000
 FMA_ITERS = 25_000_000
+CHAIN_REPS = 50
 NS = (4000, 1000)  # the engine's N; the first is the reference whose level splits the rounds
 
 
@@ -64,6 +75,41 @@ def fma(n):
     return a + b + c + d
 
 
+CHAIN_DEPTH = 12  # the links of each element's chain (chain_far, chain_near)
+
+
+@njit(cache=True)
+def chain_far(x, idx, out, reps):
+    """For j = idx[i], one after another: CHAIN_DEPTH links y <- 1/sqrt(y/2 + 1) + 1/2 from
+    y = x[j], then out[j] += y; ``reps`` passes."""
+    for _ in range(reps):
+        for i in range(idx.size):
+            j = idx[i]
+            y = x[j]
+            for _k in range(CHAIN_DEPTH):
+                y = 1.0 / np.sqrt(y * 0.5 + 1.0) + 0.5
+            out[j] += y
+
+
+@njit(cache=True)
+def chain_near(x, idx, out, reps):
+    """``chain_far``'s work with four elements' chains interleaved link by link (idx.size a
+    multiple of 4)."""
+    for _ in range(reps):
+        for i in range(0, idx.size, 4):
+            j0, j1, j2, j3 = idx[i], idx[i + 1], idx[i + 2], idx[i + 3]
+            y0, y1, y2, y3 = x[j0], x[j1], x[j2], x[j3]
+            for _k in range(CHAIN_DEPTH):
+                y0 = 1.0 / np.sqrt(y0 * 0.5 + 1.0) + 0.5
+                y1 = 1.0 / np.sqrt(y1 * 0.5 + 1.0) + 0.5
+                y2 = 1.0 / np.sqrt(y2 * 0.5 + 1.0) + 0.5
+                y3 = 1.0 / np.sqrt(y3 * 0.5 + 1.0) + 0.5
+            out[j0] += y0
+            out[j1] += y1
+            out[j2] += y2
+            out[j3] += y3
+
+
 def jobs(Ns=NS):
     """name -> (zero-argument callable, atom-steps or None) of the jobs timed each round."""
     from engine.simulation import Simulation
@@ -81,6 +127,9 @@ def jobs(Ns=NS):
     fma(10)
     out["gather"] = (lambda: gather(x, idx, acc, GATHER_REPS), None)
     out["fma"] = (lambda: fma(FMA_ITERS), None)
+    for f in (chain_far, chain_near):
+        f(x, idx, acc, 1)
+        out[f.__name__] = ((lambda f=f: f(x, idx, acc, CHAIN_REPS)), None)
     return out
 
 

@@ -195,10 +195,31 @@ def test_vm_levels_runs_and_reports(bench_modules, tmp_path):
     out = tmp_path / "bench" / "vm_levels_small.json"
     assert vm_levels.main(["--rounds", "3", "--N", "128", "--json", str(out)]) == 0
     d = json.loads(out.read_text())
-    assert d["reference"] == "md_N128" and set(d["cpu_s"]) == {"md_N128", "gather", "fma"}
+    assert d["reference"] == "md_N128" and set(d["cpu_s"]) == {
+        "md_N128", "gather", "fma", "chain_far", "chain_near"}
     assert all(len(v) == 3 and min(v) > 0 for v in d["cpu_s"].values())
     text = report.vm_levels("vm_levels_small.json")
-    assert sum(line.startswith("| `") for line in text.splitlines()) == 3
+    assert sum(line.startswith("| `") for line in text.splitlines()) == 5
+
+
+def test_vm_levels_chains_do_the_same_work_in_two_orders(bench_modules):
+    """chain_far and chain_near compute the same sums (one chain after another, or four
+    interleaved), and both equal a plain Python loop of the links."""
+    import vm_levels
+    rng = np.random.default_rng(5)
+    x, idx = rng.random(64), rng.integers(0, 64, 64)
+    far, near = np.zeros(64), np.zeros(64)
+    vm_levels.chain_far(x, idx, far, 2)
+    vm_levels.chain_near(x, idx, near, 2)
+    want = np.zeros(64)
+    for _ in range(2):
+        for j in idx:
+            y = x[j]
+            for _k in range(vm_levels.CHAIN_DEPTH):
+                y = 1.0 / np.sqrt(y * 0.5 + 1.0) + 0.5
+            want[j] += y
+    np.testing.assert_allclose(far, want, rtol=1e-14)
+    np.testing.assert_array_equal(near, far)
 
 
 def test_relax_modes_summary_marks_the_shifts_a_paired_t_test_rejects(bench_modules):
