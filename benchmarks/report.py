@@ -695,10 +695,12 @@ def pause(name="pause_before_kernel.json"):
     return "\n".join(out)
 
 
-def vm_levels(name="vm_levels.json"):
+def vm_levels(name="vm_levels.json", target=30e6):
     """``vm_levels.py``: per job the median CPU time in the rounds where the engine's reference
     steps (N = 4000) ran in their faster and in their slower half (split at the median of
-    their time), the ratio of the two, and the correlation with the engine's time."""
+    their time), the ratio of the two, and the correlation with the engine's time; then the
+    ratio of its medians in the rounds where the reference ran below ``target`` atom-steps/s
+    and in the others."""
     d = _load(name)
     if d is None:
         return ""
@@ -706,17 +708,23 @@ def vm_levels(name="vm_levels.json"):
     name_ref = d.get("reference", "md_N4000")
     ref = t[name_ref]
     slow = ref > np.median(ref)
-    out = [f"From `{name}` ({_prov(d)}): {d['rounds']} rounds, each job once per round, "
-           "one thread, CPU time.", "",
+    below = d["atom_steps"][name_ref] / ref < target
+    scale = f", each job's work × {d['scale']:g}" if d.get("scale", 1.0) != 1.0 else ""
+    out = [f"From `{name}` ({_prov(d)}): {d['rounds']} rounds, each job once per round{scale}, "
+           f"one thread, CPU time; in {below.sum()} rounds `{name_ref}` ran below "
+           f"{target / 1e6:g} M atom-steps/s.", "",
            "| job | engine's fast half: median | engine's slow half: median | slow / fast | "
-           f"min–max | correlation with `{name_ref}` |", "|---|---|---|---|---|---|"]
+           f"below {target / 1e6:g} M / others | min–max | correlation with `{name_ref}` |",
+           "|---|---|---|---|---|---|---|"]
     for k, a in t.items():
         fast_m, slow_m = np.median(a[~slow]), np.median(a[slow])
         rate = d["atom_steps"].get(k)
         unit = (lambda s: f"{rate / s / 1e6:.1f} M atom-steps/s") if rate else (
             lambda s: f"{s * 1e3:.0f} ms")
+        split = (f"{np.median(a[below]) / np.median(a[~below]):.2f}"
+                 if 0 < below.sum() < below.size else "–")
         out.append(f"| `{k}` | {unit(fast_m)} | {unit(slow_m)} | {slow_m / fast_m:.2f} | "
-                   f"{a.min() * 1e3:.0f}–{a.max() * 1e3:.0f} ms | "
+                   f"{split} | {a.min() * 1e3:.0f}–{a.max() * 1e3:.0f} ms | "
                    f"{_corr(a, ref)} |")
     return "\n".join(out)
 

@@ -2,6 +2,9 @@
 
     python benchmarks/vm_levels.py --rounds 40 --json results/bench/vm_levels.json
     python benchmarks/report.py vm_levels
+    python benchmarks/vm_levels.py --rounds 1500 --scale 0.125 --json results/bench/vm_levels_s26.json
+
+(``--scale``: every job's work times this, for short rounds that fit inside the slow spells.)
 
 On the project's VMs the same kernel call on the same arrays runs at one of two levels, up to
 ~1.9x apart, switching within seconds (docs/benchmarks.md, top). This script asks which code
@@ -10,7 +13,8 @@ thread, so that a sleep or a preemption is not counted):
 
 - ``md_N4000``: ``Simulation.advance(2000)`` on the bench configuration (``jamsweep bench``'s:
   N = 4000, phi = 0.66, alpha = 1e-3, eta = 1, dt = 0.05), whose arrays outgrow the 512 KB L2
-  of the EPYC VM's core;
+  of the EPYC VM's core (since 2026-12-22 one Simulation advanced on from round to round;
+  before, a new one from the configuration each round, its neighbour list's build included);
 - ``md_N1000``: the same at N = 1000 (8000 steps, the same atom-steps), whose arrays fit in L2;
 - ``gather``: a flat loop that gathers a random element, takes 1/sqrt of it and adds it back
   (as the pair loop gathers x_j, takes 1/r and scatters to F_j, but one load and one store per
@@ -30,6 +34,8 @@ thread, so that a sleep or a preemption is not counted):
 The rounds are split at the median of ``md_N4000``'s time (the first ``--N``'s) into the
 engine's fast and slow halves, and every job's median time is given per half with their ratio:
 a job that the slow level does not touch has a ratio near 1 whichever level the engine met.
+report.py also sets the rounds where ``md_N4000`` ran below the issue's 30 M atom-steps/s
+against the others, job by job.
 """
 
 import argparse
@@ -110,31 +116,33 @@ def chain_near(x, idx, out, reps):
             out[j3] += y3
 
 
-def jobs(Ns=NS):
-    """name -> (zero-argument callable, atom-steps or None) of the jobs timed each round."""
+def jobs(Ns=NS, scale=1.0):
+    """name -> (zero-argument callable, atom-steps or None) of the jobs timed each round, each
+    ``scale`` times its work."""
     from engine.simulation import Simulation
+    def n(work):
+        return max(1, round(scale * work))
     out = {}
     for N in Ns:
-        pk = C.bench_configuration(N, PHI, ALPHA)
-        steps = ATOM_STEPS // N
-        Simulation(pk, eta=1.0, dt=0.05).advance(10)  # compile / load the cached kernel
-        out[f"md_N{N}"] = ((lambda pk=pk, steps=steps:
-                            Simulation(pk, eta=1.0, dt=0.05).advance(steps)), N * steps)
+        sim = Simulation(C.bench_configuration(N, PHI, ALPHA), eta=1.0, dt=0.05)
+        sim.advance(10)  # compile / load the cached kernel
+        steps = n(ATOM_STEPS // N)
+        out[f"md_N{N}"] = ((lambda sim=sim, steps=steps: sim.advance(steps)), N * steps)
     rng = np.random.default_rng(1)
     x, idx = rng.random(GATHER_N), rng.integers(0, GATHER_N, GATHER_N)
     acc = np.zeros(GATHER_N)
     gather(x, idx, acc, 1)
     fma(10)
-    out["gather"] = (lambda: gather(x, idx, acc, GATHER_REPS), None)
-    out["fma"] = (lambda: fma(FMA_ITERS), None)
+    out["gather"] = (lambda: gather(x, idx, acc, n(GATHER_REPS)), None)
+    out["fma"] = (lambda: fma(n(FMA_ITERS)), None)
     for f in (chain_far, chain_near):
         f(x, idx, acc, 1)
-        out[f.__name__] = ((lambda f=f: f(x, idx, acc, CHAIN_REPS)), None)
+        out[f.__name__] = ((lambda f=f: f(x, idx, acc, n(CHAIN_REPS))), None)
     return out
 
 
-def measure(rounds, Ns=NS):
-    js = jobs(Ns)
+def measure(rounds, Ns=NS, scale=1.0):
+    js = jobs(Ns, scale)
     times = {k: [] for k in js}
     with C.Load() as ld:
         for _ in range(rounds):
@@ -142,7 +150,8 @@ def measure(rounds, Ns=NS):
                 t = time.thread_time()
                 fn()
                 times[k].append(time.thread_time() - t)
-    return {"rounds": rounds, "alpha": ALPHA, "phi": PHI, "reference": f"md_N{Ns[0]}",
+    return {"rounds": rounds, "scale": scale, "alpha": ALPHA, "phi": PHI,
+            "reference": f"md_N{Ns[0]}",
             **ld.record, "cpu_s": times, "atom_steps": {k: a for k, (_, a) in js.items() if a}}
 
 
@@ -151,10 +160,14 @@ def main(argv=None):
     ap.add_argument("--rounds", type=int, default=40)
     ap.add_argument("--N", type=int, nargs="+", default=list(NS),
                     help="the engine's N, the first the reference whose level splits the rounds")
+    ap.add_argument("--scale", type=float, default=1.0,
+                    help="every job's work times this (rounds shorter than the slow spells)")
     ap.add_argument("--json", type=Path, default=None)
     ns = ap.parse_args(argv)
+    if not ns.scale > 0:
+        ap.error(f"--scale must be > 0, got {ns.scale}")
     out = {"machine": C.machine(), "provenance": C.provenance(),
-           **measure(ns.rounds, tuple(ns.N))}
+           **measure(ns.rounds, tuple(ns.N), ns.scale)}
     C.dump(out, ns.json)
     return 0
 

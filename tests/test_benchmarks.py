@@ -169,32 +169,40 @@ def test_report_series_counts_the_runs_past_the_target(bench_modules):
 
 def test_report_vm_levels_splits_the_rounds_by_the_engines_level(bench_modules):
     """report.py's vm_levels table: the rounds split at the median of the engine's time, each
-    job's median per half and their ratio (synthetic rounds with known times: the engine
-    alternating between two levels, one job that follows it and one that does not)."""
+    job's median per half and their ratio, and the ratio of its medians in the rounds where
+    the engine ran below 30 M and in the others (synthetic rounds with known times: the engine
+    at three levels, one job that follows it and one that does not)."""
     import _common
     import report
     _common.OUT.mkdir(parents=True, exist_ok=True)
     (_common.OUT / "vm_levels_t.json").write_text(json.dumps({
-        "machine": {"date": "2026-12-21 01:00 UTC", "git_commit": "abc"}, "rounds": 4,
-        "cpu_s": {"md_N4000": [0.25, 0.40, 0.40, 0.25], "gather": [0.08, 0.10, 0.10, 0.08],
-                  "fma": [0.05, 0.05, 0.06, 0.06]},
+        "machine": {"date": "2026-12-21 01:00 UTC", "git_commit": "abc"}, "rounds": 6,
+        "cpu_s": {"md_N4000": [0.25, 0.40, 0.28, 0.25, 0.40, 0.28],
+                  "gather": [0.08, 0.10, 0.09, 0.08, 0.10, 0.09], "fma": [0.05] * 6},
         "atom_steps": {"md_N4000": 8_000_000}}))
+    text = report.vm_levels("vm_levels_t.json")
+    assert "in 4 rounds `md_N4000` ran below 30 M atom-steps/s" in text
     rows = {line.split("|")[1].strip(): [c.strip() for c in line.split("|")[2:-1]]
-            for line in report.vm_levels("vm_levels_t.json").splitlines()
-            if line.startswith("| `")}
-    assert rows["`md_N4000`"][:3] == ["32.0 M atom-steps/s", "20.0 M atom-steps/s", "1.60"]
-    assert rows["`gather`"][:3] == ["80 ms", "100 ms", "1.25"]
-    assert rows["`fma`"][2] == "1.00" and rows["`fma`"][4] == "0.00"
+            for line in text.splitlines() if line.startswith("| `")}
+    # halves at the median time 0.28: fast (0.25, 0.25, 0.28, 0.28), slow (0.40, 0.40);
+    # below 30 M: the 0.28 and 0.40 rounds
+    assert rows["`md_N4000`"][:4] == ["30.2 M atom-steps/s", "20.0 M atom-steps/s", "1.51",
+                                      "1.36"]
+    assert rows["`gather`"][:4] == ["85 ms", "100 ms", "1.18", "1.19"]
+    assert rows["`fma`"][2:4] == ["1.00", "1.00"] and rows["`fma`"][5] == "n/a"
 
 
 def test_vm_levels_runs_and_reports(bench_modules, tmp_path):
-    """benchmarks/vm_levels.py end to end on a tiny system: every job timed every round, and
-    report.py's table has a row per job."""
+    """benchmarks/vm_levels.py end to end on a tiny system, each job's work halved: every job
+    timed every round, and report.py's table has a row per job."""
     import report
     import vm_levels
     out = tmp_path / "bench" / "vm_levels_small.json"
-    assert vm_levels.main(["--rounds", "3", "--N", "128", "--json", str(out)]) == 0
+    assert vm_levels.main(["--rounds", "3", "--N", "128", "--scale", "0.5", "--json",
+                           str(out)]) == 0
     d = json.loads(out.read_text())
+    assert d["scale"] == 0.5
+    assert d["atom_steps"]["md_N128"] == 128 * round(0.5 * (vm_levels.ATOM_STEPS // 128))
     assert d["reference"] == "md_N128" and set(d["cpu_s"]) == {
         "md_N128", "gather", "fma", "chain_far", "chain_near"}
     assert all(len(v) == 3 and min(v) > 0 for v in d["cpu_s"].values())
