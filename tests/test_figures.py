@@ -535,8 +535,8 @@ DRAWN_COLUMNS = {
     "fig1c_G_sqrtp": ("sqrt_p", "G_mean"),
     "fig3a_p_dZ": ("dZ_mean", "p_mean"),
     "fig3b_G_dZ": ("dZ_mean", "G_mean"),
-    "figS2_G_p": ("p_mean", "G_mean"),
-    "figS5_psi_p": ("p_mean", "psi_mean"),
+    "figS2_G_p": ("p_static_mean", "G_mean"),
+    "figS5_psi_p": ("p_static_mean", "psi_mean"),
 }
 
 
@@ -631,6 +631,32 @@ def test_fig1c_line_is_the_fit_on_the_shear_stable_repulsive_points(tiny):
     x, y = rep["sqrt_p"].to_numpy(), rep["G_mean"].to_numpy()
     assert meta["n"] == len(rep) >= 2
     assert meta["slope"] == pytest.approx(np.dot(x, y) / np.dot(x, x), rel=1e-12)
+
+
+def test_fig1c_draws_a_granular_gas_at_zero_pressure(tiny):
+    """States where no run has a contact network (n_contacts = 0 in every seed, read from the
+    runs themselves) are drawn at p^(1/2) = 0 in Fig. 1c, however much kinetic pressure the
+    gas keeps, as Fig. 1a and phi_p0 count them (review 2026-12-22: they were drawn at the
+    raw p's square root); and in Fig. S2 at p = 0."""
+    gas = {}
+    for spec, ds in tiny["runs"].values():
+        if spec.protocol != "phi":
+            continue
+        for b, ph, n in zip(ds["branch"].values, ds["phi"].values, ds["n_contacts"].values):
+            key = (spec.alpha, str(b), round(float(ph), 10))
+            gas[key] = gas.get(key, True) and n == 0
+    t = _csv(tiny, "fig1c_G_sqrtp")
+    t = t[t["plotted"]]
+    is_gas = np.array([gas[(a, str(b), round(ph, 10))]
+                       for a, b, ph in zip(t["alpha"], t["branch"], t["phi"])])
+    assert is_gas.sum() >= 5 and (t.loc[is_gas, "p_mean"] > 0).sum() >= 5  # a moving gas
+    assert (t.loc[is_gas, "sqrt_p"] == 0).all()
+    assert (t.loc[~is_gas, "sqrt_p"] > 0).any()
+    s2 = _csv(tiny, "figS2_G_p")
+    s2 = s2[s2["plotted"]]
+    is_gas = np.array([gas[(a, str(b), round(ph, 10))]
+                       for a, b, ph in zip(s2["alpha"], s2["branch"], s2["phi"])])
+    assert is_gas.any() and (s2.loc[is_gas, "p_static_mean"] == 0).all()
 
 
 def test_sizes_left_out_of_the_figures_get_a_note(tmp_path):

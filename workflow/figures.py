@@ -37,8 +37,10 @@ Open symbols are compression and closed symbols decompression everywhere (the se
 caption states the opposite of its Fig. 1; one convention is kept here). Black pentagons
 mark phi_{p=0} (seed mean, error bar = standard error over seeds). "Cohesive" is alpha > 0,
 "repulsive" alpha = 0. For the phi protocol each alpha is shown at one system size: ``--N``
-or else the largest N stored for that alpha. Zero-pressure states (|p| < p_tol) are left out
-of Fig. 1(a) as in the seed (kept in its CSV, ``plotted`` = False). G < 0 at a few states
+or else the largest N stored for that alpha. A granular gas (no contact network) counts as
+p = 0, its kinetic pressure aside, as phi_{p=0} takes it (``p_static`` in the CSVs): in the
+zero-pressure test and on the p axes of Figs. 1(c), S2 and S5. Zero-pressure states
+(|p| < p_tol) are left out of Fig. 1(a) as in the seed (kept in its CSV, ``plotted`` = False). G < 0 at a few states
 near rearrangements is the exact linear-response modulus there (``engine.elasticity``).
 Curves of unjammed states (Z = 0: no contact network) are left out of the Z - Z_iso and
 vDOS-area plots.
@@ -474,8 +476,10 @@ def fig1c(ctx):
         ["alpha", "N", "branch", "phi", "n_runs", "p_mean", "p_sem", "G_mean", "G_sem", "G_n",
          "p_static_mean"]].copy()
     tol = np.array([ctx.p_tol((a, n)) for a, n in zip(data["alpha"], data["N"])])
-    p = data["p_mean"].to_numpy(float)
-    data["zero_pressure"] = np.abs(data["p_static_mean"].to_numpy(float)) < tol  # (as Fig. 1a)
+    # p as Fig. 1a and phi_p0 take it: a granular gas's kinetic pressure counted as 0, so that
+    # its G = 0 is drawn at p = 0 (until 2026-12-22 at the raw p's square root)
+    p = data["p_static_mean"].to_numpy(float)
+    data["zero_pressure"] = np.abs(p) < tol
     data["sqrt_p"] = np.where(p > -tol, np.sqrt(np.clip(p, 0.0, None)), np.nan)
     data["plotted"] = np.isfinite(data["sqrt_p"]) & np.isfinite(data["G_mean"].to_numpy(float))
     if not data["plotted"].any():
@@ -762,9 +766,10 @@ def fig3c(ctx):
 def figS1(ctx):
     keys = ctx.need_phi("cohesive")
     data = ctx.hyst[ctx.hyst.set_index(["alpha", "N"]).index.isin(keys)][
-        ["alpha", "N", "branch", "phi", "n_runs", "p_mean", "p_sem", "p_n"]].copy()
+        ["alpha", "N", "branch", "phi", "n_runs", "p_mean", "p_sem", "p_n",
+         "p_static_mean"]].copy()
     tol = np.array([ctx.p_tol((a, n)) for a, n in zip(data["alpha"], data["N"])])
-    data["zero_pressure"] = np.abs(data["p_mean"].to_numpy(float)) < tol
+    data["zero_pressure"] = np.abs(data["p_static_mean"].to_numpy(float)) < tol  # (as Fig. 1a)
     p = data["p_mean"].to_numpy(float)
     neg = -p[p < 0]
     p_zoom = max(3.0 * float(neg.max()) if neg.size else 0.0, 0.01 * float(np.nanmax(np.abs(p))),
@@ -795,13 +800,14 @@ def figS1(ctx):
 def figS2(ctx):
     keys = ctx.need_phi("cohesive")
     data = ctx.hyst[ctx.hyst.set_index(["alpha", "N"]).index.isin(keys)][
-        ["alpha", "N", "branch", "phi", "n_runs", "p_mean", "p_sem", "G_mean", "G_sem", "G_n"]].copy()
+        ["alpha", "N", "branch", "phi", "n_runs", "p_mean", "p_sem", "p_static_mean",
+         "p_static_sem", "G_mean", "G_sem", "G_n"]].copy()
     data["plotted"] = np.isfinite(data["G_mean"].to_numpy(float))
     if not data["plotted"].any():
         raise Skip("no measured G in the cohesive runs")
     fig = new_figure()
     ax = fig.add_subplot()
-    _group_points(ax, data, keys, "p", "G")
+    _group_points(ax, data, keys, "p_static", "G")  # (a gas's G = 0 at p = 0, as in Fig. 1c)
     x0, x1 = ax.get_xlim()
     if x0 < 0:
         ax.axvspan(x0, 0.0, color="#9ecae1", alpha=0.35, lw=0, zorder=0, label=r"$p < 0$")
@@ -895,14 +901,14 @@ def figS4(ctx):
 def figS5(ctx):
     keys = ctx.need_phi("cohesive")
     data = ctx.hyst[ctx.hyst.set_index(["alpha", "N"]).index.isin(keys)][
-        ["alpha", "N", "branch", "phi", "n_runs", "p_mean", "p_sem", "psi_mean", "psi_sem",
-         "psi_n", "Z_mean"]].copy()
+        ["alpha", "N", "branch", "phi", "n_runs", "p_mean", "p_sem", "p_static_mean",
+         "p_static_sem", "psi_mean", "psi_sem", "psi_n", "Z_mean"]].copy()
     data["plotted"] = data["Z_mean"].to_numpy(float) > 0
     if not data["plotted"].any():
         raise Skip("no cohesive state with a contact network")
     fig = new_figure()
     ax = fig.add_subplot()
-    _group_points(ax, data, keys, "p", "psi")
+    _group_points(ax, data, keys, "p_static", "psi")  # (seeds without a network at p = 0)
     ax.set_xlabel(LABEL["p"])
     ax.set_ylabel(LABEL["psi"])
     top = float(np.nanmax(data.loc[data["plotted"], "psi_mean"]))
