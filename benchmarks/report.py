@@ -720,11 +720,11 @@ def vm_levels(name="vm_levels.json", target=30e6):
         fast_m, slow_m = np.median(a[~slow]), np.median(a[slow])
         rate = d["atom_steps"].get(k)
         unit = (lambda s: f"{rate / s / 1e6:.1f} M atom-steps/s") if rate else (
-            lambda s: f"{s * 1e3:.0f} ms")
+            lambda s: f"{s * 1e3:.3g} ms")
         split = (f"{np.median(a[below]) / np.median(a[~below]):.2f}"
                  if 0 < below.sum() < below.size else "–")
         out.append(f"| `{k}` | {unit(fast_m)} | {unit(slow_m)} | {slow_m / fast_m:.2f} | "
-                   f"{split} | {a.min() * 1e3:.0f}–{a.max() * 1e3:.0f} ms | "
+                   f"{split} | {a.min() * 1e3:.3g}–{a.max() * 1e3:.3g} ms | "
                    f"{_corr(a, ref)} |")
     return "\n".join(out)
 
