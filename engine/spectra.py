@@ -140,7 +140,11 @@ def vdos(packing, bins=60, omega_min=None, omega_max=None, remove_rattlers=True,
     modes and, under compression, negative eigenvalues of the stress term): the Z rule's
     (``remove_rattlers=True``), which under cohesion also removes particles held by pairs in
     tension and their modes; ``"floppy"`` keeps those, the same set from M and M_un, as the
-    linear-response G does (``hessian.floppy_rattlers``). The spectrum is of
+    linear-response G does (``hessian.floppy_rattlers``). The protocol takes the Z rule, the
+    seed's rattlers. A particle hung from the network by one pair is in force balance only at
+    f = 0, so in a relaxed state its |f| is about the force tolerance; kept, it has two
+    transverse modes at omega^2 = |f|/r in M and zero modes in M_un, and near p = 0 and on the
+    tensile decompression branch such modes can dominate S. The spectrum is of
     vibrations about a minimum, so, as for the moduli (``engine.elasticity``), a packing whose
     max |F_i| exceeds ``equilibrium_tol`` raises ValueError (None: no check; the protocol
     measures each state as it is).
