@@ -4,7 +4,8 @@
     python benchmarks/report.py vm_levels
     python benchmarks/vm_levels.py --rounds 1500 --scale 0.125 --json results/bench/vm_levels_s26.json
 
-(``--scale``: every job's work times this, for short rounds that fit inside the slow spells.)
+(``--scale``: every job's work times this, rounded to whole steps or passes, for short rounds
+that fit inside the slow spells; at 0.125 the chains make 6 passes instead of 50.)
 
 On the project's VMs the same kernel call on the same arrays runs at one of two levels, up to
 ~1.9x apart, switching within seconds (docs/benchmarks.md, top). This script asks which code
@@ -101,6 +102,8 @@ def chain_far(x, idx, out, reps):
 def chain_near(x, idx, out, reps):
     """``chain_far``'s work with four elements' chains interleaved link by link (idx.size a
     multiple of 4)."""
+    if idx.size % 4:
+        raise ValueError("chain_near: idx.size must be a multiple of 4")
     for _ in range(reps):
         for i in range(0, idx.size, 4):
             j0, j1, j2, j3 = idx[i], idx[i + 1], idx[i + 2], idx[i + 3]

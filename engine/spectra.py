@@ -143,8 +143,9 @@ def vdos(packing, bins=60, omega_min=None, omega_max=None, remove_rattlers=True,
     linear-response G does (``hessian.floppy_rattlers``). The protocol takes the Z rule, the
     seed's rattlers. A particle hung from the network by one pair is in force balance only at
     f = 0, so in a relaxed state its |f| is about the force tolerance; kept, it has two
-    transverse modes at omega^2 = |f|/r in M and zero modes in M_un, and near p = 0 and on the
-    tensile decompression branch such modes can dominate S. The spectrum is of
+    transverse modes at omega^2 = |f|/r in M and zero modes in M_un. Each adds about
+    1/(omega n_modes) to S_modes (module docstring): about 1.3 at |f| = 1e-6, r = 1 and
+    N = 256 (n_modes = 3 N - 3). The spectrum is of
     vibrations about a minimum, so, as for the moduli (``engine.elasticity``), a packing whose
     max |F_i| exceeds ``equilibrium_tol`` raises ValueError (None: no check; the protocol
     measures each state as it is).

@@ -532,9 +532,11 @@ def test_run_attributes_are_the_runspec_fields_and_the_catalog_grid_their_varyin
 
 # x and y of the points each figure draws, as columns of the data saved beside it (its axes)
 DRAWN_COLUMNS = {
+    "fig1a_p_phi": ("phi", "p_static_mean"),
     "fig1c_G_sqrtp": ("sqrt_p", "G_mean"),
     "fig3a_p_dZ": ("dZ_mean", "p_mean"),
     "fig3b_G_dZ": ("dZ_mean", "G_mean"),
+    "figS1_p_phi_zoom": ("phi", "p_static_mean"),
     "figS2_G_p": ("p_static_mean", "G_mean"),
     "figS5_psi_p": ("p_static_mean", "psi_mean"),
 }
@@ -558,7 +560,7 @@ def test_each_figure_draws_its_saved_columns_on_its_axes(tiny, tmp_path, monkeyp
     main = [c for c in drawn if c[0] is c[0].figure.axes[0]]
     xcol, ycol = DRAWN_COLUMNS[name]
     t = _csv(tiny, name)
-    t = t[t["plotted"]]
+    t = t[t["plotted"] & (t["panel"] == "main" if "panel" in t else True)]  # (not the inset)
     assert len(t) > 0 and len(main) > 0
     for alpha in sorted(set(t["alpha"])):
         for branch in fd.BRANCHES:

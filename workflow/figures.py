@@ -38,8 +38,9 @@ caption states the opposite of its Fig. 1; one convention is kept here). Black p
 mark phi_{p=0} (seed mean, error bar = standard error over seeds). "Cohesive" is alpha > 0,
 "repulsive" alpha = 0. For the phi protocol each alpha is shown at one system size: ``--N``
 or else the largest N stored for that alpha. A granular gas (no contact network) counts as
-p = 0, its kinetic pressure aside, as phi_{p=0} takes it (``p_static`` in the CSVs): in the
-zero-pressure test and on the p axes of Figs. 1(c), S2 and S5. Zero-pressure states
+p = 0, its kinetic pressure aside, as phi_{p=0} takes it (``p_static`` in the CSVs; the raw
+p beside it): in the zero-pressure test and on the p axes of Figs. 1(a), 1(c), S1, S2 and S5
+(until 2026-12-22 they drew the raw p). Zero-pressure states
 (|p| < p_tol) are left out of Fig. 1(a) as in the seed (kept in its CSV, ``plotted`` = False). G < 0 at a few states
 near rearrangements is the exact linear-response modulus there (``engine.elasticity``).
 Curves of unjammed states (Z = 0: no contact network) are left out of the Z - Z_iso and
@@ -415,10 +416,12 @@ def _inset(ax, bounds=(0.2, 0.56, 0.38, 0.36)):
 def _hysteresis_figure(ctx, name, var, ylabel, *, omit_zero_pressure, pentagon_column):
     main, inset = _main_and_inset(ctx, var)
     keys = main + inset
+    # p is drawn as p_static, a granular gas's kinetic pressure counted as 0 (module docstring)
+    shown = "p_static" if var == "p" else var
     cols = ["alpha", "N", "branch", "phi", "n_runs", f"{var}_mean", f"{var}_sem", f"{var}_n"]
     if var != "p":
         cols += ["p_mean"]
-    cols += ["p_static_mean"]
+    cols += ["p_static_mean", "p_static_sem"]
     data = ctx.hyst[ctx.hyst.set_index(["alpha", "N"]).index.isin(keys)][cols].copy()
     data["panel"] = np.where(data["alpha"] > 0, "main", "inset") if inset else "main"
     # zero pressure as phi_p0 has it: |p| < p_tol, a granular gas's kinetic p counted as 0
@@ -428,14 +431,14 @@ def _hysteresis_figure(ctx, name, var, ylabel, *, omit_zero_pressure, pentagon_c
         on = ((data["alpha"] == key[0]) & (data["N"] == key[1])).to_numpy()
         zero[on] = np.abs(data.loc[on, "p_static_mean"].to_numpy(float)) < ctx.p_tol(key)
     data["zero_pressure"] = zero
-    data["plotted"] = np.isfinite(data[f"{var}_mean"].to_numpy(float))
+    data["plotted"] = np.isfinite(data[f"{shown}_mean"].to_numpy(float))
     if omit_zero_pressure:
         data["plotted"] &= ~data["zero_pressure"]
     if not data["plotted"].any():
         raise Skip(f"no finite {var} in the runs")
     fig = new_figure()
     ax = fig.add_subplot()
-    _hysteresis_panel(ax, data, main, var)
+    _hysteresis_panel(ax, data, main, shown)
     pent = _pentagon_table(ctx, main, data, pentagon_column, "main")
     if inset:
         pent = pd.concat([pent, _pentagon_table(ctx, inset, data, pentagon_column, "inset")],
@@ -446,7 +449,7 @@ def _hysteresis_figure(ctx, name, var, ylabel, *, omit_zero_pressure, pentagon_c
     legend(ax, loc="center left", bbox_to_anchor=(0.0, 0.3))
     if inset:
         ins = _inset(ax)
-        _hysteresis_panel(ins, data, inset, var, ms=2.5)
+        _hysteresis_panel(ins, data, inset, shown, ms=2.5)
         _draw_pentagons(ins, pent, "inset")
         ins.set_xlabel(LABEL["phi"], fontsize=7)
         ins.set_ylabel(ylabel, fontsize=7)
@@ -476,8 +479,8 @@ def fig1c(ctx):
         ["alpha", "N", "branch", "phi", "n_runs", "p_mean", "p_sem", "G_mean", "G_sem", "G_n",
          "p_static_mean"]].copy()
     tol = np.array([ctx.p_tol((a, n)) for a, n in zip(data["alpha"], data["N"])])
-    # p as Fig. 1a and phi_p0 take it: a granular gas's kinetic pressure counted as 0, so that
-    # its G = 0 is drawn at p = 0 (until 2026-12-22 at the raw p's square root)
+    # p_static, as in Fig. 1a and phi_p0: a granular gas's kinetic pressure counted as 0, so
+    # that its G = 0 is drawn at p = 0 (until 2026-12-22 at the raw p's square root)
     p = data["p_static_mean"].to_numpy(float)
     data["zero_pressure"] = np.abs(p) < tol
     data["sqrt_p"] = np.where(p > -tol, np.sqrt(np.clip(p, 0.0, None)), np.nan)
@@ -767,10 +770,10 @@ def figS1(ctx):
     keys = ctx.need_phi("cohesive")
     data = ctx.hyst[ctx.hyst.set_index(["alpha", "N"]).index.isin(keys)][
         ["alpha", "N", "branch", "phi", "n_runs", "p_mean", "p_sem", "p_n",
-         "p_static_mean"]].copy()
+         "p_static_mean", "p_static_sem"]].copy()
     tol = np.array([ctx.p_tol((a, n)) for a, n in zip(data["alpha"], data["N"])])
-    data["zero_pressure"] = np.abs(data["p_static_mean"].to_numpy(float)) < tol  # (as Fig. 1a)
-    p = data["p_mean"].to_numpy(float)
+    p = data["p_static_mean"].to_numpy(float)  # (as Fig. 1a: a gas at p = 0)
+    data["zero_pressure"] = np.abs(p) < tol
     neg = -p[p < 0]
     p_zoom = max(3.0 * float(neg.max()) if neg.size else 0.0, 0.01 * float(np.nanmax(np.abs(p))),
                  10.0 * float(tol.max()))
@@ -783,7 +786,7 @@ def figS1(ctx):
     data["plotted"] = (data["phi"] >= lo) & (data["phi"] <= hi) & (np.abs(p) <= p_zoom)
     fig = new_figure()
     ax = fig.add_subplot()
-    _hysteresis_panel(ax, data, keys, "p")
+    _hysteresis_panel(ax, data, keys, "p_static")
     _draw_pentagons(ax, pent, "main")
     ax.axhline(0.0, color="0.5", lw=0.5)
     ax.set_xlim(lo - 0.002, hi + 0.002)
