@@ -719,21 +719,22 @@ def vm_levels(name="vm_levels.json", target=30e6):
     for k, a in t.items():
         fast_m, slow_m = np.median(a[~slow]), np.median(a[slow])
         rate = d["atom_steps"].get(k)
-        unit = (lambda s: f"{rate / s / 1e6:.1f} M atom-steps/s") if rate else _ms
+        unit = (lambda s: f"{rate / s / 1e6:.1f} M atom-steps/s") if rate else (
+            lambda s: f"{_ms(s)} ms")
         split = (f"{np.median(a[below]) / np.median(a[~below]):.2f}"
                  if 0 < below.sum() < below.size else "–")
         out.append(f"| `{k}` | {unit(fast_m)} | {unit(slow_m)} | {slow_m / fast_m:.2f} | "
-                   f"{split} | {_ms(a.min())[:-3]}–{_ms(a.max())} | "
+                   f"{split} | {_ms(a.min())}–{_ms(a.max())} ms | "
                    f"{_corr(a, ref)} |")
     return "\n".join(out)
 
 
 def _ms(s):
-    """A time of ``s`` seconds in ms to three significant figures, trailing zeros kept and no
-    exponent (at least the units digit: 1234 ms, 52.4 ms, 8.80 ms)."""
+    """A time of ``s`` seconds as a number of ms to three significant figures, trailing zeros
+    kept and no exponent (at least the units digit: 1234, 52.4, 8.80)."""
     v = s * 1e3
     digits = max(0, 2 - int(np.floor(np.log10(abs(v))))) if v else 2
-    return f"{v:.{digits}f} ms"
+    return f"{v:.{digits}f}"
 
 
 def target(names):

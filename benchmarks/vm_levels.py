@@ -136,11 +136,12 @@ def jobs(Ns=NS, scale=1.0):
     acc = np.zeros(GATHER_N)
     gather(x, idx, acc, 1)
     fma(10)
-    out["gather"] = (lambda: gather(x, idx, acc, n(GATHER_REPS)), None)
-    out["fma"] = (lambda: fma(n(FMA_ITERS)), None)
+    gather_reps, fma_iters, chain_reps = n(GATHER_REPS), n(FMA_ITERS), n(CHAIN_REPS)
+    out["gather"] = (lambda: gather(x, idx, acc, gather_reps), None)
+    out["fma"] = (lambda: fma(fma_iters), None)
     for f in (chain_far, chain_near):
         f(x, idx, acc, 1)
-        out[f.__name__] = ((lambda f=f: f(x, idx, acc, n(CHAIN_REPS))), None)
+        out[f.__name__] = ((lambda f=f: f(x, idx, acc, chain_reps)), None)
     return out
 
 

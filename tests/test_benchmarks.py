@@ -190,7 +190,7 @@ def test_report_vm_levels_splits_the_rounds_by_the_engines_level(bench_modules):
                                       "1.36"]
     assert rows["`gather`"][:4] == ["85.0 ms", "100 ms", "1.18", "1.19"]
     assert rows["`gather`"][4] == "80.0–100 ms"
-    assert (report._ms(1.77), report._ms(0.0088)) == ("1770 ms", "8.80 ms")  # (no exponent)
+    assert (report._ms(1.77), report._ms(0.0088)) == ("1770", "8.80")  # (no exponent)
     assert rows["`fma`"][2:4] == ["1.00", "1.00"] and rows["`fma`"][5] == "n/a"
 
 

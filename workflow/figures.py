@@ -40,9 +40,9 @@ mark phi_{p=0} (seed mean, error bar = standard error over seeds). "Cohesive" is
 or else the largest N stored for that alpha. A granular gas (no contact network) counts as
 p = 0, its kinetic pressure aside, as phi_{p=0} takes it (``p_static`` in the CSVs; the raw
 p beside it): in the zero-pressure test and on the p axes of Figs. 1(a), 1(c), S1, S2 and S5
-(until 2026-12-22 they drew the raw p). Zero-pressure states
-(|p| < p_tol) are left out of Fig. 1(a) as in the seed (kept in its CSV, ``plotted`` = False). G < 0 at a few states
-near rearrangements is the exact linear-response modulus there (``engine.elasticity``).
+(until 2026-12-22 they drew the raw p). Zero-pressure states (|p| < p_tol) are left out of
+Fig. 1(a) as in the seed (kept in its CSV, ``plotted`` = False). G < 0 at a few states near
+rearrangements is the exact linear-response modulus there (``engine.elasticity``).
 Curves of unjammed states (Z = 0: no contact network) are left out of the Z - Z_iso and
 vDOS-area plots.
 
@@ -259,6 +259,10 @@ class Context:
         groups = self.phi_main if groups is None else groups
         return max(r.p_tol for r in groups[key])
 
+    def p_tols(self, frame):
+        """p_tol of each row of ``frame`` (its alpha and N), as an array."""
+        return np.array([self.p_tol((a, n)) for a, n in zip(frame["alpha"], frame["N"])])
+
     # frames ----------------------------------------------------------------------------------
     @cached_property
     def hyst(self):
@@ -426,11 +430,7 @@ def _hysteresis_figure(ctx, name, var, ylabel, *, omit_zero_pressure, pentagon_c
     data["panel"] = np.where(data["alpha"] > 0, "main", "inset") if inset else "main"
     # zero pressure as phi_p0 has it: |p| < p_tol, a granular gas's kinetic p counted as 0
     # (until 2026-12-21 the raw p: gas states with kinetic p above p_tol were drawn)
-    zero = np.zeros(len(data), bool)
-    for key in keys:
-        on = ((data["alpha"] == key[0]) & (data["N"] == key[1])).to_numpy()
-        zero[on] = np.abs(data.loc[on, "p_static_mean"].to_numpy(float)) < ctx.p_tol(key)
-    data["zero_pressure"] = zero
+    data["zero_pressure"] = np.abs(data["p_static_mean"].to_numpy(float)) < ctx.p_tols(data)
     data["plotted"] = np.isfinite(data[f"{shown}_mean"].to_numpy(float))
     if omit_zero_pressure:
         data["plotted"] &= ~data["zero_pressure"]
@@ -478,7 +478,7 @@ def fig1c(ctx):
     data = ctx.hyst[ctx.hyst.set_index(["alpha", "N"]).index.isin(keys)][
         ["alpha", "N", "branch", "phi", "n_runs", "p_mean", "p_sem", "G_mean", "G_sem", "G_n",
          "p_static_mean"]].copy()
-    tol = np.array([ctx.p_tol((a, n)) for a, n in zip(data["alpha"], data["N"])])
+    tol = ctx.p_tols(data)
     # p_static, as in Fig. 1a and phi_p0: a granular gas's kinetic pressure counted as 0, so
     # that its G = 0 is drawn at p = 0 (until 2026-12-22 at the raw p's square root)
     p = data["p_static_mean"].to_numpy(float)
@@ -771,7 +771,7 @@ def figS1(ctx):
     data = ctx.hyst[ctx.hyst.set_index(["alpha", "N"]).index.isin(keys)][
         ["alpha", "N", "branch", "phi", "n_runs", "p_mean", "p_sem", "p_n",
          "p_static_mean", "p_static_sem"]].copy()
-    tol = np.array([ctx.p_tol((a, n)) for a, n in zip(data["alpha"], data["N"])])
+    tol = ctx.p_tols(data)
     p = data["p_static_mean"].to_numpy(float)  # (as Fig. 1a: a gas at p = 0)
     data["zero_pressure"] = np.abs(p) < tol
     neg = -p[p < 0]
