@@ -483,12 +483,3 @@ def test_a_protocol_or_relax_block_left_out_is_warned_of(tmp_path):
     pressure = given.replace("seed = [1]", 'seed = [1]\nprotocol = ["pressure"]')
     lines = load_sweep(write(tmp_path, pressure)).warnings()
     assert len(lines) == 1 and "no [pressure] block" in lines[0] and "p_max = 0.017" in lines[0]
-
-
-def test_values_in_messages_are_written_as_in_toml_also_from_numpy():
-    """Values read back from netCDF attributes are numpy scalars: a message shows 0.1, 3 and
-    true, not np.float64(0.1) (new-user review)."""
-    import numpy as np
-    from workflow.sweep import _show
-    assert [_show(x) for x in (np.float64(0.1), np.int64(3), np.bool_(True), 0.1, [1, 2.5])] \
-        == ["0.1", "3", "true", "0.1", "[1, 2.5]"]

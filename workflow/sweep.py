@@ -553,8 +553,6 @@ def _suggest(key, choices):
 
 def _show(v):
     """A value as it would be written in TOML."""
-    if type(v).__module__ == "numpy" and getattr(v, "ndim", None) == 0:
-        v = v.item()  # a numpy scalar (netCDF attributes): not np.float64(0.1)
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, str):
